@@ -1,0 +1,119 @@
+"""Forward kinematics of the SMPL-24 skeleton and the humanoid's generalised coordinates, in JAX.
+
+This is the one place where derived quantities come from: global joint positions and rotations,
+their velocities, and the MuJoCo humanoid's qpos/qvel. It matches MuJoCo's kinematics of the
+generated model exactly: body k of the model is SMPL joint `MJCF_ORDER[k]`, placed at its rest offset
+from the parent and rotated by three hinges x, y, z (see `rotations.quat_to_hinge_xyz`).
+
+Layouts:
+  qpos [..., 76] = pelvis position (3), pelvis quaternion (4), then 3 hinge angles for each non-root
+                   body in MuJoCo body order (23 x 3).
+  qvel [..., 75] = pelvis linear velocity in the world frame (3), pelvis angular velocity in the
+                   pelvis frame (3) -- MuJoCo's free-joint convention -- then the 69 hinge rates.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.humanoid.skeleton import MJCF_ORDER, NUM_JOINTS, PARENTS, REST_OFFSETS
+from mjxrestore.motion import rotations as R
+
+NQ = 7 + 3 * (NUM_JOINTS - 1)
+NV = 6 + 3 * (NUM_JOINTS - 1)
+_HINGE_JOINTS = np.asarray(MJCF_ORDER[1:])  # SMPL joint of each hinge triple, in qpos order
+
+
+def forward_kinematics(root_pos, local_rot, offsets=REST_OFFSETS, parents=PARENTS):
+    """Global joint positions and rotations.
+
+    Args:
+      root_pos: [..., 3] pelvis world position.
+      local_rot: [..., J, 4] local rotations (joint 0 global).
+      offsets: [J, 3] rest offsets from each joint's parent.
+    Returns:
+      (positions [..., J, 3], rotations [..., J, 4]) in the world frame.
+    """
+    local_rot = jnp.asarray(local_rot)
+    offsets = jnp.asarray(offsets, dtype=local_rot.dtype)
+    pos = [jnp.asarray(root_pos, dtype=local_rot.dtype)]
+    rot = [local_rot[..., 0, :]]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        pos.append(pos[p] + R.quat_rotate(rot[p], jnp.broadcast_to(offsets[j], pos[p].shape)))
+        rot.append(R.quat_mul(rot[p], local_rot[..., j, :]))
+    return jnp.stack(pos, axis=-2), jnp.stack(rot, axis=-2)
+
+
+def finite_difference_velocities(positions, rotations, fps):
+    """World-frame linear and angular velocities by forward differences over the time axis.
+
+    Args:
+      positions: [T, ..., 3]; rotations: [T, ..., 4] (same leading axes).
+    Returns:
+      (linear [T, ..., 3], angular [T, ..., 3]); the last frame repeats the one before it.
+      Angular velocity is log(q[t+1] q[t]^-1) * fps, the world-frame rate that MuJoCo's
+      integrator would need to carry q[t] to q[t+1] in one step of 1/fps.
+    """
+    positions = jnp.asarray(positions)
+    rotations = jnp.asarray(rotations)
+    lin = (positions[1:] - positions[:-1]) * fps
+    dq = R.quat_mul(rotations[1:], R.quat_conj(rotations[:-1]))
+    ang = R.quat_to_axis_angle(dq) * fps
+    lin = jnp.concatenate([lin, lin[-1:]], axis=0)
+    ang = jnp.concatenate([ang, ang[-1:]], axis=0)
+    return lin, ang
+
+
+def to_qpos(root_pos, local_rot):
+    """Pose to humanoid qpos [..., 76]."""
+    local_rot = jnp.asarray(local_rot)
+    hinges = R.quat_to_hinge_xyz(local_rot[..., _HINGE_JOINTS, :])  # [..., 23, 3]
+    lead = local_rot.shape[:-2]
+    return jnp.concatenate([
+        jnp.asarray(root_pos, dtype=local_rot.dtype),
+        R.quat_canonical(R.quat_normalize(local_rot[..., 0, :])),
+        hinges.reshape(lead + (3 * (NUM_JOINTS - 1),)),
+    ], axis=-1)
+
+
+def from_qpos(qpos):
+    """Humanoid qpos [..., 76] to (root_pos [..., 3], local_rot [..., 24, 4]); exact inverse of
+    `to_qpos` for hinge angles with |y| < pi/2."""
+    qpos = jnp.asarray(qpos)
+    lead = qpos.shape[:-1]
+    hinges = qpos[..., 7:].reshape(lead + (NUM_JOINTS - 1, 3))
+    quats = R.hinge_xyz_to_quat(hinges)  # [..., 23, 4] in MuJoCo order
+    inv = np.argsort(_HINGE_JOINTS)  # hinge triple index of SMPL joints 1..23
+    local = jnp.concatenate([R.quat_normalize(qpos[..., None, 3:7]), quats[..., inv, :]], axis=-2)
+    return qpos[..., :3], local
+
+
+def qvel_from_qpos(qpos, fps):
+    """Forward-difference qvel [T, 75] from a qpos trajectory [T, 76] at `fps` (MuJoCo's
+    mj_differentiatePos convention: free-joint angular velocity in the pelvis frame)."""
+    qpos = jnp.asarray(qpos)
+    lin = (qpos[1:, :3] - qpos[:-1, :3]) * fps
+    q0, q1 = qpos[:-1, 3:7], qpos[1:, 3:7]
+    ang = R.quat_to_axis_angle(R.quat_mul(R.quat_conj(q0), q1)) * fps
+    hinge = R.wrap_angle(qpos[1:, 7:] - qpos[:-1, 7:]) * fps
+    qvel = jnp.concatenate([lin, ang, hinge], axis=-1)
+    return jnp.concatenate([qvel, qvel[-1:]], axis=0)
+
+
+def clip_kinematics(clip, offsets=REST_OFFSETS):
+    """Everything derived from a clip, as a dict of arrays with leading axis T:
+    joint_pos [T,24,3], joint_rot [T,24,4], joint_linvel, joint_angvel [T,24,3] (world),
+    qpos [T,76], qvel [T,75]."""
+    pos, rot = forward_kinematics(clip.root_pos, clip.local_rot, offsets)
+    lin, ang = finite_difference_velocities(pos, rot, clip.fps)
+    qpos = to_qpos(clip.root_pos, clip.local_rot)
+    qvel = qvel_from_qpos(qpos, clip.fps)
+    return dict(joint_pos=pos, joint_rot=rot, joint_linvel=lin, joint_angvel=ang,
+                qpos=qpos, qvel=qvel)
+
+
+def joint_positions(clip, offsets=REST_OFFSETS):
+    """Global joint positions [T, 24, 3] of a clip."""
+    return forward_kinematics(clip.root_pos, clip.local_rot, offsets)[0]
