@@ -1,0 +1,59 @@
+"""Writing clips to other tools' formats: AMASS-style SMPL npz, BVH, and the project's own npz.
+
+`save_amass` is the inverse of `formats.smpl.load_amass`: reading its file back gives the same
+motion. All writes are atomic (a failure leaves no partial file).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from mjxrestore.motion.clip import Clip, atomic_savez
+
+
+def save_amass(clip: Clip, path, model=None, gender=None) -> str:
+    """AMASS-style npz: `poses` [T, 72] SMPL axis-angle in AMASS's z-up world, `trans` [T, 3],
+    `betas` (the clip's, else 10 zeros), `mocap_framerate`, `gender` (argument, else
+    meta["gender"], else "neutral").
+
+    The SMPL pelvis J0 (trans = pelvis - J0) comes from `model` at the clip's betas when given,
+    else the mean-shape value, exactly as `load_amass` assumes when reading.
+    """
+    from mjxrestore.motion.formats.smpl import clip_to_smpl  # local: formats import processing
+
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        raise ValueError(f"{path}: an AMASS file must end with .npz (e.g. walk.amass.npz)")
+    root, body, trans = clip_to_smpl(clip, world="z", model=model)
+    betas = np.zeros(10) if clip.betas is None else np.asarray(clip.betas, np.float64)
+    gender = gender or str(clip.meta.get("gender", "neutral"))
+    arrays = {
+        "poses": np.concatenate([root, body], axis=1).astype(np.float64),
+        "trans": trans.astype(np.float64),
+        "betas": betas,
+        "mocap_framerate": np.array(float(clip.fps)),
+        "gender": np.array(gender),
+        "surface_model_type": np.array("smpl"),
+    }
+    atomic_savez(path, arrays)
+    return path
+
+
+def save_any(clip: Clip, path, **kw) -> str:
+    """Save by extension: `.amass.npz` -> `save_amass`, `.bvh` -> `formats.bvh.save_bvh`,
+    other `.npz` -> `Clip.save` (the project's clip file)."""
+    path = os.fspath(path)
+    if path.endswith(".amass.npz"):
+        return save_amass(clip, path, **kw)
+    if path.endswith(".bvh"):
+        from mjxrestore.motion.formats.bvh import save_bvh
+
+        save_bvh(clip, path, **kw)
+        return path
+    if path.endswith(".npz"):
+        if kw:
+            raise ValueError(f"{path}: options {sorted(kw)} do not apply to mjxrestore clip files")
+        return clip.save(path)
+    raise ValueError(f"{path}: unknown output extension (use .npz, .amass.npz or .bvh)")
