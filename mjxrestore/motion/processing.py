@@ -28,7 +28,7 @@ _MIRROR_WORLD = np.diag([1.0, -1.0, 1.0])
 # the principal point.
 _MIRROR_CAMERA = np.diag([-1.0, 1.0, 1.0])
 
-_TIME_TOL = 1e-6  # seconds: an output time this close past the last source time is still kept
+_TIME_TOL = 1e-4  # seconds: an output time this close past the last source time is still kept
 
 
 # --- resampling ----------------------------------------------------------------------------------

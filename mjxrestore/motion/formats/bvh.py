@@ -1,0 +1,350 @@
+"""BVH motion files: a parser for any rig, the SMPL-24 retargeted import, and the SMPL-24 export.
+
+BVH semantics used here (those of the format's common readers): a joint's CHANNELS apply in the order
+listed, so "Zrotation Xrotation Yrotation" is the local rotation Rz Rx Ry (degrees); position channels
+replace the joint's OFFSET as its translation from the parent (on the root they are its world position);
+in the rest pose every joint frame is aligned with the file's world. An "End Site" is kept as a joint
+named "<parent>_End" without channels: it carries the rest direction of a leaf bone.
+
+`save_bvh` writes the SMPL-24 skeleton with its default rest offsets in metres, y up by default (the
+SMPL model frame: x to the body's left, y up, z forward, which is what BVH tools expect; `up="z"` writes
+our world frame instead). Its joint names are SMPL's, so `load_bvh` recognises it through the built-in
+"smpl" map and reads back the same motion (no rescaling, no ground shift for that rig by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.humanoid import skeleton as S
+from mjxrestore.motion import retarget as RT
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.clip import Clip, ClipError, atomic_write_text
+
+_ROT = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
+_POS = {"xposition": 0, "yposition": 1, "zposition": 2}
+_END_SUFFIX = "_End"
+
+
+@dataclasses.dataclass(frozen=True)
+class BVH:
+    """A parsed BVH file.
+
+    rig: the hierarchy (End Sites included as channel-less joints).
+    channels: per joint, its channel names in file order (lower case).
+    frame_time: seconds per frame.
+    motion: [T, C] channel values in file column order.
+    """
+
+    rig: RT.SourceRig
+    channels: tuple[tuple[str, ...], ...]
+    frame_time: float
+    motion: np.ndarray
+
+    @property
+    def fps(self) -> float:
+        fps = 1.0 / self.frame_time
+        return float(round(fps)) if abs(fps - round(fps)) < 1e-3 else fps
+
+    def columns(self) -> list[int]:
+        """First motion column of each joint."""
+        out, c = [], 0
+        for ch in self.channels:
+            out.append(c)
+            c += len(ch)
+        return out
+
+    def local_motion(self):
+        """Per-frame local rotations [T, J, 4] (w, x, y, z) and translations [T, J, 3] (offsets where a
+        joint has no position channels; the root's position channels give its world position)."""
+        T, J = self.motion.shape[0], self.rig.num_joints
+        trans = np.broadcast_to(self.rig.offsets, (T, J, 3)).copy()
+        rots = []
+        for j, (ch, c0) in enumerate(zip(self.channels, self.columns())):
+            q = R.quat_identity((T,))
+            for k, name in enumerate(ch):
+                col = self.motion[:, c0 + k]
+                if name in _ROT:
+                    q = R.quat_mul(q, R.quat_from_axis(_ROT[name], jnp.deg2rad(jnp.asarray(col))))
+            pos_idx = [(k, _POS[n]) for k, n in enumerate(ch) if n in _POS]
+            if pos_idx:
+                for k, axis in pos_idx:
+                    trans[:, j, axis] = self.motion[:, c0 + k]
+            rots.append(q)
+        rot = jnp.stack(rots, axis=1)
+        return rot, trans
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY section with their line numbers."""
+
+    def __init__(self, path, lines):
+        self.path = path
+        self.items = []
+        self.end_line = len(lines)
+        for n, line in enumerate(lines, start=1):
+            if line.strip().upper().startswith("MOTION"):
+                self.items.append(("MOTION", n))
+                self.end_line = n
+                break
+            for tok in line.replace("{", " { ").replace("}", " } ").split():
+                self.items.append((tok, n))
+        self.i = 0
+
+    def fail(self, line, msg):
+        raise ClipError(f"{self.path}: line {line}: {msg}")
+
+    def peek(self):
+        return self.items[self.i] if self.i < len(self.items) else ("<end of file>", self.end_line)
+
+    def next(self, what):
+        if self.i >= len(self.items):
+            self.fail(self.end_line, f"unexpected end of file, expected {what}")
+        tok = self.items[self.i]
+        self.i += 1
+        return tok
+
+    def expect(self, word):
+        tok, line = self.next(f"'{word}'")
+        if tok.upper() != word.upper():
+            self.fail(line, f"expected '{word}', got '{tok}'")
+        return line
+
+    def number(self, what):
+        tok, line = self.next(what)
+        try:
+            v = float(tok)
+        except ValueError:
+            self.fail(line, f"expected a number for {what}, got '{tok}'")
+        if not np.isfinite(v):
+            self.fail(line, f"{what} is not finite: '{tok}'")
+        return v
+
+
+def _parse_joint(tk: _Tokens, name, parent, names, parents, offsets, channels, is_end=False):
+    tk.expect("{")
+    j = len(names)
+    names.append(name)
+    parents.append(parent)
+    line = tk.expect("OFFSET")
+    offsets.append([tk.number(f"OFFSET of '{name}'") for _ in range(3)])
+    ch: list[str] = []
+    if not is_end:
+        tok, line = tk.peek()
+        if tok.upper() == "CHANNELS":
+            tk.next("CHANNELS")
+            n = tk.number(f"channel count of '{name}'")
+            if n != int(n) or not 0 <= n <= 6:
+                tk.fail(line, f"joint '{name}': CHANNELS count must be 0..6, got {n:g}")
+            for _ in range(int(n)):
+                c, cl = tk.next(f"a channel name of '{name}'")
+                if c.lower() not in _ROT and c.lower() not in _POS:
+                    tk.fail(cl, f"joint '{name}': unknown channel '{c}' (expected X/Y/Z position "
+                            f"or rotation)")
+                ch.append(c.lower())
+            if len(set(ch)) != len(ch):
+                tk.fail(line, f"joint '{name}': repeated channels {ch}")
+    channels.append(tuple(ch))
+    while True:
+        tok, line = tk.next("JOINT, End Site or '}'")
+        key = tok.upper()
+        if key == "}":
+            return j
+        if is_end:
+            tk.fail(line, f"End Site of '{names[parent]}': expected '}}', got '{tok}'")
+        if key == "JOINT":
+            child, _ = tk.next("a joint name")
+            _parse_joint(tk, child, j, names, parents, offsets, channels)
+        elif key == "END":
+            site, sl = tk.next("'Site'")
+            if site.upper() != "SITE":
+                tk.fail(sl, f"expected 'End Site', got 'End {site}'")
+            _parse_joint(tk, name + _END_SUFFIX, j, names, parents, offsets, channels, is_end=True)
+        else:
+            tk.fail(line, f"joint '{name}': expected JOINT, End Site or '}}', got '{tok}'")
+
+
+def parse_bvh(path: str | os.PathLike) -> BVH:
+    """Read a BVH file. Raises ClipError naming the file and line for malformed content."""
+    path = os.fspath(path)
+    try:
+        with open(path) as f:
+            lines = f.read().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ClipError(f"{path}: cannot read BVH file: {e}") from None
+    tk = _Tokens(path, lines)
+    tok, line = tk.next("HIERARCHY")
+    if tok.upper() != "HIERARCHY":
+        tk.fail(line, f"expected 'HIERARCHY' at the start of a BVH file, got '{tok}'")
+    tok, line = tk.next("ROOT")
+    if tok.upper() != "ROOT":
+        tk.fail(line, f"expected 'ROOT', got '{tok}'")
+    root, _ = tk.next("the root joint's name")
+    names, parents, offsets, channels = [], [], [], []
+    _parse_joint(tk, root, -1, names, parents, offsets, channels)
+    tok, line = tk.next("MOTION")
+    if tok != "MOTION":
+        tk.fail(line, f"expected 'MOTION' after the root joint's closing brace (one ROOT per "
+                f"file), got '{tok}'")
+    n = tk.end_line  # 1-based line of MOTION; lines[n] is the next line
+    frames, n = _header_value(path, lines, n, "Frames:")
+    frames_line = n
+    if frames != int(frames) or frames < 1:
+        raise ClipError(f"{path}: line {n}: 'Frames:' must be a positive integer, got {frames:g}")
+    frame_time, n = _header_value(path, lines, n, "Frame Time:")
+    if not frame_time > 0.0:
+        raise ClipError(f"{path}: line {n}: 'Frame Time:' must be positive, got {frame_time:g}")
+    width = sum(len(c) for c in channels)
+    rows = []
+    for k in range(n, len(lines)):
+        text = lines[k].strip()
+        if not text:
+            continue
+        try:
+            row = np.array(text.split(), dtype=np.float64)
+        except ValueError:
+            raise ClipError(f"{path}: line {k + 1}: motion data must be numbers, got "
+                            f"'{text[:60]}'") from None
+        if row.shape[0] != width:
+            raise ClipError(f"{path}: line {k + 1}: motion frame {len(rows)} has {row.shape[0]} "
+                            f"values, the hierarchy declares {width} channels")
+        if not np.all(np.isfinite(row)):
+            raise ClipError(f"{path}: line {k + 1}: motion frame {len(rows)} has NaN/inf values")
+        rows.append(row)
+    if len(rows) != int(frames):
+        raise ClipError(f"{path}: line {frames_line}: 'Frames: {int(frames)}' but the file has "
+                        f"{len(rows)} motion lines")
+    rig = RT.SourceRig(tuple(names), tuple(parents), np.array(offsets), source=path)
+    motion = np.stack(rows) if width else np.zeros((len(rows), 0))
+    return BVH(rig, tuple(channels), float(frame_time), motion)
+
+
+def _header_value(path, lines, n, key):
+    """The number after `key` on the first non-blank line at or after index n; (value, next index)."""
+    while n < len(lines) and not lines[n].strip():
+        n += 1
+    if n >= len(lines):
+        raise ClipError(f"{path}: line {n}: unexpected end of file, expected '{key}'")
+    text = lines[n].strip()
+    if not text.lower().startswith(key.lower()):
+        raise ClipError(f"{path}: line {n + 1}: expected '{key} <number>', got '{text[:60]}'")
+    try:
+        return float(text[len(key):].strip()), n + 1
+    except ValueError:
+        raise ClipError(f"{path}: line {n + 1}: expected a number after '{key}', got "
+                        f"'{text[len(key):].strip()[:40]}'") from None
+
+
+def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up=None, left=None,
+             ground: bool | None = None, scale: float | None = None) -> Clip:
+    """A BVH file of any humanoid rig as a SMPL-24 clip.
+
+    Args:
+      path: the .bvh file.
+      rig_map: None (choose a built-in map by joint names: CMU, Mixamo, LAFAN, SMPL-24), a built-in
+        name, a YAML file path or a dict {smpl_joint: source_joint}.
+      fps: resample to this rate (None keeps the file's rate).
+      up, left: the file's up and left axes ('y', '-z', ...); detected from the rest pose when None.
+      ground: put the soles on the floor; default True except for the SMPL-24 rig (our own exports
+        keep their heights, e.g. a floating video capture).
+      scale: file units -> metres; default SMPL leg length / the rig's leg length.
+    Returns:
+      the clip; meta has name, rig (the map used), source_fps.
+
+    Example:
+      >>> clip = load_bvh("01_01.bvh", fps=30)
+    """
+    path = os.fspath(path)
+    bvh = parse_bvh(path)
+    map_name, joint_map = RT.get_map(bvh.rig, rig_map)
+    if bvh.motion.shape[0] < 2:
+        raise ClipError(f"{path}: field 'Frames': a clip needs at least 2 frames, got "
+                        f"{bvh.motion.shape[0]}")
+    rot, trans = bvh.local_motion()
+    root_pos = trans[:, 0]
+    has_pos = [any(c in _POS for c in ch) for ch in bvh.channels]
+    local_pos = trans if any(has_pos[1:]) else None
+    if map_name == "smpl" and scale is None:
+        scale = 1.0
+    root, local, _ = RT.retarget(bvh.rig, root_pos, rot, joint_map, local_pos=local_pos, up=up,
+                                 left=left, scale=scale)
+    if ground is None:
+        ground = map_name != "smpl"
+    meta = {"name": os.path.splitext(os.path.basename(path))[0], "rig": map_name,
+            "source_fps": bvh.fps}
+    return RT.finish_clip(root, local, path, meta, fps=bvh.fps, out_fps=fps, ground=ground)
+
+
+# --- export -----------------------------------------------------------------------------------------
+
+# End Sites of the SMPL leaves, in our world frame (m): top of the head, finger tips, toe tips.
+_LEAF_ENDS = {"Head": (0.0, 0.0, 0.10), "L_Hand": (0.0, 0.08, 0.0), "R_Hand": (0.0, -0.08, 0.0),
+              "L_Foot": (0.05, 0.0, 0.0), "R_Foot": (0.05, 0.0, 0.0)}
+
+
+def _axes(up: str) -> np.ndarray:
+    """Rotation taking our world frame to the written file's frame."""
+    if up == "y":
+        return S.SMPL_TO_WORLD.T
+    if up == "z":
+        return np.eye(3)
+    raise ValueError(f"save_bvh: up must be 'y' or 'z', got {up!r}")
+
+
+def save_bvh(clip: Clip, path: str | os.PathLike, offsets=S.REST_OFFSETS, up: str = "y") -> str:
+    """Write a clip as a SMPL-24 BVH (metres, `up` = 'y' (SMPL model frame) or 'z' (ours)).
+
+    Rotations are written as "Xrotation Yrotation Zrotation" (R = Rx Ry Rz, degrees), the root with
+    "Xposition Yposition Zposition" first. The decomposition runs in float64 so that angles near
+    gimbal lock keep their precision. Atomic: a failure leaves no partial file.
+    """
+    path = os.fspath(path)
+    M = _axes(up)
+    off = np.asarray(offsets, dtype=np.float64) @ M.T
+    kids = S.children()
+    out = ["HIERARCHY"]
+
+    def fmt(v):
+        return " ".join(f"{x:.6f}" for x in v)
+
+    def write(j, depth):
+        pad = "\t" * depth
+        name = S.JOINT_NAMES[j]
+        if j == 0:
+            out.append(f"ROOT {name}")
+        else:
+            out.append(f"{pad}JOINT {name}")
+        out.append(pad + "{")
+        out.append(f"{pad}\tOFFSET {fmt(off[j] if j else np.zeros(3))}")
+        pos = "Xposition Yposition Zposition " if j == 0 else ""
+        out.append(f"{pad}\tCHANNELS {6 if j == 0 else 3} {pos}Xrotation Yrotation Zrotation")
+        for c in kids[j]:
+            write(c, depth + 1)
+        if not kids[j]:
+            out.append(f"{pad}\tEnd Site")
+            out.append(pad + "\t{")
+            out.append(f"{pad}\t\tOFFSET {fmt(M @ np.array(_LEAF_ENDS[name]))}")
+            out.append(pad + "\t}")
+        out.append(pad + "}")
+
+    write(0, 0)
+    order = S.depth_first_order()
+    with jax.enable_x64(True):
+        m = jnp.asarray(M, dtype=jnp.float64)
+        rot = R.quat_normalize(jnp.asarray(np.asarray(clip.local_rot), dtype=jnp.float64))
+        mat = jnp.einsum("ij,tkjl,ml->tkim", m, R.quat_to_matrix(rot), m)  # M R M^T
+        angles = np.degrees(np.asarray(R.quat_to_hinge_xyz(R.matrix_to_quat(mat))))
+    root = np.asarray(clip.root_pos, dtype=np.float64) @ M.T
+    T = clip.num_frames
+    out.append("MOTION")
+    out.append(f"Frames: {T}")
+    out.append(f"Frame Time: {1.0 / clip.fps:.8f}")
+    body = np.concatenate([root[:, None, :], angles[:, list(order)]], axis=1).reshape(T, -1)
+    out.extend(" ".join(f"{x:.6f}" for x in row) for row in body)
+    atomic_write_text(path, "\n".join(out) + "\n")
+    return path

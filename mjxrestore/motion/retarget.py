@@ -1,0 +1,504 @@
+"""Retargeting any humanoid rig's motion onto the SMPL-24 skeleton.
+
+A source rig (a BVH hierarchy, the DeepMimic character, ...) has its own joints, units, axes and rest
+pose (T-pose, A-pose, arms down). Its motion reaches SMPL-24 in four steps:
+
+1. Axes: the source world is turned into ours (x forward, y left, z up) by one rotation `C` whose rows
+   are the source's forward, left and up directions. Up and left are read from the rest pose when
+   not given (hips -> head, right hip -> left hip, each snapped to the nearest axis); forward =
+   left x up.
+2. Rest alignment: for each mapped SMPL limb joint j, `Q_j` is the rotation taking SMPL's rest bone
+   (j -> its next mapped joint down the limb) onto the source's rest bone (same joints, source
+   skeleton). The SMPL joint's world rotation is then `G_t = G_s Q_j`: at the source's rest pose the
+   SMPL bones point where the source's bones point, so an arms-down rest gives arms down. Torso
+   joints (pelvis, spine, neck, head) rest upright in every rig and take `Q_j = I`.
+3. Unmapped SMPL joints (the two extra spine joints of a one-chest rig, collars, hands) keep the
+   identity local rotation: they follow their parent. Local rotations are `G_parent^-1 G`.
+4. The pelvis position is scaled by SMPL leg length / source leg length, so inches, centimetres and
+   metres all come out in metres; no recentring (the horizontal start stays where the source's,
+   scaled, is). Callers then resample and put the soles on the floor (`finish_clip`).
+
+Joint maps are `{smpl_joint: source_joint}` dicts; the built-in ones live in `rig_maps/*.yaml` and are
+chosen by matching joint names (`choose_map`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import pathlib
+from typing import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+
+from mjxrestore.humanoid import skeleton as S
+from mjxrestore.motion import processing
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.clip import Clip, ClipError
+
+RIG_MAPS_DIR = pathlib.Path(__file__).resolve().parent / "rig_maps"
+# Built-in maps in the order ties are broken (the fullest fitting map wins).
+BUILTIN_MAPS: tuple[str, ...] = ("smpl", "cmu", "mixamo", "lafan")
+# A rig must map these for the retargeter to place the body: root, both legs (scale, left).
+CORE_JOINTS: tuple[str, ...] = (
+    "Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle")
+# The torso of every humanoid rig rests upright (the axes are read from that rest), so its rest bones
+# differ only in where each rig puts its joints: aligning them would, e.g., tilt SMPL's pelvis forward
+# by SMPL's own 10 degree pelvis -> spine slant. These joints take the source rotation as it is (Q = I).
+# Limbs rest differently from rig to rig (T-pose, A-pose, arms down, CMU's splayed legs): they are
+# aligned; a mapped limb joint with no mapped joint below it (hands, toes) continues its limb and takes
+# the alignment of its nearest mapped ancestor.
+UPRIGHT_JOINTS: tuple[str, ...] = ("Pelvis", "Spine1", "Spine2", "Spine3", "Neck", "Head")
+_DEGENERATE = 1e-6  # a rest bone shorter than this fraction of the leg length has no direction
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceRig:
+    """A source skeleton: joint names, parents (each parent listed before its children) and rest
+    offsets [J, 3] from the parent, in the source's units and axes; offsets[0] is the root's rest
+    position (usually zero). In the rest pose every joint frame is aligned with the source world (as
+    in BVH)."""
+
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    offsets: np.ndarray
+    source: str = "<rig>"
+
+    def __post_init__(self):
+        names, parents = tuple(self.names), tuple(int(p) for p in self.parents)
+        off = np.asarray(self.offsets, dtype=np.float64)
+        if len(parents) != len(names) or off.shape != (len(names), 3):
+            raise ClipError(f"{self.source}: field 'skeleton': {len(names)} joints need "
+                            f"{len(names)} parents and offsets [{len(names)}, 3], got "
+                            f"{len(parents)} and {list(off.shape)}")
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ClipError(f"{self.source}: field 'skeleton': duplicate joint names {dup}")
+        for j, p in enumerate(parents):
+            if (j == 0 and p != -1) or (j > 0 and not 0 <= p < j):
+                raise ClipError(f"{self.source}: field 'skeleton': joint {names[j]!r} has parent "
+                                f"index {p}; expected the root first and parents before children")
+        if not np.all(np.isfinite(off)):
+            raise ClipError(f"{self.source}: field 'skeleton': offsets contain NaN/inf")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "parents", parents)
+        object.__setattr__(self, "offsets", off)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def rest_positions(self) -> np.ndarray:
+        """Rest joint positions [J, 3] in source units and axes."""
+        pos = np.zeros((self.num_joints, 3))
+        pos[0] = self.offsets[0]
+        for j in range(1, self.num_joints):
+            pos[j] = pos[self.parents[j]] + self.offsets[j]
+        return pos
+
+    def first_children(self) -> list[int]:
+        """Each joint's first child (-1 for leaves): the chain followed past zero-length bones."""
+        out = [-1] * self.num_joints
+        for j in range(self.num_joints - 1, 0, -1):
+            out[self.parents[j]] = j
+        return out
+
+
+# --- joint maps ---------------------------------------------------------------------------------
+
+
+def _bare(name: str) -> str:
+    """Joint name without a 'namespace:' prefix, lower case (Mixamo's 'mixamorig:Hips' -> 'hips')."""
+    return name.rsplit(":", 1)[-1].strip().lower()
+
+
+def load_rig_map(path: str | os.PathLike) -> dict[str, str]:
+    """A YAML joint map {smpl_joint: source_joint}; null values mean unmapped."""
+    path = os.fspath(path)
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as e:
+        raise ClipError(f"{path}: cannot read the joint map as YAML: {e}") from None
+    if not isinstance(data, dict) or not all(isinstance(k, str) for k in data):
+        raise ClipError(f"{path}: a joint map must be a YAML mapping {{smpl_joint: source_joint}}, "
+                        f"got {type(data).__name__}")
+    bad = {k: v for k, v in data.items() if v is not None and not isinstance(v, str)}
+    if bad:
+        raise ClipError(f"{path}: joint map values must be source joint names, got {bad}")
+    return {k: v for k, v in data.items() if v is not None}
+
+
+def builtin_map(name: str) -> dict[str, str]:
+    if name not in BUILTIN_MAPS:
+        raise ValueError(f"unknown built-in rig map {name!r}; built-in maps: {list(BUILTIN_MAPS)}")
+    return load_rig_map(RIG_MAPS_DIR / f"{name}.yaml")
+
+
+def _describe_rig(rig: SourceRig) -> str:
+    return ", ".join(rig.names)
+
+
+def _how_to_map(rig: SourceRig) -> str:
+    return (f"the rig's joints are: {_describe_rig(rig)}. Supply a joint map: a YAML file of "
+            f"'smpl_joint: source_joint' lines (SMPL joints: {', '.join(S.JOINT_NAMES)}; at least "
+            f"{', '.join(CORE_JOINTS)}), passed as rig_map='map.yaml' (or a dict)")
+
+
+def resolve_map(rig: SourceRig, joint_map: Mapping[str, str], map_source: str = "joint map",
+                strict: bool = True) -> dict[str, str]:
+    """Check a user map against SMPL and the rig; return it with the rig's exact joint names.
+
+    Names are matched exactly first, then ignoring case and any 'namespace:' prefix. With
+    `strict=False` entries naming joints the rig lacks are dropped (built-in maps) instead of failing.
+    """
+    unknown = sorted(k for k in joint_map if k not in S.JOINT_INDEX)
+    if unknown:
+        raise ClipError(f"{map_source}: unknown SMPL joint names {unknown}; the SMPL-24 joints are "
+                        f"{', '.join(S.JOINT_NAMES)}")
+    bare = {}
+    for n in rig.names:
+        bare.setdefault(_bare(n), n)
+    out, missing = {}, []
+    for smpl, src in joint_map.items():
+        name = src if src in rig.names else bare.get(_bare(src))
+        if name is None:
+            missing.append(f"{smpl}: {src}")
+        else:
+            out[smpl] = name
+    if missing and strict:
+        raise ClipError(f"{rig.source}: {map_source} names joints the rig does not have "
+                        f"({'; '.join(missing)}); {_how_to_map(rig)}")
+    lacking = [j for j in CORE_JOINTS if j not in out]
+    if lacking:
+        raise ClipError(f"{rig.source}: {map_source} does not map the SMPL joints {lacking}, which "
+                        f"the retargeter needs; {_how_to_map(rig)}")
+    return out
+
+
+def choose_map(rig: SourceRig) -> tuple[str, dict[str, str]]:
+    """The built-in map that fits the rig best: it must find every core joint; among those, the one
+    that finds most of its joints wins. Raises ClipError listing the rig's joints when none fits."""
+    best, best_score, tried = None, -1, []
+    for name in BUILTIN_MAPS:
+        full = builtin_map(name)
+        try:
+            found = resolve_map(rig, full, f"built-in map '{name}'", strict=False)
+        except ClipError:
+            bare = {_bare(n) for n in rig.names}
+            lacks = [v for k, v in full.items() if k in CORE_JOINTS and _bare(v) not in bare]
+            tried.append(f"{name} lacks {lacks}")
+            continue
+        if len(found) > best_score:
+            best, best_score = (name, found), len(found)
+    if best is None:
+        raise ClipError(f"{rig.source}: unknown rig: no built-in joint map fits "
+                        f"({'; '.join(tried)}); {_how_to_map(rig)}")
+    return best
+
+
+def get_map(rig: SourceRig, rig_map=None) -> tuple[str, dict[str, str]]:
+    """(name, resolved map) from a user map (YAML path or dict), a built-in name, or automatic."""
+    if rig_map is None:
+        return choose_map(rig)
+    if isinstance(rig_map, str) and rig_map in BUILTIN_MAPS:
+        return rig_map, resolve_map(rig, builtin_map(rig_map), f"built-in map '{rig_map}'",
+                                    strict=False)
+    if isinstance(rig_map, (str, os.PathLike)):
+        path = os.fspath(rig_map)
+        if not os.path.exists(path):
+            raise ClipError(f"{path}: no such joint map file (or built-in map: "
+                            f"{list(BUILTIN_MAPS)})")
+        return f"file:{path}", resolve_map(rig, load_rig_map(path), f"joint map {path}")
+    if isinstance(rig_map, Mapping):
+        return "user", resolve_map(rig, dict(rig_map), "joint map")
+    raise ClipError(f"{rig.source}: rig_map must be a YAML path, a built-in name "
+                    f"{list(BUILTIN_MAPS)} or a dict, got {type(rig_map).__name__}")
+
+
+# --- axes ---------------------------------------------------------------------------------------
+
+
+def _axis_vector(spec, what: str, source: str) -> np.ndarray:
+    if isinstance(spec, str):
+        s = spec.strip().lower()
+        sign = -1.0 if s.startswith("-") else 1.0
+        s = s.lstrip("+-")
+        if s not in _AXES:
+            raise ClipError(f"{source}: {what} axis {spec!r}: expected one of x, y, z, -x, -y, -z")
+        v = np.zeros(3)
+        v[_AXES[s]] = sign
+        return v
+    v = np.asarray(spec, dtype=np.float64)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-9:
+        raise ClipError(f"{source}: {what} axis: expected an axis name or a non-zero 3-vector, "
+                        f"got {spec!r}")
+    return v / np.linalg.norm(v)
+
+
+def _snap(v: np.ndarray) -> np.ndarray:
+    k = int(np.argmax(np.abs(v)))
+    out = np.zeros(3)
+    out[k] = np.sign(v[k])
+    return out
+
+
+def source_to_world(rig: SourceRig, joint_map: Mapping[str, str], up=None, left=None) -> np.ndarray:
+    """The rotation C [3, 3] taking source-world vectors to ours (rows: source forward, left, up).
+
+    Up defaults to the rest direction pelvis -> head (or the highest mapped spine/neck joint), left to
+    right hip -> left hip, both snapped to the nearest coordinate axis.
+    """
+    rest = rig.rest_positions()
+    pos = {k: rest[rig.index(v)] for k, v in joint_map.items()}
+    if up is None:
+        top = next((j for j in ("Head", "Neck", "Spine3", "Spine2", "Spine1") if j in pos), None)
+        if top is None or np.linalg.norm(pos[top] - pos["Pelvis"]) < 1e-9:
+            raise ClipError(f"{rig.source}: cannot find the up axis (no mapped head, neck or spine "
+                            f"joint above the pelvis); pass up='y' (or 'z', ...)")
+        u = _snap(pos[top] - pos["Pelvis"])
+    else:
+        u = _axis_vector(up, "up", rig.source)
+    if left is None:
+        d = pos["L_Hip"] - pos["R_Hip"]
+        if np.linalg.norm(d) < 1e-9:
+            raise ClipError(f"{rig.source}: cannot find the left axis: the hips coincide in the "
+                            f"rest pose; pass left='x' (or '-z', ...)")
+        d = d - np.dot(d, u) * u  # the hips' lateral direction, ignoring any height difference
+        if np.linalg.norm(d) < 1e-9:
+            raise ClipError(f"{rig.source}: cannot find the left axis: the hips line up with the "
+                            f"up axis; pass left='x' (or '-z', ...)")
+        lft = _snap(d) if np.max(np.abs(u)) > 1.0 - 1e-9 else d / np.linalg.norm(d)
+    else:
+        lft = _axis_vector(left, "left", rig.source)
+    lft = lft - np.dot(lft, u) * u
+    if np.linalg.norm(lft) < 1e-6:
+        raise ClipError(f"{rig.source}: up {u.tolist()} and left {lft.tolist()} axes are parallel; "
+                        f"pass up=... and left=... explicitly")
+    lft = lft / np.linalg.norm(lft)
+    fwd = np.cross(lft, u)
+    return np.stack([fwd, lft, u])
+
+
+# --- kinematics of the source rig ------------------------------------------------------------------
+
+
+def source_fk(rig: SourceRig, root_pos, local_rot, local_pos=None):
+    """World positions and rotations of a source rig.
+
+    Args:
+      rig: the skeleton.
+      root_pos: [T, 3] root joint position.
+      local_rot: [T, J, 4] local rotations (joint 0 global).
+      local_pos: optional [T, J, 3] per-frame translations from the parent replacing the rest
+        offsets (BVH position channels on non-root joints); None uses the offsets.
+    Returns:
+      (positions [T, J, 3], rotations [T, J, 4]) in source units and axes.
+    """
+    local_rot = jnp.asarray(local_rot, dtype=jnp.float32)
+    T = local_rot.shape[0]
+    off = jnp.asarray(rig.offsets, dtype=jnp.float32)
+    pos = [jnp.asarray(root_pos, dtype=jnp.float32)]
+    rot = [local_rot[:, 0]]
+    for j in range(1, rig.num_joints):
+        p = rig.parents[j]
+        t = (jnp.broadcast_to(off[j], (T, 3)) if local_pos is None
+             else jnp.asarray(local_pos[:, j], dtype=jnp.float32))
+        pos.append(pos[p] + R.quat_rotate(rot[p], t))
+        rot.append(R.quat_mul(rot[p], local_rot[:, j]))
+    return jnp.stack(pos, axis=1), jnp.stack(rot, axis=1)
+
+
+# --- rest alignment -------------------------------------------------------------------------------
+
+
+def _smpl_chain_child(j: int, mapped: set[int]) -> int:
+    """The next mapped SMPL joint below limb joint j (limbs do not branch; -1 when none)."""
+    kids = S.children()
+    c = j
+    while kids[c]:
+        c = kids[c][0]
+        if c in mapped:
+            return c
+    return -1
+
+
+def rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.ndarray,
+                   offsets=S.REST_OFFSETS) -> np.ndarray:
+    """Q [24, 4]: for each mapped SMPL limb joint, the rotation (in our world frame) taking SMPL's
+    rest bone onto the source's rest bone; identity rows for the torso (UPRIGHT_JOINTS) and unmapped
+    joints. When the source bone has zero length (CMU's hands sit on their finger bases) it is
+    measured to the first joint further down the source chain that is not at the same place."""
+    rest_s = rig.rest_positions() @ C.T
+    rest_t = S.Skeleton(offsets=np.asarray(offsets)).rest_positions()
+    first = rig.first_children()
+    scale = leg_length(rest_s, rig, joint_map)
+    mapped = {S.JOINT_INDEX[k] for k in joint_map}
+    Q = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (S.NUM_JOINTS, 1))
+    for j in range(S.NUM_JOINTS):  # parents before children: ancestors' Q are known
+        name = S.JOINT_NAMES[j]
+        if j not in mapped or name in UPRIGHT_JOINTS:
+            continue
+        c = _smpl_chain_child(j, mapped)
+        v = None
+        if c >= 0:
+            a = rig.index(joint_map[name])
+            b = rig.index(joint_map[S.JOINT_NAMES[c]])
+            v = rest_s[b] - rest_s[a]
+            while np.linalg.norm(v) < _DEGENERATE * scale and first[b] >= 0:
+                b = first[b]
+                v = rest_s[b] - rest_s[a]
+            if np.linalg.norm(v) < _DEGENERATE * scale:
+                v = None
+        if v is not None:
+            u = rest_t[c] - rest_t[j]
+            Q[j] = np.asarray(R.quat_between_vectors(jnp.asarray(u, jnp.float32),
+                                                     jnp.asarray(v, jnp.float32)))
+        else:
+            p = S.PARENTS[j]
+            while p >= 0 and S.JOINT_NAMES[p] not in joint_map:
+                p = S.PARENTS[p]
+            if p >= 0:
+                Q[j] = Q[p]
+    return Q
+
+
+def leg_length(rest_pos: np.ndarray, rig: SourceRig, joint_map: Mapping[str, str]) -> float:
+    """Mean of the two legs' hip-knee-ankle lengths [source units] from rest positions [J, 3]."""
+    lengths = []
+    for side in ("L_", "R_"):
+        hip, knee, ankle = (rest_pos[rig.index(joint_map[side + n])]
+                            for n in ("Hip", "Knee", "Ankle"))
+        lengths.append(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))
+    out = float(np.mean(lengths))
+    if not out > 0.0:
+        raise ClipError(f"{rig.source}: the mapped legs have zero length in the rest pose")
+    return out
+
+
+def smpl_leg_length(offsets=S.REST_OFFSETS) -> float:
+    off = np.asarray(offsets)
+    return float(np.mean([np.linalg.norm(off[S.JOINT_INDEX[s + "Knee"]])
+                          + np.linalg.norm(off[S.JOINT_INDEX[s + "Ankle"]]) for s in ("L_", "R_")]))
+
+
+# --- the retargeter ---------------------------------------------------------------------------------
+
+
+_CHUNK = 256  # frames per compiled retargeting step
+
+
+@functools.partial(jax.jit, static_argnames=("parents", "src_of"))
+def _retarget_chunk(root_pos, local_rot, local_pos, offsets, C, Q, parents, src_of):
+    """One chunk [N] of `retarget`: source FK, axes change, G_t = G_s Q, then SMPL local rotations.
+    Returns (pelvis position [N, 3] in our axes, source units; local_rot [N, 24, 4])."""
+    rig = _ChunkRig(parents, offsets)
+    pos_s, rot_s = source_fk(rig, root_pos, local_rot, local_pos)
+    qc = R.matrix_to_quat(C)
+    G_src = R.quat_mul(R.quat_mul(qc, rot_s), R.quat_conj(qc))  # C G C^T, [N, J, 4]
+    G = []
+    for j in range(S.NUM_JOINTS):
+        if src_of[j] >= 0:
+            G.append(R.quat_mul(G_src[:, src_of[j]], Q[j]))
+        else:
+            G.append(G[S.PARENTS[j]])
+    G = jnp.stack(G, axis=1)
+    parent_idx = np.array([max(p, 0) for p in S.PARENTS])
+    local = R.quat_mul(R.quat_conj(G[:, parent_idx]), G)
+    local = local.at[:, 0].set(G[:, 0])
+    local = R.quat_canonical(R.quat_normalize(local))
+    pelvis = pos_s[:, src_of[0]] @ C.T
+    return pelvis, local
+
+
+class _ChunkRig:
+    """The parts of a SourceRig that `source_fk` reads, with traced offsets."""
+
+    def __init__(self, parents, offsets):
+        self.parents = parents
+        self.offsets = offsets
+        self.num_joints = len(parents)
+
+
+def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], local_pos=None,
+             up=None, left=None, scale: float | None = None, offsets=S.REST_OFFSETS):
+    """Source motion -> SMPL-24 motion (same frames).
+
+    Args:
+      rig: source skeleton; `joint_map` {smpl_joint: source_joint} resolved against it
+        (`get_map`), mapping at least CORE_JOINTS.
+      root_pos: [T, 3] source root position (source units, axes).
+      local_rot: [T, J, 4] source local rotations (w, x, y, z), joint 0 global.
+      local_pos: optional [T, J, 3] per-frame translations (see `source_fk`).
+      up, left: source axes ('y', '-z', or 3-vectors); detected from the rest pose when None.
+      scale: source units -> metres; default SMPL leg length / source leg length.
+      offsets: [24, 3] SMPL rest offsets the result is meant for.
+    Returns:
+      (root_pos [T, 3], local_rot [T, 24, 4], info) as float32 numpy arrays, info = dict(C=[3, 3]
+      axes rotation, Q=[24, 4] rest alignment, scale=float).
+    """
+    C = source_to_world(rig, joint_map, up, left)
+    Q = rest_alignment(rig, joint_map, C, offsets)
+    if scale is None:
+        scale = smpl_leg_length(offsets) / leg_length(rig.rest_positions(), rig, joint_map)
+    src_of = tuple(rig.index(joint_map[n]) if n in joint_map else -1 for n in S.JOINT_NAMES)
+    root_pos = np.asarray(root_pos, dtype=np.float32)
+    local_rot = np.asarray(local_rot, dtype=np.float32)
+    T = local_rot.shape[0]
+    if local_rot.shape != (T, rig.num_joints, 4) or root_pos.shape != (T, 3):
+        raise ClipError(f"{rig.source}: field 'motion': expected root_pos [T, 3] and local_rot "
+                        f"[T, {rig.num_joints}, 4], got {list(root_pos.shape)} and "
+                        f"{list(local_rot.shape)}")
+    if local_pos is not None and np.shape(local_pos) != (T, rig.num_joints, 3):
+        raise ClipError(f"{rig.source}: field 'motion': expected local_pos "
+                        f"[{T}, {rig.num_joints}, 3], got {list(np.shape(local_pos))}")
+    consts = (jnp.asarray(rig.offsets, jnp.float32), jnp.asarray(C, jnp.float32),
+              jnp.asarray(Q, jnp.float32))
+    outs = []
+    for a in range(0, T, _CHUNK):  # fixed-size chunks: one compilation per rig, any clip length
+        b = min(a + _CHUNK, T)
+        pad = ((0, _CHUNK - (b - a)),)
+        lp = None if local_pos is None else np.pad(np.asarray(local_pos[a:b], np.float32),
+                                                   pad + ((0, 0), (0, 0)), mode="edge")
+        outs.append(_retarget_chunk(
+            np.pad(root_pos[a:b], pad + ((0, 0),), mode="edge"),
+            np.pad(local_rot[a:b], pad + ((0, 0), (0, 0)), mode="edge"), lp, *consts,
+            parents=rig.parents, src_of=src_of))
+        outs[-1] = tuple(np.asarray(o)[: b - a] for o in outs[-1])
+    pelvis = np.concatenate([o[0] for o in outs])
+    local = np.concatenate([o[1] for o in outs])
+    out_pos = pelvis.astype(np.float64) * float(scale)
+    info = dict(C=C, Q=Q, scale=float(scale))
+    return out_pos.astype(np.float32), local.astype(np.float32), info
+
+
+def finish_clip(root_pos, local_rot, source: str, meta: Mapping, fps: float | None = None,
+                times: Sequence[float] | None = None, out_fps: float | None = None,
+                ground: bool = True, offsets=S.REST_OFFSETS) -> Clip:
+    """Retargeted arrays -> Clip: resample (uniform `fps` source, or arbitrary `times` [T] seconds)
+    to `out_fps` (default: keep `fps`), then put the soles on the floor (`ground`)."""
+    meta = dict(meta)
+    if times is not None:
+        if out_fps is None:
+            raise ValueError("finish_clip: out_fps is required with times")
+        try:
+            root_pos, local_rot = processing.resample_times(root_pos, local_rot, np.asarray(times),
+                                                            out_fps)
+        except ValueError as e:
+            raise ClipError(f"{source}: field 'times': {e}") from None
+        clip = Clip(out_fps, root_pos, local_rot, meta=meta, source=source)
+    else:
+        clip = Clip(fps, root_pos, local_rot, meta=meta, source=source)
+        if out_fps is not None and abs(float(out_fps) - clip.fps) > 1e-9:
+            clip = processing.resample(clip, out_fps)
+    if ground:
+        clip = processing.ground_align(clip, offsets=offsets)
+    return clip

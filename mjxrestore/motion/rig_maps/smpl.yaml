@@ -1,0 +1,25 @@
+# The SMPL-24 skeleton itself, as written by mjxrestore.motion.formats.bvh.save_bvh.
+Pelvis: Pelvis
+L_Hip: L_Hip
+R_Hip: R_Hip
+Spine1: Spine1
+L_Knee: L_Knee
+R_Knee: R_Knee
+Spine2: Spine2
+L_Ankle: L_Ankle
+R_Ankle: R_Ankle
+Spine3: Spine3
+L_Foot: L_Foot
+R_Foot: R_Foot
+Neck: Neck
+L_Collar: L_Collar
+R_Collar: R_Collar
+Head: Head
+L_Shoulder: L_Shoulder
+R_Shoulder: R_Shoulder
+L_Elbow: L_Elbow
+R_Elbow: R_Elbow
+L_Wrist: L_Wrist
+R_Wrist: R_Wrist
+L_Hand: L_Hand
+R_Hand: R_Hand
