@@ -145,8 +145,9 @@ def slerp(q0, q1, t):
 # --- the humanoid's three hinges -------------------------------------------------------------------
 # Each non-root joint of the humanoid is three hinge joints about the body's local x, y and z axes, in
 # that order. MuJoCo composes the joints of one body left to right, so the local rotation is
-# R = Rx(a) @ Ry(b) @ Rz(c) (intrinsic x-y-z Euler angles). The decomposition below is its exact
-# inverse for |b| < pi/2; at b = +-pi/2 (gimbal lock) a+c is kept and c is set to 0.
+# R = Rx(a) @ Ry(b) @ Rz(c) (intrinsic x-y-z Euler angles). The decomposition below is an exact
+# inverse (of the two angle triples of each rotation it returns the one with the smaller x and z
+# angles); at b = +-pi/2 (gimbal lock) a+c is kept and c is set to 0.
 
 
 def hinge_xyz_to_quat(angles):
@@ -159,18 +160,26 @@ def hinge_xyz_to_quat(angles):
 
 
 def quat_to_hinge_xyz(q):
-    """Local rotation quaternion to three hinge angles (x, y, z), each in (-pi, pi]."""
+    """Local rotation quaternion to three hinge angles (x, y, z), each in (-pi, pi]; y may exceed
+    pi/2 in magnitude when that keeps x and z small (deep knee and elbow bends)."""
     m = quat_to_matrix(quat_normalize(q))
     sb = jnp.clip(m[..., 0, 2], -1.0, 1.0)
-    b = jnp.arcsin(sb)
-    locked = jnp.abs(sb) > 1.0 - 1e-7
+    cb = jnp.hypot(m[..., 0, 0], m[..., 0, 1])
+    b = jnp.arctan2(sb, cb)  # better conditioned than arcsin near +-pi/2
+    locked = cb < 1e-6
     a = jnp.arctan2(-m[..., 1, 2], m[..., 2, 2])
     c = jnp.arctan2(-m[..., 0, 1], m[..., 0, 0])
     # Gimbal lock: R = Rx(a +- c) Ry(+-pi/2); pick c = 0 and recover a from the remaining block.
     a_locked = jnp.arctan2(m[..., 2, 1], m[..., 1, 1])
     a = jnp.where(locked, a_locked, a)
     c = jnp.where(locked, 0.0, c)
-    return jnp.stack([a, b, c], axis=-1)
+    # Every rotation has a second solution (a + pi, pi - b, c + pi). Take the one with the smaller
+    # x and z angles: a knee or elbow bent past 90 deg about y then reads (0, >90 deg, 0), inside
+    # the joint's range, instead of (pi, <90 deg, pi).
+    a2, b2, c2 = wrap_angle(a + jnp.pi), wrap_angle(jnp.pi - b), wrap_angle(c + jnp.pi)
+    use_alt = (jnp.abs(a2) + jnp.abs(c2) < jnp.abs(a) + jnp.abs(c) - 1e-6) & ~locked
+    return jnp.stack([jnp.where(use_alt, a2, a), jnp.where(use_alt, b2, b),
+                      jnp.where(use_alt, c2, c)], axis=-1)
 
 
 def wrap_angle(x):
@@ -194,7 +203,7 @@ def quat_between_vectors(u, v):
     alt = jnp.cross(u, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), u.shape))
     alt = jnp.where(jnp.linalg.norm(alt, axis=-1, keepdims=True) < 1e-6,
                     jnp.cross(u, jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), u.shape)), alt)
-    opposite = dot < -1.0 + 1e-8
+    opposite = dot < -1.0 + 1e-6
     q = jnp.concatenate([1.0 + dot, axis], axis=-1)
     q = jnp.where(opposite, jnp.concatenate([jnp.zeros_like(dot), alt], axis=-1), q)
     return quat_normalize(q)
