@@ -102,6 +102,41 @@ def qvel_from_qpos(qpos, fps):
     return jnp.concatenate([qvel, qvel[-1:]], axis=0)
 
 
+def body_velocities(qpos, qvel, offsets=REST_OFFSETS, parents=PARENTS):
+    """Instantaneous world-frame velocities of every joint origin from the humanoid state.
+
+    Args:
+      qpos: [..., 76], qvel: [..., 75] (layouts above).
+    Returns:
+      (positions [..., 24, 3], rotations [..., 24, 4], linear [..., 24, 3], angular [..., 24, 3]),
+      exactly what MuJoCo reports for each body frame (mj_objectVelocity of the xbody, world frame).
+      The relative angular velocity of a joint with hinge rates (da, db, dc) is
+      da x + db Rx(a) y + dc Rx(a) Ry(b) z in the parent frame; a child's origin moves with
+      v_parent + w_parent x (p - p_parent).
+    """
+    qpos = jnp.asarray(qpos)
+    qvel = jnp.asarray(qvel)
+    lead = qpos.shape[:-1]
+    root_pos, local = from_qpos(qpos)
+    pos, rot = forward_kinematics(root_pos, local, offsets, parents)
+    angles = qpos[..., 7:].reshape(lead + (NUM_JOINTS - 1, 3))
+    rates = qvel[..., 6:].reshape(lead + (NUM_JOINTS - 1, 3))
+    qx = R.quat_from_axis(0, angles[..., 0])
+    qxy = R.quat_mul(qx, R.quat_from_axis(1, angles[..., 1]))
+    ex = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], qpos.dtype), rates.shape)
+    ey = R.quat_rotate(qx, jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], qpos.dtype), rates.shape))
+    ez = R.quat_rotate(qxy, jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], qpos.dtype), rates.shape))
+    w_rel = rates[..., 0:1] * ex + rates[..., 1:2] * ey + rates[..., 2:3] * ez  # [..., 23, 3]
+    slot = {int(j): k for k, j in enumerate(_HINGE_JOINTS)}
+    lin = [qvel[..., 0:3]]
+    ang = [R.quat_rotate(rot[..., 0, :], qvel[..., 3:6])]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        ang.append(ang[p] + R.quat_rotate(rot[..., p, :], w_rel[..., slot[j], :]))
+        lin.append(lin[p] + jnp.cross(ang[p], pos[..., j, :] - pos[..., p, :]))
+    return pos, rot, jnp.stack(lin, axis=-2), jnp.stack(ang, axis=-2)
+
+
 def clip_kinematics(clip, offsets=REST_OFFSETS):
     """Everything derived from a clip, as a dict of arrays with leading axis T:
     joint_pos [T,24,3], joint_rot [T,24,4], joint_linvel, joint_angvel [T,24,3] (world),
