@@ -1,0 +1,1 @@
+"""Pictures of motions for people: skeleton strips and trajectory plots (matplotlib)."""
