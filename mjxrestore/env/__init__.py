@@ -1,0 +1,2 @@
+"""The imitation env: pure functions over MJX (`imitation.reset`, `imitation.step`), its config, and
+a Brax `Env` adapter."""
