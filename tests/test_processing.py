@@ -1,5 +1,7 @@
 """Resampling, ground alignment and mirroring, checked against hand-derived values."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -241,3 +243,77 @@ def test_transform_world_moves_body_and_camera_together():
                                _project(K, cam_R, cam_t, pos), atol=1e-3)
     with pytest.raises(ValueError, match="rot"):
         P.transform_world(clip, np.diag([1.0, -1.0, 1.0]), np.zeros(3))
+
+
+# --- host (numpy) quaternion twins agree with the JAX rotations ---------------------------------
+
+
+def _random_quats(n, seed):
+    q = np.random.default_rng(seed).normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _same_rotation(a, b, atol):
+    """Quaternions equal up to sign (q and -q are one rotation)."""
+    d = np.abs(np.sum(np.asarray(a, np.float64) * np.asarray(b, np.float64), axis=-1))
+    np.testing.assert_allclose(d, 1.0, atol=atol)
+
+
+def test_host_quaternion_algebra_matches_jax():
+    a, b = _random_quats(50, 10), _random_quats(50, 11)
+    v = np.random.default_rng(12).normal(size=(50, 3))
+    np.testing.assert_allclose(P.np_quat_mul(a, b), np.asarray(R.quat_mul(a, b)), atol=1e-6)
+    np.testing.assert_allclose(P.np_quat_rotate(a, v), np.asarray(R.quat_rotate(a, v)), atol=1e-5)
+    np.testing.assert_allclose(P.np_quat_conj(a), np.asarray(R.quat_conj(a)), atol=0)
+    np.testing.assert_allclose(P.np_quat_to_matrix(a), np.asarray(R.quat_to_matrix(a)), atol=1e-6)
+    t = np.random.default_rng(13).uniform(size=50)
+    np.testing.assert_allclose(P.np_slerp(a, b, t), np.asarray(R.slerp(a, b, t)), atol=1e-5)
+    u = np.random.default_rng(14).normal(size=(50, 3))
+    qb = P.np_quat_between_vectors(u, v)
+    _same_rotation(qb, np.asarray(R.quat_between_vectors(u, v)), 1e-6)
+    np.testing.assert_allclose(P.np_quat_rotate(qb, u / np.linalg.norm(u, axis=-1)[:, None]),
+                               v / np.linalg.norm(v, axis=-1)[:, None], atol=1e-12)
+    # Opposite vectors: a half turn (w = 0) that still maps u onto -u.
+    qo = P.np_quat_between_vectors(np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]))
+    assert abs(qo[0]) < 1e-12
+    np.testing.assert_allclose(P.np_quat_rotate(qo, np.array([1.0, 0, 0])), [-1, 0, 0],
+                               atol=1e-12)
+
+
+def test_host_matrix_to_quat_every_branch():
+    # Half turns about x, y, z and a generic axis make each of the four candidates the largest;
+    # w >= 0 as in rotations.matrix_to_quat.
+    axes = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0.6, 0.0, 0.8]])
+    aa = np.concatenate([axes * (np.pi - 1e-3), axes * 0.3, _random_quats(20, 15)[:, 1:] * 2.0])
+    q = np.asarray(R.axis_angle_to_quat(aa), np.float64)
+    m = np.asarray(R.quat_to_matrix(q), np.float64)
+    got = P.np_matrix_to_quat(m)
+    assert np.all(got[:, 0] >= 0.0)
+    _same_rotation(got, q, 1e-6)
+    np.testing.assert_allclose(P.np_quat_to_matrix(got), m, atol=1e-6)
+    np.testing.assert_allclose(got, np.asarray(R.matrix_to_quat(m)), atol=1e-5)
+
+
+def test_host_joint_positions_match_forward_kinematics():
+    clip = _random_clip(T=5, seed=6)
+    want = np.asarray(forward_kinematics(clip.root_pos, clip.local_rot, S.REST_OFFSETS)[0])
+    got = P.np_joint_positions(clip.root_pos, clip.local_rot, S.REST_OFFSETS)
+    assert got.dtype == np.float64 and got.shape == (5, 24, 3)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    np.testing.assert_allclose(P.lowest_sole_height(got),
+                               np.asarray(P.lowest_sole_height(jnp.asarray(want))), atol=1e-5)
+    assert isinstance(P.lowest_sole_height(got), np.ndarray)
+
+
+def test_resample_times_host_and_jax_paths_agree():
+    src = np.array([0.0, 0.07, 0.15, 0.31, 0.4])
+    root, local = _spin(src, omega=5.0)
+    host_pos, host_rot = P.resample_times(root, local, src, 30.0)
+    jax_pos, jax_rot = P.resample_times(jnp.asarray(root), jnp.asarray(local), src, 30.0)
+    assert isinstance(host_rot, np.ndarray) and host_rot.dtype == np.float32
+    assert isinstance(jax_rot, jax.Array)
+    np.testing.assert_allclose(host_pos, np.asarray(jax_pos), atol=1e-6)
+    np.testing.assert_allclose(host_rot, np.asarray(jax_rot), atol=1e-5)
+    # Jitted with the grid fixed by the host times (the JAX path is traceable).
+    jit_rot = jax.jit(lambda r, q: P.resample_times(r, q, src, 30.0)[1])(root, local)
+    np.testing.assert_allclose(np.asarray(jit_rot), host_rot, atol=1e-5)

@@ -148,13 +148,10 @@ def load_clip(path: str | os.PathLike, format: str | None = None, fps: float | N
 
 def clip_summary(clip: Clip) -> dict:
     """What `mjxrestore info` prints: sizes, root path length, lowest sole height, finiteness."""
-    import jax
+    from mjxrestore.humanoid.skeleton import PARENTS, REST_OFFSETS
+    from mjxrestore.motion.processing import lowest_sole_height, np_joint_positions
 
-    from mjxrestore.humanoid.skeleton import PARENTS
-    from mjxrestore.motion.kinematics import joint_positions
-    from mjxrestore.motion.processing import lowest_sole_height
-
-    pos = np.asarray(jax.device_get(joint_positions(clip)))
+    pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), REST_OFFSETS)
     root = np.asarray(clip.root_pos)
     path_len = float(np.linalg.norm(np.diff(root[:, :2], axis=0), axis=-1).sum())
     sole = np.asarray(lowest_sole_height(pos))

@@ -5,6 +5,10 @@ Camera extras follow the project's convention (also used by the SMPL-family impo
 intrinsics, and world-to-camera extrinsics `cam_R [T, 3, 3]`, `cam_t [T, 3]` with
 x_cam = cam_R @ x_world + cam_t (camera frame x right, y down, z forward). Operations that move or
 reflect the world update the extrinsics so that the camera keeps seeing the same image.
+
+Everything here runs on the host in numpy (float64 inside, float32 out) when given host arrays: it
+runs once per clip on clips of every length, where JAX would compile each op for each new length.
+`lowest_sole_height` and `mirror_quat` stay JAX-traceable for JAX inputs (the env uses them in jit).
 """
 
 from __future__ import annotations
@@ -16,7 +20,6 @@ import numpy as np
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
-from mjxrestore.motion.kinematics import forward_kinematics
 
 # Half height of the toe box: the toe joint (L/R_Foot) sits this far above the toe box's bottom,
 # which in the rest pose is level with the sole (ankle z - SOLE_BELOW_ANKLE, offsets' Foot z -0.055).
@@ -29,6 +32,113 @@ _MIRROR_WORLD = np.diag([1.0, -1.0, 1.0])
 _MIRROR_CAMERA = np.diag([-1.0, 1.0, 1.0])
 
 _TIME_TOL = 1e-4  # seconds: an output time this close past the last source time is still kept
+
+
+# --- host quaternion algebra ----------------------------------------------------------------------
+# Numpy twins of `rotations` (same conventions, (w, x, y, z)) for code that runs once per clip on the
+# host: this module and `retarget`.
+
+
+def np_quat_mul(a, b):
+    """Hamilton product a * b [..., 4] (apply b first), as `rotations.quat_mul`."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def np_quat_rotate(q, v):
+    """Vectors v [..., 3] rotated by unit quaternions q [..., 4], as `rotations.quat_rotate`."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def np_quat_normalize(q):
+    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-9)
+
+
+def np_quat_conj(q):
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def np_quat_between_vectors(u, v):
+    """Minimal rotation [..., 4] taking direction u [..., 3] onto v [..., 3], as
+    `rotations.quat_between_vectors` (opposite vectors: a half turn about an axis normal to u)."""
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+    dot = np.sum(u * v, axis=-1, keepdims=True)
+    alt = np.cross(u, np.broadcast_to([1.0, 0.0, 0.0], u.shape))
+    alt = np.where(np.linalg.norm(alt, axis=-1, keepdims=True) < 1e-6,
+                   np.cross(u, np.broadcast_to([0.0, 1.0, 0.0], u.shape)), alt)
+    q = np.where(dot < -1.0 + 1e-6, np.concatenate([np.zeros_like(dot), alt], axis=-1),
+                 np.concatenate([1.0 + dot, np.cross(u, v)], axis=-1))
+    return np_quat_normalize(q)
+
+
+def np_slerp(q0, q1, t):
+    """Shortest-arc slerp [..., 4] with t [...] in [0, 1], as `rotations.slerp`."""
+    t = np.asarray(t)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-6  # (nearly) the same rotation: lerp, renormalised below
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    return np_quat_normalize(w0 * q0 + w1 * q1)
+
+
+def np_quat_to_matrix(q):
+    """Rotation matrices [..., 3, 3] of unit quaternions [..., 4]."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=-2)
+
+
+def np_matrix_to_quat(m):
+    """Unit quaternions [..., 4] with w >= 0 of rotation matrices [..., 3, 3], as
+    `rotations.matrix_to_quat`. Each is built from the largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2 (read
+    off the trace and diagonal), so no division is ill-conditioned."""
+    m = np.asarray(m, dtype=np.float64)
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    # Each candidate row is a positive multiple (4 q_k) of the quaternion.
+    cand = np.stack([
+        np.stack([1 + m00 + m11 + m22, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                  m[..., 1, 0] - m[..., 0, 1]], -1),
+        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0],
+                  m[..., 0, 2] + m[..., 2, 0]], -1),
+        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22,
+                  m[..., 1, 2] + m[..., 2, 1]], -1),
+        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0],
+                  m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22], -1),
+    ], axis=-2)  # [..., 4 candidates, 4]
+    k = np.argmax(np.stack([cand[..., i, i] for i in range(4)], -1), axis=-1)
+    q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
+    q = np_quat_normalize(q)
+    return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
+    """World joint positions [T, J, 3] (float64), as `kinematics.forward_kinematics`'s first
+    output; the host twin used where a clip is processed once."""
+    root_pos = np.asarray(root_pos, dtype=np.float64)
+    local_rot = np.asarray(local_rot, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.float64)
+    pos, rot = [root_pos], [local_rot[:, 0]]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        pos.append(pos[p] + np_quat_rotate(rot[p], np.broadcast_to(offsets[j], pos[p].shape)))
+        rot.append(np_quat_mul(rot[p], local_rot[:, j]))
+    return np.stack(pos, axis=-2)
 
 
 # --- resampling ----------------------------------------------------------------------------------
@@ -83,11 +193,13 @@ def resample_times(root_pos, local_rot, src_times, fps):
       src_times: [T] strictly increasing sample times, seconds (host array).
       fps: output frame rate.
     Returns:
-      (root_pos [T', 3], local_rot [T', J, 4]); JAX arrays if `local_rot` is one, else numpy
-      float32.
+      (root_pos [T', 3], local_rot [T', J, 4]); JAX arrays (computed in JAX, so traceable) if
+      `local_rot` is one, else numpy float32 (computed in float64 on the host: no compilation per
+      clip length).
     """
     as_jax = isinstance(local_rot, jax.Array)
-    rp, lr = jnp.asarray(root_pos), jnp.asarray(local_rot)
+    xp = jnp if as_jax else np
+    rp, lr = xp.asarray(root_pos), xp.asarray(local_rot)
     if rp.ndim != 2 or rp.shape[1] != 3:
         raise ValueError(f"root_pos: expected shape [T, 3], got {list(rp.shape)}")
     if lr.ndim != 3 or lr.shape[2] != 4:
@@ -97,11 +209,14 @@ def resample_times(root_pos, local_rot, src_times, fps):
         raise ValueError(f"root_pos, local_rot and src_times must have the same number of frames, "
                          f"got {rp.shape[0]}, {lr.shape[0]} and {np.shape(src_times)}")
     _, i0, i1, alpha = _segments(src_times, fps)
-    out_pos = _lerp(rp, i0, i1, alpha, jnp)
-    out_rot = R.slerp(lr[i0], lr[i1], jnp.asarray(alpha, dtype=lr.dtype)[:, None])
     if as_jax:
+        out_pos = _lerp(rp, i0, i1, alpha, jnp)
+        out_rot = R.slerp(lr[i0], lr[i1], jnp.asarray(alpha, dtype=lr.dtype)[:, None])
         return out_pos, out_rot
-    return np.asarray(out_pos, dtype=np.float32), np.asarray(out_rot, dtype=np.float32)
+    rp, lr = rp.astype(np.float64), lr.astype(np.float64)
+    out_pos = _lerp(rp, i0, i1, alpha, np)
+    out_rot = np_slerp(lr[i0], lr[i1], alpha[:, None])
+    return out_pos.astype(np.float32), out_rot.astype(np.float32)
 
 
 def _is_rotation_stack(a) -> bool:
@@ -117,9 +232,9 @@ def _resample_extra(v, i0, i1, alpha):
     (integer flags, indices, strings) from the nearer source frame."""
     a = np.asarray(v)
     if _is_rotation_stack(a):
-        q = R.matrix_to_quat(a)
-        return np.asarray(R.quat_to_matrix(R.slerp(q[i0], q[i1], alpha.reshape(
-            (-1,) + (1,) * (q.ndim - 2)))), dtype=a.dtype)
+        q = np_matrix_to_quat(a)
+        w = alpha.reshape((-1,) + (1,) * (q.ndim - 2))
+        return np_quat_to_matrix(np_slerp(q[i0], q[i1], w)).astype(a.dtype)
     if a.dtype.kind in "fc":
         return np.asarray(_lerp(a, i0, i1, alpha, np), dtype=a.dtype)
     return a[np.where(alpha < 0.5 - 1e-6, i0, i1)]  # a halfway tie takes the later frame
@@ -173,8 +288,7 @@ def transform_world(clip: Clip, rot, trans) -> Clip:
         raise ValueError("rot: expected proper rotation matrices (orthonormal, det +1)")
     root_pos = np.einsum("tij,tj->ti", rot, np.asarray(clip.root_pos, np.float64)) + trans
     local_rot = np.asarray(clip.local_rot).copy()
-    local_rot[:, 0] = np.asarray(R.quat_mul(R.matrix_to_quat(rot.astype(np.float32)),
-                                            local_rot[:, 0]))
+    local_rot[:, 0] = np_quat_mul(np_matrix_to_quat(rot), local_rot[:, 0].astype(np.float64))
     extras = dict(clip.extras)
     if "cam_R" in extras and "cam_t" in extras:
         cam_R = np.einsum("tij,tkj->tik", np.broadcast_to(
@@ -192,12 +306,14 @@ def transform_world(clip: Clip, rot, trans) -> Clip:
 def lowest_sole_height(joint_pos):
     """Per-frame height [T] of the lowest sole point, from joint positions [T, 24, 3]: the ankles'
     soles lie SOLE_BELOW_ANKLE below the ankle joints, the toe boxes' bottoms TOE_HALF_HEIGHT below
-    the toe joints (foot pitch/roll is ignored: it is a floor estimate, not a contact model)."""
-    z = jnp.asarray(joint_pos)[..., 2]
+    the toe joints (foot pitch/roll is ignored: it is a floor estimate, not a contact model).
+    Numpy in, numpy out; anything else (JAX arrays, tracers) goes through jnp."""
+    xp = np if isinstance(joint_pos, np.ndarray) else jnp
+    z = xp.asarray(joint_pos)[..., 2]
     ankles = [S.JOINT_INDEX["L_Ankle"], S.JOINT_INDEX["R_Ankle"]]
     toes = [S.JOINT_INDEX["L_Foot"], S.JOINT_INDEX["R_Foot"]]
-    return jnp.minimum(jnp.min(z[..., ankles], axis=-1) - S.SOLE_BELOW_ANKLE,
-                       jnp.min(z[..., toes], axis=-1) - TOE_HALF_HEIGHT)
+    return xp.minimum(xp.min(z[..., ankles], axis=-1) - S.SOLE_BELOW_ANKLE,
+                      xp.min(z[..., toes], axis=-1) - TOE_HALF_HEIGHT)
 
 
 def _shift_world(extras, shift):
@@ -229,8 +345,8 @@ def ground_align(clip: Clip, offsets=S.REST_OFFSETS, percentile: float = 2.0) ->
     """
     if not 0.0 <= float(percentile) < 100.0:
         raise ValueError(f"percentile: expected a number in [0, 100), got {percentile!r}")
-    pos, _ = forward_kinematics(clip.root_pos, clip.local_rot, offsets)
-    floor = float(np.percentile(np.asarray(lowest_sole_height(pos)), float(percentile)))
+    pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), offsets)
+    floor = float(np.percentile(lowest_sole_height(pos), float(percentile)))
     shift = np.array([0.0, 0.0, -floor])
     root_pos = np.asarray(clip.root_pos, dtype=np.float32) + shift.astype(np.float32)
     meta = {"ground_shift": float(clip.meta.get("ground_shift", 0.0)) - floor}
@@ -242,9 +358,11 @@ def ground_align(clip: Clip, offsets=S.REST_OFFSETS, percentile: float = 2.0) ->
 
 
 def mirror_quat(q):
-    """Rotation conjugated by the y -> -y reflection, M R M: (w, x, y, z) -> (w, -x, y, -z)."""
-    q = jnp.asarray(q)
-    return q * jnp.array([1.0, -1.0, 1.0, -1.0], dtype=q.dtype)
+    """Rotation conjugated by the y -> -y reflection, M R M: (w, x, y, z) -> (w, -x, y, -z).
+    Numpy in, numpy out; anything else goes through jnp."""
+    xp = np if isinstance(q, np.ndarray) else jnp
+    q = xp.asarray(q)
+    return q * xp.array([1.0, -1.0, 1.0, -1.0], dtype=q.dtype)
 
 
 def mirror_offsets(offsets=S.REST_OFFSETS):

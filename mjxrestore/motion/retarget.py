@@ -25,19 +25,15 @@ chosen by matching joint names (`choose_map`).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 import pathlib
 from typing import Mapping, Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import yaml
 
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import processing
-from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError
 
 RIG_MAPS_DIR = pathlib.Path(__file__).resolve().parent / "rig_maps"
@@ -292,7 +288,8 @@ def source_to_world(rig: SourceRig, joint_map: Mapping[str, str], up=None, left=
 
 
 def source_fk(rig: SourceRig, root_pos, local_rot, local_pos=None):
-    """World positions and rotations of a source rig.
+    """World positions and rotations of a source rig, on the host (numpy, float64 inside: it runs
+    once per clip, on clips of every length).
 
     Args:
       rig: the skeleton.
@@ -301,20 +298,25 @@ def source_fk(rig: SourceRig, root_pos, local_rot, local_pos=None):
       local_pos: optional [T, J, 3] per-frame translations from the parent replacing the rest
         offsets (BVH position channels on non-root joints); None uses the offsets.
     Returns:
-      (positions [T, J, 3], rotations [T, J, 4]) in source units and axes.
+      (positions [T, J, 3], rotations [T, J, 4]) float32, in source units and axes.
     """
-    local_rot = jnp.asarray(local_rot, dtype=jnp.float32)
+    pos, rot = _source_fk64(rig.parents, rig.offsets, root_pos, local_rot, local_pos)
+    return pos.astype(np.float32), rot.astype(np.float32)
+
+
+def _source_fk64(parents, offsets, root_pos, local_rot, local_pos=None):
+    local_rot = np.asarray(local_rot, dtype=np.float64)
     T = local_rot.shape[0]
-    off = jnp.asarray(rig.offsets, dtype=jnp.float32)
-    pos = [jnp.asarray(root_pos, dtype=jnp.float32)]
+    off = np.asarray(offsets, dtype=np.float64)
+    pos = [np.asarray(root_pos, dtype=np.float64)]
     rot = [local_rot[:, 0]]
-    for j in range(1, rig.num_joints):
-        p = rig.parents[j]
-        t = (jnp.broadcast_to(off[j], (T, 3)) if local_pos is None
-             else jnp.asarray(local_pos[:, j], dtype=jnp.float32))
-        pos.append(pos[p] + R.quat_rotate(rot[p], t))
-        rot.append(R.quat_mul(rot[p], local_rot[:, j]))
-    return jnp.stack(pos, axis=1), jnp.stack(rot, axis=1)
+    for j in range(1, len(parents)):
+        p = parents[j]
+        t = (np.broadcast_to(off[j], (T, 3)) if local_pos is None
+             else np.asarray(local_pos[:, j], dtype=np.float64))
+        pos.append(pos[p] + processing.np_quat_rotate(rot[p], t))
+        rot.append(processing.np_quat_mul(rot[p], local_rot[:, j]))
+    return np.stack(pos, axis=1), np.stack(rot, axis=1)
 
 
 # --- rest alignment -------------------------------------------------------------------------------
@@ -360,8 +362,7 @@ def rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.ndarray,
                 v = None
         if v is not None:
             u = rest_t[c] - rest_t[j]
-            Q[j] = np.asarray(R.quat_between_vectors(jnp.asarray(u, jnp.float32),
-                                                     jnp.asarray(v, jnp.float32)))
+            Q[j] = processing.np_quat_between_vectors(u, v)
         else:
             p = S.PARENTS[j]
             while p >= 0 and S.JOINT_NAMES[p] not in joint_map:
@@ -393,39 +394,28 @@ def smpl_leg_length(offsets=S.REST_OFFSETS) -> float:
 # --- the retargeter ---------------------------------------------------------------------------------
 
 
-_CHUNK = 256  # frames per compiled retargeting step
-
-
-@functools.partial(jax.jit, static_argnames=("parents", "src_of"))
-def _retarget_chunk(root_pos, local_rot, local_pos, offsets, C, Q, parents, src_of):
-    """One chunk [N] of `retarget`: source FK, axes change, G_t = G_s Q, then SMPL local rotations.
-    Returns (pelvis position [N, 3] in our axes, source units; local_rot [N, 24, 4])."""
-    rig = _ChunkRig(parents, offsets)
-    pos_s, rot_s = source_fk(rig, root_pos, local_rot, local_pos)
-    qc = R.matrix_to_quat(C)
-    G_src = R.quat_mul(R.quat_mul(qc, rot_s), R.quat_conj(qc))  # C G C^T, [N, J, 4]
+def _retarget_host(root_pos, local_rot, local_pos, offsets, C, Q, parents, src_of):
+    """The per-frame part of `retarget` (numpy, float64): source FK, axes change, G_t = G_s Q, then
+    SMPL local rotations. Returns (pelvis position [T, 3] in our axes, source units; local_rot
+    [T, 24, 4] with w >= 0)."""
+    pos_s, rot_s = _source_fk64(parents, offsets, root_pos, local_rot, local_pos)
+    qc = processing.np_matrix_to_quat(C)
+    G_src = processing.np_quat_mul(processing.np_quat_mul(qc, rot_s),
+                                   processing.np_quat_conj(qc))  # C G C^T, [T, J, 4]
     G = []
     for j in range(S.NUM_JOINTS):
         if src_of[j] >= 0:
-            G.append(R.quat_mul(G_src[:, src_of[j]], Q[j]))
+            G.append(processing.np_quat_mul(G_src[:, src_of[j]], Q[j]))
         else:
             G.append(G[S.PARENTS[j]])
-    G = jnp.stack(G, axis=1)
+    G = np.stack(G, axis=1)
     parent_idx = np.array([max(p, 0) for p in S.PARENTS])
-    local = R.quat_mul(R.quat_conj(G[:, parent_idx]), G)
-    local = local.at[:, 0].set(G[:, 0])
-    local = R.quat_canonical(R.quat_normalize(local))
-    pelvis = pos_s[:, src_of[0]] @ C.T
+    local = processing.np_quat_mul(processing.np_quat_conj(G[:, parent_idx]), G)
+    local[:, 0] = G[:, 0]
+    local = processing.np_quat_normalize(local)
+    local = np.where(local[..., :1] < 0.0, -local, local)
+    pelvis = pos_s[:, src_of[0]] @ np.asarray(C, dtype=np.float64).T
     return pelvis, local
-
-
-class _ChunkRig:
-    """The parts of a SourceRig that `source_fk` reads, with traced offsets."""
-
-    def __init__(self, parents, offsets):
-        self.parents = parents
-        self.offsets = offsets
-        self.num_joints = len(parents)
 
 
 def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], local_pos=None,
@@ -460,21 +450,8 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
     if local_pos is not None and np.shape(local_pos) != (T, rig.num_joints, 3):
         raise ClipError(f"{rig.source}: field 'motion': expected local_pos "
                         f"[{T}, {rig.num_joints}, 3], got {list(np.shape(local_pos))}")
-    consts = (jnp.asarray(rig.offsets, jnp.float32), jnp.asarray(C, jnp.float32),
-              jnp.asarray(Q, jnp.float32))
-    outs = []
-    for a in range(0, T, _CHUNK):  # fixed-size chunks: one compilation per rig, any clip length
-        b = min(a + _CHUNK, T)
-        pad = ((0, _CHUNK - (b - a)),)
-        lp = None if local_pos is None else np.pad(np.asarray(local_pos[a:b], np.float32),
-                                                   pad + ((0, 0), (0, 0)), mode="edge")
-        outs.append(_retarget_chunk(
-            np.pad(root_pos[a:b], pad + ((0, 0),), mode="edge"),
-            np.pad(local_rot[a:b], pad + ((0, 0), (0, 0)), mode="edge"), lp, *consts,
-            parents=rig.parents, src_of=src_of))
-        outs[-1] = tuple(np.asarray(o)[: b - a] for o in outs[-1])
-    pelvis = np.concatenate([o[0] for o in outs])
-    local = np.concatenate([o[1] for o in outs])
+    pelvis, local = _retarget_host(root_pos, local_rot, local_pos, rig.offsets, C, Q,
+                                   rig.parents, src_of)
     out_pos = pelvis.astype(np.float64) * float(scale)
     info = dict(C=C, Q=Q, scale=float(scale))
     return out_pos.astype(np.float32), local.astype(np.float32), info

@@ -25,6 +25,7 @@ from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import retarget as RT
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError, atomic_write_text
+from mjxrestore.motion.processing import np_quat_mul
 
 _ROT = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -66,18 +67,26 @@ class BVH:
         trans = np.broadcast_to(self.rig.offsets, (T, J, 3)).copy()
         rots = []
         for j, (ch, c0) in enumerate(zip(self.channels, self.columns())):
-            q = R.quat_identity((T,))
+            q = np.tile([1.0, 0.0, 0.0, 0.0], (T, 1))
             for k, name in enumerate(ch):
                 col = self.motion[:, c0 + k]
                 if name in _ROT:
-                    q = R.quat_mul(q, R.quat_from_axis(_ROT[name], jnp.deg2rad(jnp.asarray(col))))
+                    q = np_quat_mul(q, _axis_quat(_ROT[name], np.deg2rad(col)))
             pos_idx = [(k, _POS[n]) for k, n in enumerate(ch) if n in _POS]
             if pos_idx:
                 for k, axis in pos_idx:
                     trans[:, j, axis] = self.motion[:, c0 + k]
             rots.append(q)
-        rot = jnp.stack(rots, axis=1)
+        rot = np.stack(rots, axis=1).astype(np.float32)
         return rot, trans
+
+
+def _axis_quat(axis: int, angle):
+    """Quaternions [T, 4] of rotations by `angle` [T] (radians) about coordinate axis 0/1/2."""
+    q = np.zeros(np.shape(angle) + (4,))
+    q[..., 0] = np.cos(0.5 * angle)
+    q[..., 1 + axis] = np.sin(0.5 * angle)
+    return q
 
 
 class _Tokens:

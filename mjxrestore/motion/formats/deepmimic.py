@@ -18,11 +18,9 @@ from __future__ import annotations
 import json
 import os
 
-import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.motion import retarget as RT
-from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError
 
 # (name, parent, offset from the parent in DeepMimic's frame: x forward, y up, z to the right).
@@ -117,7 +115,8 @@ def _local_rotations(frames: np.ndarray, path: str):
         if n == 4:
             rot[name] = frames[:, c:c + 4]
         else:
-            rot[name] = np.asarray(R.quat_from_axis(2, jnp.asarray(frames[:, c])))
+            half = 0.5 * frames[:, c]  # one angle about DeepMimic's z axis
+            rot[name] = np.stack([np.cos(half), 0 * half, 0 * half, np.sin(half)], axis=-1)
         c += n
     # Rows are not always unit quaternions (the shipped kick has norms down to 0.58): DeepMimic
     # normalises them when loading, and so do we; only a (near) zero one has no rotation.
