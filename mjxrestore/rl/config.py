@@ -1,0 +1,184 @@
+"""Configuration of PPO and AMP: plain dataclasses (used by the root schema, `mjxrestore.config`).
+
+As in `env.config`, each config splits in two at the trainer's boundary: static settings (network
+sizes, unroll length, minibatch and epoch counts, loss variants: Python values that shape the
+program) stay Python, and the numeric hyperparameters become a NamedTuple of float32 arrays
+(`ppo_hparams`, `amp_hparams`), so a sweep over them can be one vmapped program (STYLE.md habit 5).
+Learning rates and the gradient-norm clip live in the optimiser state instead (`rl.optim`), where
+the KL-adaptive rule can change them between updates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+ACTIVATIONS = ("relu", "silu", "elu", "tanh")
+LR_SCHEDULES = ("fixed", "kl_adaptive")
+DISC_LOSSES = ("lsgan", "bce")
+REPLAY_MODES = ("fifo", "reservoir")
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _sizes(name, sizes):
+    sizes = list(sizes)
+    if not sizes or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0
+                            for s in sizes):
+        raise ValueError(f"{name} must be a non-empty list of positive ints, got {sizes!r}")
+
+
+def _check(name, ok, expected, value):
+    if not ok:
+        raise ValueError(f"{name} must be {expected}, got {value!r}")
+
+
+@dataclasses.dataclass
+class PPOConfig:
+    """PPO with a Gaussian policy (state-independent log-std) and a separate value MLP.
+
+    Defaults follow PHC/ASE's humanoid settings: fixed exploration std exp(-2.9) ~ 0.055, SiLU MLPs
+    [1024, 1024, 512], gamma 0.99, lambda 0.95, clip 0.2, action bounds loss, observation
+    normalisation clipped at 5 standard deviations. The env count is the env's (env.num_envs).
+    """
+
+    # Static: these shape the compiled iteration.
+    unroll_length: int = 32          # control steps per env per iteration
+    num_minibatches: int = 4         # per epoch; num_envs x unroll_length must divide evenly
+    num_epochs: int = 5
+    normalize_adv: bool = True       # advantages standardised per minibatch
+    normalize_obs: bool = True       # running mean/var observation normaliser
+    policy_sizes: list[int] = dataclasses.field(default_factory=lambda: [1024, 1024, 512])
+    value_sizes: list[int] = dataclasses.field(default_factory=lambda: [1024, 1024, 512])
+    activation: str = "silu"
+    log_std_init: float = -2.9
+    learn_log_std: bool = False      # False: exploration std stays at exp(log_std_init)
+    lr_schedule: str = "fixed"       # fixed | kl_adaptive (PPO's: /1.5 when kl > 2 target, ...)
+    # Numeric (traced; `ppo_hparams`), or optimiser hyperparameters (`rl.optim`).
+    learning_rate: float = 2e-5
+    lr_min: float = 1e-6
+    lr_max: float = 1e-2
+    lr_factor: float = 1.5
+    max_grad_norm: float = 1.0       # 0: no clipping
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    value_clip: float = 0.2          # 0: unclipped value loss
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    bounds_coef: float = 10.0        # penalty on action means outside [-action_bound, action_bound]
+    action_bound: float = 1.0
+    kl_target: float = 0.01
+    obs_clip: float = 5.0            # normalised observations clipped to [-obs_clip, obs_clip]
+
+    def __post_init__(self):
+        for name in ("unroll_length", "num_minibatches", "num_epochs"):
+            v = getattr(self, name)
+            _check(f"ppo.{name}", isinstance(v, int) and v >= 1, "an int >= 1", v)
+        _sizes("ppo.policy_sizes", self.policy_sizes)
+        _sizes("ppo.value_sizes", self.value_sizes)
+        _choice("ppo.activation", self.activation, ACTIVATIONS)
+        _choice("ppo.lr_schedule", self.lr_schedule, LR_SCHEDULES)
+        _check("ppo.gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]", self.gamma)
+        _check("ppo.gae_lambda", 0.0 <= self.gae_lambda <= 1.0, "in [0, 1]", self.gae_lambda)
+        _check("ppo.clip_eps", self.clip_eps > 0, "> 0", self.clip_eps)
+        _check("ppo.learning_rate", self.learning_rate > 0, "> 0", self.learning_rate)
+        _check("ppo.lr_min/lr_max", 0 < self.lr_min <= self.lr_max,
+               "0 < lr_min <= lr_max", (self.lr_min, self.lr_max))
+        _check("ppo.lr_factor", self.lr_factor > 1.0, "> 1", self.lr_factor)
+        _check("ppo.kl_target", self.kl_target > 0, "> 0", self.kl_target)
+        _check("ppo.action_bound", self.action_bound > 0, "> 0", self.action_bound)
+        for name in ("max_grad_norm", "value_clip", "value_coef", "entropy_coef", "bounds_coef",
+                     "obs_clip"):
+            v = getattr(self, name)
+            _check(f"ppo.{name}", v >= 0, ">= 0", v)
+
+
+@dataclasses.dataclass
+class AMPConfig:
+    """AMP discriminator on K consecutive AMP feature vectors (env.observation.amp_features).
+
+    Defaults follow AMP/ASE: least-squares GAN loss, gradient penalty 5 on reference samples,
+    logit-layer L2 0.01, weight decay 1e-4, ReLU MLP [1024, 512], a replay buffer of past policy
+    transitions from which half of each minibatch's negatives are drawn.
+    """
+
+    enabled: bool = True
+    # Static.
+    num_frames: int = 2              # K: states per discriminator sample (a transition for K=2)
+    disc_sizes: list[int] = dataclasses.field(default_factory=lambda: [1024, 512])
+    activation: str = "relu"
+    loss: str = "lsgan"              # lsgan (targets +1 / -1) | bce
+    normalize_obs: bool = True
+    num_epochs: int = 1
+    num_minibatches: int = 4
+    batch_size: int = 4096           # reference (positive) samples per minibatch
+    replay_size: int = 200_000       # transitions kept
+    replay_mode: str = "fifo"        # fifo | reservoir
+    replay_fraction: float = 0.5     # share of each minibatch's negatives drawn from the replay
+    # Numeric (traced; `amp_hparams`), or optimiser hyperparameters (`rl.optim`).
+    learning_rate: float = 1e-4
+    max_grad_norm: float = 1.0       # 0: no clipping
+    w_gp: float = 5.0                # w_gp E||grad_x D(x)||^2 on reference samples
+    w_logit: float = 0.01            # L2 on the logit layer's weights
+    w_decay: float = 1e-4            # L2 on every kernel
+    reward_weight: float = 0.5       # weight of the style reward in the total reward
+    obs_clip: float = 5.0
+
+    def __post_init__(self):
+        for name in ("num_frames", "num_epochs", "num_minibatches", "batch_size", "replay_size"):
+            v = getattr(self, name)
+            _check(f"amp.{name}", isinstance(v, int) and v >= 1, "an int >= 1", v)
+        _sizes("amp.disc_sizes", self.disc_sizes)
+        _choice("amp.activation", self.activation, ACTIVATIONS)
+        _choice("amp.loss", self.loss, DISC_LOSSES)
+        _choice("amp.replay_mode", self.replay_mode, REPLAY_MODES)
+        _check("amp.replay_fraction", 0.0 <= self.replay_fraction <= 1.0, "in [0, 1]",
+               self.replay_fraction)
+        _check("amp.learning_rate", self.learning_rate > 0, "> 0", self.learning_rate)
+        for name in ("max_grad_norm", "w_gp", "w_logit", "w_decay", "reward_weight", "obs_clip"):
+            v = getattr(self, name)
+            _check(f"amp.{name}", v >= 0, ">= 0", v)
+
+
+class PPOHP(NamedTuple):
+    """Numeric PPO hyperparameters, float32 scalars (traced: a vmapped sweep may batch them)."""
+
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    clip_eps: jax.Array
+    value_clip: jax.Array
+    value_coef: jax.Array
+    entropy_coef: jax.Array
+    bounds_coef: jax.Array
+    action_bound: jax.Array
+    kl_target: jax.Array
+    obs_clip: jax.Array
+
+
+class AMPHP(NamedTuple):
+    """Numeric AMP hyperparameters, float32 scalars."""
+
+    w_gp: jax.Array
+    w_logit: jax.Array
+    w_decay: jax.Array
+    reward_weight: jax.Array
+    obs_clip: jax.Array
+
+
+def _hp(cls, cfg):
+    return cls(**{f: jnp.asarray(getattr(cfg, f), jnp.float32) for f in cls._fields})
+
+
+def ppo_hparams(cfg: PPOConfig) -> PPOHP:
+    return _hp(PPOHP, cfg)
+
+
+def amp_hparams(cfg: AMPConfig) -> AMPHP:
+    return _hp(AMPHP, cfg)
