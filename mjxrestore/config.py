@@ -31,6 +31,7 @@ from omegaconf import errors as oc_errors
 
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.humanoid.mjcf import HumanoidConfig
+from mjxrestore.rl.config import AMPConfig, PPOConfig
 
 REPO_CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
 
@@ -60,6 +61,8 @@ class Config:
     motion: MotionConfig = dataclasses.field(default_factory=MotionConfig)
     humanoid: HumanoidConfig = dataclasses.field(default_factory=HumanoidConfig)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
 
 
 def resolve_config_path(name: str | os.PathLike) -> pathlib.Path:

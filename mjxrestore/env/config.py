@@ -24,7 +24,8 @@ def _choice(name, value, allowed):
 
 @dataclasses.dataclass
 class RewardConfig:
-    """r = w_task r_g + w_energy r_energy (+ w_amp r_amp, added by the trainer).
+    """r = w_task r_g + w_energy r_energy (+ w_amp r_amp, added by the trainer with
+    w_amp = amp.reward_weight).
 
     r_g = w_pos e^{-k_pos |dp|^2} + w_rot e^{-k_rot |dθ|^2} + w_linvel e^{-k_linvel |dv|^2}
           + w_angvel e^{-k_angvel |dω|^2}, errors averaged over the 24 bodies (PHC's weights and
@@ -36,7 +37,6 @@ class RewardConfig:
 
     mode: str = "full"
     w_task: float = 1.0
-    w_amp: float = 0.0
     w_energy: float = 1.0
     w_pos: float = 0.5
     w_rot: float = 0.3

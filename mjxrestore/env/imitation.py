@@ -118,7 +118,8 @@ class EnvState:
     terminated: jax.Array   # [] 1.0 on failure (early termination or non-finite physics)
     truncated: jax.Array    # [] 1.0 when the clip (or max_episode_seconds) ran out
     final_obs: jax.Array    # [obs_size] observation before an auto-reset (bootstrap on truncation)
-    amp_obs: jax.Array      # [AMP_DIM] AMP features of the state after the last step
+    amp_obs: jax.Array      # [AMP_DIM] AMP features of the current state (after any auto-reset)
+    final_amp_obs: jax.Array  # [AMP_DIM] AMP features of the state the last step reached
     clip_id: jax.Array      # [] int32
     time: jax.Array         # [] reference time (s) that the current physics state corresponds to
     steps: jax.Array        # [] int32 control steps in this episode
@@ -248,10 +249,11 @@ def reset(params: EnvParams, rng) -> EnvState:
     clip_id, time, data = _start(params, r_start)
     sim = body_state(data.qpos, data.qvel)
     obs = _observe(params, sim, clip_id, time)
+    amp = amp_features(data.qpos, data.qvel).astype(jnp.float32)
     zero = jnp.zeros((), jnp.float32)
     return EnvState(
         data=data, obs=obs, reward=zero, done=zero, terminated=zero, truncated=zero,
-        final_obs=obs, amp_obs=amp_features(data.qpos, data.qvel).astype(jnp.float32),
+        final_obs=obs, amp_obs=amp, final_amp_obs=amp,
         clip_id=clip_id, time=time, steps=jnp.zeros((), jnp.int32),
         prev_action=jnp.zeros((NUM_HINGES,), jnp.float32), rng=rng, metrics=_zero_metrics(params))
 
@@ -332,11 +334,12 @@ def step(params: EnvParams, state: EnvState, action) -> EnvState:
                     "err/pos": jnp.sqrt(errors["pos"]).astype(jnp.float32),
                     "err/rot": jnp.sqrt(errors["rot"]).astype(jnp.float32)})
     data = data.replace(qpos=qpos, qvel=qvel)
+    amp = amp_features(qpos, qvel).astype(jnp.float32)
     rng, r_reset = jax.random.split(state.rng)
     new = EnvState(
         data=data, obs=obs, reward=reward, done=done.astype(jnp.float32),
         terminated=terminated.astype(jnp.float32), truncated=truncated.astype(jnp.float32),
-        final_obs=obs, amp_obs=amp_features(qpos, qvel).astype(jnp.float32),
+        final_obs=obs, amp_obs=amp, final_amp_obs=amp,
         clip_id=state.clip_id, time=time.astype(jnp.float32), steps=steps,
         prev_action=pd_action, rng=rng, metrics=metrics)
     if st.auto_reset:
