@@ -6,12 +6,18 @@ import argparse
 import json
 import sys
 
-EPILOG = """examples:
+EPILOG = r"""examples:
   mjxrestore info mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt
   mjxrestore convert mjxrestore/data/motions/cmu/01_01.bvh walk.npz --fps 30
   mjxrestore convert walk.npz walk.bvh
   mjxrestore config -c cpu humanoid.contact_mode=floor
   mjxrestore sweep humanoid.timestep=0.005,0.0083 humanoid.iterations=2,4
+  mjxrestore benchmark --clips mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt \
+      --out bench --save-clips
+  mjxrestore render bench/clips/humanoid3d_walk/clean.npz bench/clips/humanoid3d_walk/input.npz \
+      --out walk.mp4
+  mjxrestore plot feet bench/clips/humanoid3d_walk/{clean,input}.npz --out feet.png
+  mjxrestore plot metrics bench/summary.json --out bars.png
 """
 
 
@@ -90,6 +96,117 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _labels(args, paths) -> list[str]:
+    """--labels a,b or the file names without extension (numbered where they repeat)."""
+    import os
+
+    if args.labels:
+        labels = [x.strip() for x in args.labels.split(",")]
+        if len(labels) != len(paths):
+            raise ValueError(f"--labels: got {len(labels)} labels for {len(paths)} clips")
+        return labels
+    stems = [os.path.basename(p).split(".")[0] for p in paths]
+    return [s if stems.count(s) == 1 else f"{s}#{i + 1}" for i, s in enumerate(stems)]
+
+
+def cmd_render(args) -> int:
+    from mjxrestore.motion.io import load_clip
+    from mjxrestore.viz.render import render_video, video_kind
+
+    try:
+        video_kind(args.out)
+        clips = [load_clip(p, fps=args.fps or None, **_format_kwargs(args)) for p in args.clips]
+        labels = _labels(args, args.clips) if len(clips) > 1 or args.labels else None
+        path = render_video(clips, args.out, width=args.width, height=args.height,
+                            fps=args.fps or None, labels=labels, follow=args.follow,
+                            distance=args.distance, elevation=args.elevation,
+                            azimuth=args.azimuth, backend=args.gl)
+    except ValueError as e:
+        print(f"mjxrestore render: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}: {max(c.num_frames for c in clips)} frames of {len(clips)} panel(s)")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    import json as _json
+
+    from mjxrestore.motion.io import load_clip
+    from mjxrestore.viz import plots
+
+    try:
+        if args.kind == "metrics":
+            with open(args.table) as f:
+                data = _json.load(f)
+            if not isinstance(data, dict) or not isinstance(data.get("rows"), dict):
+                raise ValueError(f"{args.table}: expected a benchmark summary.json or clip JSON "
+                                 f"with a 'rows' object")
+            rows = {r: {k: (float("nan") if v is None else v) for k, v in m.items()}
+                    for r, m in data["rows"].items()}
+            from mjxrestore.bench.table import COLUMNS
+
+            metrics = [m.strip() for m in args.metrics.split(",")] if args.metrics else None
+            labels = {c[0]: f"{c[1]} ({c[3]})" if c[3] else c[1] for c in COLUMNS}
+            path = plots.plot_metric_bars(rows, args.out, metrics=metrics, labels=labels,
+                                          title=args.title or args.table)
+        else:
+            clips = [load_clip(p, **_format_kwargs(args)) for p in args.clips]
+            if args.kind == "clip":
+                from mjxrestore.viz.skeleton_plot import plot_clip
+
+                if len(clips) != 1:
+                    raise ValueError("plot clip: takes one clip")
+                path = plot_clip(clips[0], args.out, title=args.title)
+            else:
+                named = dict(zip(_labels(args, args.clips), clips))
+                if args.kind == "feet":
+                    path = plots.plot_feet(named, args.out, threshold=args.threshold,
+                                           title=args.title)
+                elif args.kind == "root":
+                    path = plots.plot_root_height(named, args.out, title=args.title)
+                else:  # scores
+                    import numpy as np
+
+                    with np.load(args.signals) as z:
+                        need = ("keypoints", "masks", "cam_K", "cam_R", "cam_t")
+                        missing = [k for k in need if k not in z.files]
+                        if missing:
+                            raise ValueError(f"{args.signals}: missing arrays {missing} (a "
+                                             f"benchmark --save-clips signals.npz has them)")
+                        sig = {k: z[k] for k in z.files}
+                    T = sig["keypoints"].shape[0]
+                    for p, c in zip(args.clips, clips):
+                        if c.num_frames != T:
+                            raise ValueError(f"{p}: {c.num_frames} frames, signals {T}")
+                    scores = {k: plots.frame_scores(c, sig["keypoints"], sig["masks"],
+                                                    sig["cam_K"], sig["cam_R"], sig["cam_t"])
+                              for k, c in named.items()}
+                    path = plots.plot_scores(scores, clips[0].fps, args.out,
+                                             flawed=sig.get("flawed"), title=args.title)
+    except ValueError as e:
+        print(f"mjxrestore plot: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_benchmark(args) -> int:
+    from mjxrestore.bench import run_benchmark
+
+    stages = [s.strip() for s in args.stages.split(",") if s.strip()]
+    try:
+        run_benchmark(args.clips or None, degrade=args.degrade, stages=stages, out=args.out,
+                      seed=args.seed, fps=args.fps, max_frames=args.max_frames or None,
+                      save_clips=args.save_clips)
+    except ValueError as e:
+        print(f"mjxrestore benchmark: error: {e}", file=sys.stderr)
+        return 2
+    with open(f"{args.out}/table.md") as f:
+        print(f.read(), end="")
+    print(f"wrote {args.out}/table.md, table.csv, summary.json, clips/*.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjxrestore", description="Physically plausible human motion from video capture.",
@@ -123,6 +240,68 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("overrides", nargs="*", help="dotted overrides key=value "
                        "(sweep: key=v1,v2 for a grid axis)")
         p.set_defaults(func=func)
+
+    p = sub.add_parser("render", help="render one clip, or two side by side, to .mp4 or .gif "
+                       "(headless: MUJOCO_GL=egl on GPUs, osmesa on CPUs)")
+    p.add_argument("clips", nargs="+", metavar="CLIP", help="one or two (or more) motion files")
+    p.add_argument("--out", required=True, help="output video (.mp4 or .gif)")
+    p.add_argument("--fps", type=float, default=0.0, help="resample to this rate (0: the clip's)")
+    p.add_argument("--width", type=int, default=480, help="pixels per panel")
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--labels", default=None, help="comma-separated panel labels")
+    p.add_argument("--follow", choices=["first", "each"], default="first",
+                   help="camera: follow the first clip's pelvis in every panel, or each its own")
+    p.add_argument("--distance", type=float, default=4.0, help="camera distance (m)")
+    p.add_argument("--elevation", type=float, default=-15.0, help="camera elevation (degrees)")
+    p.add_argument("--azimuth", type=float, default=None,
+                   help="camera azimuth (degrees; default: the first clip's side)")
+    p.add_argument("--gl", choices=["egl", "osmesa"], default=None,
+                   help="OpenGL backend (default: MUJOCO_GL, else egl with a GPU, osmesa without)")
+    _add_format_args(p)
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("plot", help="diagnostic plots: feet, root, scores (OKS/MPS), metrics, clip")
+    kinds = p.add_subparsers(dest="kind", required=True)
+    for kind, text in (("feet", "sole heights and contacts per clip"),
+                       ("root", "pelvis and lowest-point height, clips overlaid"),
+                       ("scores", "per-frame OKS and mask share against video signals"),
+                       ("clip", "skeleton snapshots, path and heights of one clip")):
+        k = kinds.add_parser(kind, help=text)
+        k.add_argument("clips", nargs="+", metavar="CLIP")
+        k.add_argument("--out", required=True, help="output .png")
+        k.add_argument("--labels", default=None,
+                       help="comma-separated labels (default: file names)")
+        k.add_argument("--title", default=None)
+        if kind == "feet":
+            k.add_argument("--threshold", type=float, default=0.03, help="contact height (m)")
+        if kind == "scores":
+            k.add_argument("--signals", required=True, help="npz with keypoints, masks, cam_K, "
+                           "cam_R, cam_t (optional flawed): benchmark --save-clips' signals.npz")
+        _add_format_args(k)
+        k.set_defaults(func=cmd_plot)
+    k = kinds.add_parser("metrics", help="bars of a benchmark table, one row per bar")
+    k.add_argument("table", help="benchmark summary.json (or a clip's clips/<name>.json)")
+    k.add_argument("--out", required=True, help="output .png")
+    k.add_argument("--metrics", default=None, help="comma-separated metric keys")
+    k.add_argument("--title", default=None)
+    k.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("benchmark", help="degrade clips, run restoration stages, write the table "
+                       "(table.md, table.csv, summary.json, clips/<name>.json)")
+    p.add_argument("--clips", nargs="+", default=None,
+                   help="motion files (default: every clip shipped in mjxrestore/data/motions)")
+    p.add_argument("--degrade", default="default", choices=["mild", "default", "hard"],
+                   help="degradation preset")
+    p.add_argument("--stages", default="none",
+                   help="comma-separated stages; 'none' is the degraded input, 'a+b' chains "
+                   "(e.g. none,ptm,mcm+ptm)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--max-frames", type=int, default=0, help="keep the first N frames (0: all)")
+    p.add_argument("--save-clips", action="store_true",
+                   help="also write clips/<name>/{clean,input,<stage>}.npz and signals.npz")
+    p.set_defaults(func=cmd_benchmark)
     return parser
 
 
