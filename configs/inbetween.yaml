@@ -1,0 +1,69 @@
+# Motion correction module (mjxrestore.correct): mismatch detection (`correct:`) and the
+# mask-conditioned diffusion in-betweener with its training (`inbetween:`); defaults written out.
+# A partial root config (mjxrestore.config); `train-inbetween` reads it with its own root schema
+# (mjxrestore.correct.train.InbetweenRunConfig: seed, out_dir, inbetween, correct).
+#   python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
+
+correct:
+  oks_threshold: 0.5       # flag frames whose OKS (projected clip vs 2D keypoints) is below this
+  mask_threshold: 0.6      # ... or whose share of body-surface points inside the mask is below this
+  vis_threshold: 0.3       # keypoint confidence that counts as visible
+  surface_n_along: 3       # body-surface points: stations per capsule
+  surface_n_around: 6      # ... and points per ring
+  align_window: 31         # frames of the running median that removes slow 2D drift (0 = off)
+  dilate: 2                # flags grown by this many frames each side
+  merge_gap: 3             # segments this close (clean frames between) are merged
+  min_segment: 1
+  blend_frames: 3          # border frames cross-faded from the original into the regenerated motion
+  context_frames: 16       # known frames wanted on each side of a segment
+  end_mode: generate       # segment at a clip end: generate (extrapolate) | hold (nearest clean frame)
+  method: diffusion        # diffusion | interpolate (slerp baseline)
+  model_path: ""           # "" = the shipped model (mjxrestore/data/models/inbetween)
+
+inbetween:
+  fps: 30.0
+  window: 96               # frames; a multiple of 2 ** (len(channel_mults) - 1)
+  use_joint_pos: false     # also predict canonical joint positions (extra loss term)
+  base_channels: 128
+  channel_mults: [1, 2, 2]
+  res_blocks: 2
+  groups: 8
+  time_dim: 128
+  use_masks: true
+  mask_size: 64            # cropped mask side (pixels)
+  mask_margin: 0.15
+  patch: 8
+  vit_dim: 64
+  vit_depth: 2
+  vit_heads: 4
+  mask_dim: 64
+  mask_encoder_weights: "" # optional pretrained ViT (flax msgpack of params['params']['mask_encoder'])
+  num_timesteps: 1000
+  schedule: cosine         # cosine | linear
+  prediction: x0           # x0 | eps
+  cond_dropout: 0.1        # classifier-free dropout of keyframes and masks
+  sampler: ddim            # ddim | ddpm
+  ddim_steps: 20
+  guidance_scale: 1.0
+  w_root: 1.0
+  w_rot: 1.0
+  w_pos: 1.0
+  w_target: 1.0
+  batch_size: 32
+  steps: 20000
+  learning_rate: 0.0002
+  weight_decay: 0.0001
+  warmup_steps: 500
+  grad_clip: 1.0
+  ema_decay: 0.999
+  segment_min: 2
+  segment_max: 30
+  end_segment_prob: 0.15
+  mirror: true
+  camera_distance: [2.5, 5.0]
+  camera_height: [0.6, 2.0]
+  camera_fov_deg: [40.0, 70.0]
+  clips: ["mjxrestore/data/motions/deepmimic/*.txt", "mjxrestore/data/motions/cmu/*.bvh"]
+  log_every: 100
+  checkpoint_every: 2000
+  keep_checkpoints: 3

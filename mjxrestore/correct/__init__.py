@@ -1,0 +1,112 @@
+"""MCM, the motion correction module: find the frames of a clip that disagree with the video (OKS
+of projected keypoints, share of body points inside the human mask) and regenerate them with a
+mask-conditioned diffusion in-betweener.
+
+  correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip
+  correct_with_report(...) -> (Clip, Report)     the same, with the detection and what was done
+  detect(clip, masks, keypoints, camera, config) -> Detection
+  InbetweenModel.load(path), train.train_inbetween_main(overrides)
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+
+from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correct.detect import Detection, detect, segments_from_flags
+from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
+                                          interpolate_segments, regenerate)
+from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
+                                       load_masks)
+from mjxrestore.correct.masks import crop_masks, view_directions
+
+
+class Report(NamedTuple):
+    """What `correct` did: the detection, the method used and a reason when nothing changed."""
+
+    detection: Detection | None
+    method: str
+    reason: str
+
+
+def _resolve_model(model, cfg: CorrectConfig) -> InbetweenModel:
+    if isinstance(model, InbetweenModel):
+        return model
+    path = model if model is not None else (cfg.model_path or DEFAULT_MODEL_DIR)
+    if not os.path.isdir(path):
+        raise FileNotFoundError(
+            f"correct: no in-betweener model at {path}; train one with `mjxrestore "
+            "train-inbetween` (mjxrestore.correct.train.train_inbetween_main) and pass "
+            "model=<run>/model, or use "
+            "config=CorrectConfig(method='interpolate') for the slerp baseline")
+    return InbetweenModel.load(path)
+
+
+def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=None,
+                        config: CorrectConfig | None = None, rng=None):
+    """`correct`, also returning a `Report` (detection, method, reason)."""
+    cfg = config or CorrectConfig()
+    if masks is None and keypoints is None:
+        reason = "neither masks nor keypoints given: nothing to check the clip against"
+        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=3)
+        return clip, Report(None, "none", reason)
+    T = clip.num_frames
+    cam = load_camera(camera, T) if camera is not None else camera_from_clip(clip)
+    if cam is None:
+        raise ValueError(f"{clip.name}: field 'camera': masks and keypoints need the video's "
+                         "camera (pass camera=..., or a clip with cam_K/cam_R/cam_t extras)")
+    size = (cam.height, cam.width) if cam.width and cam.height else None
+    mask_arr = None if masks is None else load_masks(masks, T, size)
+    kp_arr = None if keypoints is None else load_keypoints(keypoints, T)
+    det = detect(clip, mask_arr, kp_arr, cam, cfg)
+    if not det.segments:
+        return clip, Report(det, "none", "no frame flagged")
+    if len(det.segments) == 1 and det.segments[0] == (0, T):
+        reason = "every frame flagged: no clean context to regenerate from"
+        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=3)
+        return clip, Report(det, "none", reason)
+    if cfg.method == "interpolate":
+        out = interpolate_segments(clip, det.segments)
+    else:
+        net = _resolve_model(model, cfg)
+        crops = has = None
+        if mask_arr is not None and net.config.use_masks:
+            crops, has = crop_masks(mask_arr, net.config.mask_size, net.config.mask_margin)
+        out = regenerate(clip, det.segments, net, crops, has, np.asarray(view_directions(cam.R)),
+                         cfg, rng)
+    segs = ",".join(f"{s}-{e}" for s, e in det.segments)
+    out = out.replace(meta={"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
+                            "correct_method": cfg.method}, source=f"correct({clip.name})")
+    return out, Report(det, cfg.method, "")
+
+
+def correct(clip, masks=None, keypoints=None, camera=None, model=None,
+            config: CorrectConfig | None = None, rng=None):
+    """Detect the frames of `clip` that disagree with the video and regenerate them.
+
+    Args:
+      clip: the video-capture motion (world frame, the model's fps, 30 by default).
+      masks: human masks: folder of PNGs, .npz or array [T, H, W] (`inputs.load_masks`).
+      keypoints: COCO-17 [T, 17, 3]: .npz, COCO-style JSON or array (`inputs.load_keypoints`).
+      camera: `inputs.Camera`, a camera file / mapping (`inputs.load_camera`), or None to use the
+        clip's cam_K/cam_R/cam_t extras.
+      model: `InbetweenModel`, a model folder, or None for `config.model_path` / the shipped one.
+      config: `CorrectConfig` (thresholds, blending, method).
+      rng: jax key for the sampler (default key 0).
+    Returns:
+      The corrected clip (same length; meta corrected_frames, corrected_segments). With neither
+      masks nor keypoints the clip is returned unchanged with a warning saying why.
+    Example:
+      fixed = correct(clip, masks="video/masks/", keypoints="video/kp.json", model="runs/ib/model")
+    """
+    return correct_with_report(clip, masks, keypoints, camera, model, config, rng)[0]
+
+
+__all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "InbetweenModel", "Report",
+           "camera_from_clip", "correct", "correct_with_report", "crop_masks", "detect",
+           "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
+           "segments_from_flags"]

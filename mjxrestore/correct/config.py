@@ -1,0 +1,193 @@
+"""Plain configs of the motion correction module (MCM): detection, in-betweener model, training.
+
+`CorrectConfig` sets the mismatch detection and how flagged segments are repaired; `InbetweenConfig`
+the diffusion in-betweener (features, UNet, ViT mask encoder, schedule, sampler) and its training.
+Both are frozen (hashable: static jit arguments) plain dataclasses validated in `__post_init__`, so
+that an OmegaConf root schema can hold them (`correct:` and `inbetween:` sections,
+configs/inbetween.yaml) and jitted code never sees OmegaConf.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Tuple
+
+PREDICTIONS = ("x0", "eps")
+SAMPLERS = ("ddim", "ddpm")
+SCHEDULES = ("cosine", "linear")
+END_MODES = ("generate", "hold")
+METHODS = ("diffusion", "interpolate")
+
+
+def _check(name: str, ok: bool, field: str, msg: str):
+    if not ok:
+        raise ValueError(f"{name}: field '{field}': {msg}")
+
+
+@dataclasses.dataclass(frozen=True)
+class CorrectConfig:
+    """Mismatch detection thresholds and segment handling (frames at the clip's fps)."""
+
+    # Defaults separate collapsed poses and root jumps from clean frames under the default
+    # degradation preset (mjxrestore.degrade); OKS barely sees a single bent-wrong limb.
+    oks_threshold: float = 0.5  # frames with OKS below this (and visible keypoints) are flawed
+    mask_threshold: float = 0.6  # frames whose body points fall inside the mask less than this
+    vis_threshold: float = 0.3  # keypoint confidence above which a keypoint counts as visible
+    surface_n_along: int = 3  # body-surface sampling (metrics.body.surface_points)
+    surface_n_around: int = 6
+    align_window: int = 31  # running-median window (frames) of the 2D drift removed; 0 = off
+    dilate: int = 2  # flags grown by this many frames on each side
+    merge_gap: int = 3  # segments separated by at most this many clean frames are merged
+    min_segment: int = 1  # shorter flagged runs (after dilation) are ignored
+    blend_frames: int = 3  # regenerated border frames cross-faded (slerp) into the original
+    context_frames: int = 16  # known frames wanted on each side of a segment in the window
+    end_mode: str = "generate"  # segment touching a clip end: generate (extrapolate) or hold
+    method: str = "diffusion"  # diffusion in-betweener, or slerp interpolation (the baseline)
+    model_path: str = ""  # in-betweener checkpoint; "" = the shipped default model
+
+    def __post_init__(self):
+        n = "CorrectConfig"
+        for f in ("oks_threshold", "mask_threshold", "vis_threshold"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, (int, float)) and 0.0 <= v <= 1.0, f,
+                   f"must be in [0, 1], got {v!r}")
+        for f in ("surface_n_along", "surface_n_around", "min_segment"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, int) and v >= 1, f, f"must be an integer >= 1, got {v!r}")
+        for f in ("align_window", "dilate", "merge_gap", "blend_frames", "context_frames"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, int) and v >= 0, f, f"must be an integer >= 0, got {v!r}")
+        _check(n, self.end_mode in END_MODES, "end_mode",
+               f"expected one of {END_MODES}, got {self.end_mode!r}")
+        _check(n, self.method in METHODS, "method",
+               f"expected one of {METHODS}, got {self.method!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class InbetweenConfig:
+    """The mask-conditioned diffusion in-betweener and its training (30 fps windows)."""
+
+    # Features and windows.
+    fps: float = 30.0
+    window: int = 96  # frames per window, a multiple of 2 ** (len(channel_mults) - 1)
+    use_joint_pos: bool = False  # add canonical joint positions (24 x 3) to the features
+    # UNet over time.
+    base_channels: int = 128
+    channel_mults: Tuple[int, ...] = (1, 2, 2)  # per resolution; the window halves between them
+    res_blocks: int = 2  # residual blocks per resolution
+    groups: int = 8  # GroupNorm groups (divides every channel count)
+    time_dim: int = 128  # timestep embedding width
+    # ViT mask encoder.
+    use_masks: bool = True
+    mask_size: int = 64  # cropped, resized mask side (pixels)
+    mask_margin: float = 0.15  # crop margin around the mask's bounding box (fraction of its side)
+    patch: int = 8
+    vit_dim: int = 64
+    vit_depth: int = 2
+    vit_heads: int = 4
+    mask_dim: int = 64  # per-frame mask feature width entering the UNet
+    mask_encoder_weights: str = ""  # optional pretrained encoder params (flax msgpack file)
+    # Diffusion.
+    num_timesteps: int = 1000
+    schedule: str = "cosine"
+    prediction: str = "x0"  # the network predicts the clean sample x0 (or the noise eps)
+    cond_dropout: float = 0.1  # share of samples trained with c and mask condition dropped (CFG)
+    sampler: str = "ddim"
+    ddim_steps: int = 20
+    guidance_scale: float = 1.0  # 1 = conditional only; > 1 extrapolates away from unconditional
+    # Loss weights (per term; terms are averaged over valid frames and feature channels).
+    w_root: float = 1.0
+    w_rot: float = 1.0
+    w_pos: float = 1.0
+    w_target: float = 1.0  # extra weight on the frames to generate
+    # Training.
+    batch_size: int = 32
+    steps: int = 20000
+    learning_rate: float = 2e-4
+    weight_decay: float = 1e-4
+    warmup_steps: int = 500
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    segment_min: int = 2  # frames of the random generation target
+    segment_max: int = 30
+    end_segment_prob: float = 0.15  # share of targets that touch a window end (no context there)
+    mirror: bool = True  # add mirrored clips to the training set
+    camera_distance: Tuple[float, float] = (2.5, 5.0)  # random training cameras (m), uniform ranges
+    camera_height: Tuple[float, float] = (0.6, 2.0)
+    camera_fov_deg: Tuple[float, float] = (40.0, 70.0)
+    clips: Tuple[str, ...] = ("mjxrestore/data/motions/deepmimic/*.txt",
+                              "mjxrestore/data/motions/cmu/*.bvh")
+    log_every: int = 100
+    checkpoint_every: int = 2000
+    keep_checkpoints: int = 3
+
+    def __post_init__(self):
+        n = "InbetweenConfig"
+        # Hashable (the config is a static jit argument): sequences become tuples.
+        for f, kind in (("channel_mults", int), ("camera_distance", float),
+                        ("camera_height", float), ("camera_fov_deg", float), ("clips", str)):
+            object.__setattr__(self, f, tuple(kind(v) for v in getattr(self, f)))
+        _check(n, self.fps > 0, "fps", f"must be > 0, got {self.fps}")
+        _check(n, len(self.channel_mults) >= 1 and all(m >= 1 for m in self.channel_mults),
+               "channel_mults",
+               f"must be a non-empty list of integers >= 1, got {self.channel_mults}")
+        div = 2 ** (len(self.channel_mults) - 1)
+        _check(n, self.window >= 4 and self.window % div == 0, "window",
+               f"must be >= 4 and a multiple of {div} (2 ** (len(channel_mults) - 1)), got "
+               f"{self.window}")
+        for f in ("base_channels", "res_blocks", "groups", "time_dim", "mask_size", "patch",
+                  "vit_dim", "vit_depth", "vit_heads", "mask_dim", "num_timesteps", "ddim_steps",
+                  "batch_size", "steps", "segment_min", "segment_max", "log_every",
+                  "checkpoint_every", "keep_checkpoints"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, int) and not isinstance(v, bool) and v >= 1, f,
+                   f"must be an integer >= 1, got {v!r}")
+        for m in self.channel_mults:
+            _check(n, (self.base_channels * m) % self.groups == 0, "groups",
+                   f"{self.groups} must divide every channel count base_channels * mult "
+                   f"({self.base_channels} * {m})")
+        _check(n, self.mask_size % self.patch == 0, "patch",
+               f"must divide mask_size {self.mask_size}, got {self.patch}")
+        _check(n, self.vit_dim % self.vit_heads == 0, "vit_heads",
+               f"must divide vit_dim {self.vit_dim}, got {self.vit_heads}")
+        _check(n, self.schedule in SCHEDULES, "schedule",
+               f"expected one of {SCHEDULES}, got {self.schedule!r}")
+        _check(n, self.prediction in PREDICTIONS, "prediction",
+               f"expected one of {PREDICTIONS}, got {self.prediction!r}")
+        _check(n, self.sampler in SAMPLERS, "sampler",
+               f"expected one of {SAMPLERS}, got {self.sampler!r}")
+        _check(n, self.ddim_steps <= self.num_timesteps, "ddim_steps",
+               f"must be <= num_timesteps {self.num_timesteps}, got {self.ddim_steps}")
+        for f in ("cond_dropout", "end_segment_prob", "mask_margin"):
+            v = getattr(self, f)
+            _check(n, 0.0 <= v <= 1.0, f, f"must be in [0, 1], got {v}")
+        _check(n, 0.0 <= self.ema_decay < 1.0, "ema_decay",
+               f"must be in [0, 1), got {self.ema_decay}")
+        for f in ("guidance_scale", "w_root", "w_rot", "w_pos", "w_target", "learning_rate",
+                  "weight_decay", "grad_clip", "warmup_steps"):
+            v = getattr(self, f)
+            _check(n, v >= 0, f, f"must be >= 0, got {v}")
+        _check(n, self.segment_min <= self.segment_max <= self.window - 1, "segment_max",
+               f"must satisfy segment_min <= segment_max <= window - 1, got {self.segment_min}, "
+               f"{self.segment_max}, window {self.window}")
+        for f in ("camera_distance", "camera_height", "camera_fov_deg"):
+            v = getattr(self, f)
+            _check(n, len(v) == 2 and v[0] <= v[1], f,
+                   f"must be a range [lo, hi] with lo <= hi, got {v}")
+        _check(n, 0 < self.camera_fov_deg[0] and self.camera_fov_deg[1] < 180, "camera_fov_deg",
+               f"must lie in (0, 180), got {self.camera_fov_deg}")
+
+    def replace(self, **changes) -> "InbetweenConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "<config>") -> "InbetweenConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"{source}: InbetweenConfig has no field(s) {unknown}")
+        return cls(**d)

@@ -1,0 +1,235 @@
+"""Regenerating flagged segments: the trained in-betweener (`InbetweenModel`), window sampling, the
+slerp baseline, and the blend that makes the result continuous.
+
+A segment [s, e) is widened by `blend_frames` on each side; the widened span is generated from the
+window around it (known frames and the masks of every frame as conditions), then the border frames
+are cross-faded from the original into the generated motion (slerp for rotations, linear for the
+root) with weights rising linearly towards the segment, so the output is continuous at both ends.
+Segments longer than a window are generated piece by piece, each piece seeing the previous one as
+known context. Segments touching a clip end have context on one side only: the model extrapolates
+(`end_mode="generate"`) or the nearest clean frame is held (`end_mode="hold"`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import pathlib
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.correct import diffusion as D
+from mjxrestore.correct import features as F
+from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correct.model import Denoiser
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.clip import atomic_write_text
+
+DEFAULT_MODEL_DIR = pathlib.Path(__file__).resolve().parents[1] / "data" / "models" / "inbetween"
+MODEL_CONFIG = "inbetween_config.json"
+
+
+@dataclasses.dataclass
+class InbetweenModel:
+    """A trained in-betweener: its config, network parameters and feature statistics [D]."""
+
+    config: InbetweenConfig
+    params: Any
+    mean: np.ndarray
+    std: np.ndarray
+
+    def save(self, path: str | os.PathLike) -> pathlib.Path:
+        """Write a model folder: `inbetween_config.json` and the orbax checkpoint `params/`."""
+        import orbax.checkpoint as ocp
+
+        path = pathlib.Path(path).resolve()
+        path.mkdir(parents=True, exist_ok=True)
+        tree = {"params": self.params, "mean": np.asarray(self.mean), "std": np.asarray(self.std)}
+        with ocp.StandardCheckpointer() as ck:
+            ck.save(path / "params", tree, force=True)
+        atomic_write_text(str(path / MODEL_CONFIG), json.dumps(self.config.to_dict(), indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "InbetweenModel":
+        """Read a folder written by `save` (or a training run's `model/` folder)."""
+        import orbax.checkpoint as ocp
+
+        path = pathlib.Path(path).resolve()
+        cfg_file = path / MODEL_CONFIG
+        if not cfg_file.is_file() or not (path / "params").is_dir():
+            raise FileNotFoundError(f"{path}: not an in-betweener model folder (expected "
+                                    f"{MODEL_CONFIG} and params/)")
+        cfg = InbetweenConfig.from_dict(json.loads(cfg_file.read_text()), str(cfg_file))
+        with ocp.StandardCheckpointer() as ck:
+            tree = ck.restore(path / "params")
+        model = cls(cfg, tree["params"], np.asarray(tree["mean"]), np.asarray(tree["std"]))
+        dim = F.feature_dim(cfg.use_joint_pos)
+        if model.mean.shape != (dim,) or model.std.shape != (dim,):
+            raise ValueError(f"{path}: field 'mean'/'std': expected [{dim}] feature statistics, "
+                             f"got {list(model.mean.shape)}")
+        return model
+
+
+def prepare_window(root_pos, local_rot, known, view, use_joint_pos: bool, mean, std):
+    """Normalised features x0 [W, D], known values [W, D] (zeros where unknown), canonical frame
+    and canonical viewing directions [W, 3] of one window; the reference is the first known
+    frame (frame 0 when none is)."""
+    ref = jnp.argmax(known)
+    frame = F.canonical_frame(root_pos, local_rot[:, 0], ref)
+    x0 = (F.encode(root_pos, local_rot, frame, use_joint_pos) - mean) / std
+    view_c = R.quat_rotate(jnp.broadcast_to(R.quat_conj(frame.heading), view.shape[:-1] + (4,)),
+                           view)
+    return x0, jnp.where(known[:, None], x0, 0.0), frame, view_c
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot, known, crops,
+                   mask_valid, view, rng):
+    """Generate the unknown frames of B windows.
+
+    Args:
+      root_pos [B, W, 3], local_rot [B, W, 24, 4]: the windows (any values where unknown);
+      known [B, W] bool; crops [B, W, S, S] cropped masks; mask_valid [B, W]; view [B, W, 3]
+      world viewing directions; rng: key.
+    Returns:
+      (root_pos [B, W, 3], local_rot [B, W, 24, 4]) with the known frames returned unchanged.
+    """
+    net = Denoiser(cfg)
+    sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
+    _, known_x, frames, view_c = jax.vmap(
+        lambda r, q, k, v: prepare_window(r, q, k, v, cfg.use_joint_pos, mean, std))(
+            root_pos, local_rot, known, view)
+    cond = net.apply(params, crops, view_c, mask_valid, method=Denoiser.encode)
+    null = net.apply(params, crops, view_c, jnp.zeros_like(mask_valid), method=Denoiser.encode)
+    zeros_c = jnp.zeros_like(known)
+
+    def predict_x0(x, t):
+        out = net.apply(params, x, known, known_x, t, cond, method=Denoiser.denoise)
+        x0 = D.x0_from_output(sched, out, x, t, cfg.prediction)
+        if cfg.guidance_scale != 1.0:
+            out_u = net.apply(params, x, zeros_c, jnp.zeros_like(known_x), t, null,
+                              method=Denoiser.denoise)
+            x0_u = D.x0_from_output(sched, out_u, x, t, cfg.prediction)
+            x0 = x0_u + cfg.guidance_scale * (x0 - x0_u)
+        return x0
+
+    x = D.sample(predict_x0, sched, known_x, known, rng, cfg.sampler, cfg.ddim_steps)
+    root, local = jax.vmap(F.decode)(x * std + mean, frames)
+    keep = known[..., None]
+    return jnp.where(keep, root_pos, root), jnp.where(keep[..., None], local_rot, local)
+
+
+def blend_weights(start: int, end: int, lo: int, hi: int) -> np.ndarray:
+    """Weights [hi - lo] of the generated motion over the widened span [lo, hi) of segment
+    [start, end): 1 inside the segment, rising linearly across the borders (never 0 inside)."""
+    k = np.arange(lo, hi)
+    w = np.ones(hi - lo)
+    left = k < start
+    w[left] = (k[left] - lo + 1) / (start - lo + 1)
+    right = k >= end
+    w[right] = (hi - k[right]) / (hi - end + 1)
+    return w
+
+
+def blend(root_a, rot_a, root_b, rot_b, w):
+    """Cross-fade from (root_a [N, 3], rot_a [N, 24, 4]) to b with weights w [N] (1 = b)."""
+    w = jnp.asarray(w, jnp.float32)
+    root = root_a + w[:, None] * (root_b - root_a)
+    rot = R.slerp(rot_a, rot_b, jnp.broadcast_to(w[:, None], rot_a.shape[:-1]))
+    return root, rot
+
+
+def hold_segment(root, rot, start: int, end: int):
+    """Fill a segment touching a clip end with the nearest clean frame (in place, numpy)."""
+    T = root.shape[0]
+    if start == 0 and end == T:
+        return root, rot
+    src = end if start == 0 else start - 1
+    root[start:end] = root[src]
+    rot[start:end] = rot[src]
+    return root, rot
+
+
+def interpolate_segments(clip, segments, end_mode: str = "hold"):
+    """The baseline: slerp (rotations) and linear (root) interpolation across each segment between
+    its clean neighbours; one-sided segments are held at the clean neighbour."""
+    root = np.array(clip.root_pos, np.float32)
+    rot = np.array(clip.local_rot, np.float32)
+    T = clip.num_frames
+    for s, e in segments:
+        if s == 0 or e == T:
+            hold_segment(root, rot, s, e)
+            continue
+        a = (np.arange(s, e) - (s - 1)) / (e - s + 1)
+        r0, r1 = np.broadcast_to(root[s - 1], (e - s, 3)), np.broadcast_to(root[e], (e - s, 3))
+        q0 = np.broadcast_to(rot[s - 1], (e - s, 24, 4))
+        q1 = np.broadcast_to(rot[e], (e - s, 24, 4))
+        root[s:e] = r0 + a[:, None] * (r1 - r0)
+        rot[s:e] = np.asarray(R.slerp(q0, q1, np.broadcast_to(a[:, None], (e - s, 24))))
+    return clip.replace(root_pos=root, local_rot=rot, source=f"interpolate({clip.name})")
+
+
+def _window_start(lo: int, hi: int, T: int, W: int) -> int:
+    centre = (lo + hi) // 2
+    return int(np.clip(centre - W // 2, 0, max(T - W, 0)))
+
+
+def regenerate(clip, segments, model: InbetweenModel, crops=None, has_mask=None, view=None,
+               config: CorrectConfig | None = None, rng=None):
+    """The clip with every segment [(start, end)] regenerated by the in-betweener and blended in.
+
+    Args:
+      crops: [T, S, S] cropped masks (`masks.crop_masks`) or None; has_mask: [T] bool;
+      view: [T, 3] world viewing directions of the camera (`masks.view_directions`).
+    """
+    cfg = config or CorrectConfig()
+    mc = model.config
+    W, T = mc.window, clip.num_frames
+    S = mc.mask_size
+    if abs(clip.fps - mc.fps) > 1e-6:
+        raise ValueError(f"{clip.name}: field 'fps': the in-betweener works at {mc.fps:g} fps but "
+                         f"the clip has {clip.fps:g}; resample it (load_clip(path, fps={mc.fps:g}) "
+                         "or motion.processing.resample)")
+    rng = jax.random.key(0) if rng is None else rng
+    root = np.array(clip.root_pos, np.float32)
+    rot = np.array(clip.local_rot, np.float32)
+    crops = np.zeros((T, S, S), np.float32) if crops is None else np.asarray(crops, np.float32)
+    has_mask = np.zeros(T, bool) if has_mask is None else np.asarray(has_mask, bool)
+    view = np.tile([1.0, 0.0, 0.0], (T, 1)) if view is None else np.asarray(view, np.float32)
+    b = cfg.blend_frames
+    piece = max(1, W - 2 * max(2, min(cfg.context_frames, W // 4)) - 2 * b)
+    count = 0
+    for s, e in segments:
+        if (s == 0 or e == T) and cfg.end_mode == "hold":
+            hold_segment(root, rot, s, e)
+            continue
+        for ps in range(s, e, piece):
+            pe = min(ps + piece, e)
+            lo, hi = max(ps - b, 0), min(pe + b, T)
+            # Keep the widened span's outer border only at real segment borders.
+            lo = lo if ps == s else ps
+            hi = hi if pe == e else pe
+            ws = _window_start(lo, hi, T, W)
+            idx = np.minimum(np.arange(ws, ws + W), T - 1)
+            valid = np.arange(ws, ws + W) < T
+            known = valid & ~((idx >= lo) & (idx < hi))
+            gen_root, gen_rot = sample_windows(
+                mc, model.params, jnp.asarray(model.mean), jnp.asarray(model.std),
+                jnp.asarray(root[idx][None]), jnp.asarray(rot[idx][None]),
+                jnp.asarray(known[None]), jnp.asarray(crops[idx][None]),
+                jnp.asarray((has_mask[idx] & valid)[None]), jnp.asarray(view[idx][None]),
+                jax.random.fold_in(rng, count))
+            count += 1
+            sel = np.arange(lo, hi) - ws
+            w = blend_weights(ps if ps == s else lo, pe if pe == e else hi, lo, hi)
+            new_root, new_rot = blend(root[lo:hi], rot[lo:hi], np.asarray(gen_root[0])[sel],
+                                      np.asarray(gen_rot[0])[sel], w)
+            root[lo:hi] = np.asarray(new_root)
+            rot[lo:hi] = np.asarray(R.quat_normalize(new_rot))
+    return clip.replace(root_pos=root, local_rot=rot, source=f"inbetween({clip.name})")

@@ -1,0 +1,362 @@
+"""Training the in-betweener on windows of real motion, with masks rendered from the motion itself.
+
+Each sample is a window of `window` frames of a library clip (30 fps) with one random segment of
+`segment_min..segment_max` frames as the generation target (some touch a window end, as segments
+at a clip end do). Its masks are the capsule body's silhouettes (`degrade.video`) seen by a random
+camera (distance, height, field of view, azimuth, orbit), cropped like video masks
+(`masks.render_crops`). For `cond_dropout` of the samples the keyframes and masks are dropped to
+the null condition (classifier-free guidance). AdamW with warmup + cosine decay, gradient clipping,
+an EMA of the weights; orbax checkpoints under `<out_dir>/checkpoints` (resumed when present) and
+the EMA model under `<out_dir>/model` (`InbetweenModel.load`).
+
+Command line (the lead wires it as `mjxrestore train-inbetween`):
+  python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import glob
+import os
+import pathlib
+import time
+import types
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from mjxrestore.correct import diffusion as D
+from mjxrestore.correct import features as F
+from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correct.inbetween import InbetweenModel, prepare_window
+from mjxrestore.correct.masks import render_crops, view_directions
+from mjxrestore.correct.model import Denoiser
+from mjxrestore.degrade import video
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.kinematics import forward_kinematics
+from mjxrestore.motion.library import bucket_length
+from mjxrestore.motion.processing import resample
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+class TrainData(NamedTuple):
+    """Padded clips [N, T_pad, ...] at the model's fps."""
+
+    root_pos: jax.Array  # [N, T, 3]
+    local_rot: jax.Array  # [N, T, 24, 4]
+    joint_pos: jax.Array  # [N, T, 24, 3]
+    joint_rot: jax.Array  # [N, T, 24, 4]
+    lengths: jax.Array  # [N] int32
+    weights: jax.Array  # [N] sampling weights (sum 1)
+
+
+class TrainState(NamedTuple):
+    step: jax.Array
+    params: dict
+    ema: dict
+    opt_state: optax.OptState
+
+
+def find_clips(patterns: Sequence[str]) -> list[str]:
+    """Files matching the glob patterns (relative to the working directory, else the repo)."""
+    files: list[str] = []
+    for p in patterns:
+        hits = sorted(glob.glob(p)) or sorted(glob.glob(str(REPO / p)))
+        files.extend(hits)
+    if not files:
+        raise FileNotFoundError(f"inbetween.clips: no motion files match {list(patterns)}")
+    return files
+
+
+def load_training_clips(patterns: Sequence[str], fps: float, mirror: bool):
+    """Clips at `fps`, on the floor, plus their mirror images when `mirror`."""
+    from mjxrestore.motion.io import load_clip
+    from mjxrestore.motion.processing import mirror as mirror_clip
+
+    clips = [load_clip(f, fps=fps, ground_align=True) for f in find_clips(patterns)]
+    return clips + ([mirror_clip(c) for c in clips] if mirror else [])
+
+
+_fk = jax.jit(forward_kinematics)
+
+
+def make_train_data(clips, fps: float, window: int) -> TrainData:
+    """Clips resampled to `fps`, padded like the motion library (`motion.library`: a multiple of
+    `window` frames, the last frame repeated), with their forward kinematics; clips are sampled
+    in proportion to their length."""
+    prepared = [c if abs(c.fps - fps) < 1e-9 else resample(c, fps) for c in clips]
+    lengths = np.array([c.num_frames for c in prepared], np.int32)
+    T = bucket_length(int(lengths.max()), window)
+
+    def pad(a):
+        a = np.asarray(a, np.float32)
+        return np.concatenate([a, np.repeat(a[-1:], T - len(a), 0)]) if len(a) < T else a
+
+    root = jnp.asarray(np.stack([pad(c.root_pos) for c in prepared]))
+    local = jnp.asarray(np.stack([pad(c.local_rot) for c in prepared]))
+    pos, rot = _fk(root, local)
+    w = (lengths - 1).astype(np.float64)
+    return TrainData(root, local, pos, rot, jnp.asarray(lengths), jnp.asarray(w / w.sum(),
+                                                                             jnp.float32))
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "batch"))
+def sample_train_windows(data: TrainData, cfg: InbetweenConfig, rng, batch: int):
+    """B random windows with a generation target each: dict of [B, W, ...] arrays
+    root_pos, local_rot, joint_pos, joint_rot, valid, generate, known."""
+    W = cfg.window
+    k_id, k_start, k_len, k_pos, k_end, k_side = jax.random.split(rng, 6)
+    ids = jax.random.choice(k_id, data.lengths.shape[0], (batch,), p=data.weights)
+    n = data.lengths[ids]
+    start = jax.random.randint(k_start, (batch,), 0, jnp.maximum(n - W, 0) + 1)
+    frames = start[:, None] + jnp.arange(W)[None]
+    valid = frames < n[:, None]
+    idx = jnp.minimum(frames, n[:, None] - 1)
+    n_valid = jnp.minimum(n - start, W)
+    seg_len = jax.random.randint(k_len, (batch,), cfg.segment_min, cfg.segment_max + 1)
+    seg_len = jnp.minimum(seg_len, n_valid - 1)  # leave one known frame at least
+    seg_start = (jax.random.uniform(k_pos, (batch,)) * (n_valid - seg_len + 1)).astype(jnp.int32)
+    at_end = jax.random.uniform(k_end, (batch,)) < cfg.end_segment_prob
+    right = jax.random.bernoulli(k_side, 0.5, (batch,))
+    seg_start = jnp.where(at_end, jnp.where(right, n_valid - seg_len, 0), seg_start)
+    t = jnp.arange(W)[None]
+    generate = (t >= seg_start[:, None]) & (t < (seg_start + seg_len)[:, None]) & valid
+    take = lambda x: x[ids[:, None], idx]  # noqa: E731
+    return dict(root_pos=take(data.root_pos), local_rot=take(data.local_rot),
+                joint_pos=take(data.joint_pos), joint_rot=take(data.joint_rot), valid=valid,
+                generate=generate, known=valid & ~generate)
+
+
+def random_camera(root_pos, root_rot, fps: float, cfg: InbetweenConfig, rng):
+    """A camera for one window (`degrade.video.camera_path`) at a random azimuth around the subject,
+    distance, height, field of view and orbit: (K [3, 3], R [W, 3, 3], t [W, 3])."""
+    k_az, k_d, k_h, k_f, k_o, k_path = jax.random.split(rng, 6)
+    u = lambda k, lo_hi: jax.random.uniform(k, (), minval=lo_hi[0], maxval=lo_hi[1])  # noqa: E731
+    ns = types.SimpleNamespace(camera_follow_seconds=1.0,
+                               camera_distance_m=u(k_d, cfg.camera_distance),
+                               camera_height_m=u(k_h, cfg.camera_height),
+                               camera_orbit_deg=u(k_o, (0.0, 60.0)), image_width=256,
+                               image_height=256, fov_deg=u(k_f, cfg.camera_fov_deg))
+    yaw = R.quat_from_axis(2, jax.random.uniform(k_az, (), minval=-jnp.pi, maxval=jnp.pi))
+    cam = video.camera_path(root_pos, R.quat_mul(yaw, root_rot), fps, ns, k_path)
+    return cam["K"], cam["R"], cam["t"]
+
+
+def batch_inputs(win: dict, cfg: InbetweenConfig, mean, std, rng):
+    """Network inputs of sampled windows: x0, known_x [B, W, D], crops [B, W, S, S], view_c
+    [B, W, 3] (canonical)."""
+    B = win["root_pos"].shape[0]
+    keys = jax.random.split(rng, B)
+
+    def one(w, key):
+        K, Rc, t = random_camera(w["root_pos"], w["local_rot"][:, 0], cfg.fps, cfg, key)
+        crops = (render_crops(w["joint_pos"], w["joint_rot"], K, Rc, t, cfg.mask_size,
+                              cfg.mask_margin) if cfg.use_masks else
+                 jnp.zeros((cfg.window, cfg.mask_size, cfg.mask_size)))
+        x0, known_x, _, view_c = prepare_window(w["root_pos"], w["local_rot"], w["known"],
+                                                view_directions(Rc), cfg.use_joint_pos, mean, std)
+        return x0, known_x, crops, view_c
+
+    fields = ("root_pos", "local_rot", "joint_pos", "joint_rot", "known")
+    return jax.lax.map(lambda a: one(dict(zip(fields, a[:-1])), a[-1]),
+                       tuple(win[f] for f in fields) + (keys,))
+
+
+def feature_stats(data: TrainData, cfg: InbetweenConfig, rng, num_windows: int = 512,
+                  min_std: float = 0.05):
+    """Per-channel mean and std [D] of window features (std floored at `min_std` so that channels
+    that never move, e.g. joints a rig lacks, stay well scaled)."""
+    win = sample_train_windows(data, cfg, rng, num_windows)
+    dim = F.feature_dim(cfg.use_joint_pos)
+
+    def feats(r, q, k):
+        frame = F.canonical_frame(r, q[:, 0], jnp.argmax(k))
+        return F.encode(r, q, frame, cfg.use_joint_pos)
+
+    x = jax.jit(jax.vmap(feats))(win["root_pos"], win["local_rot"], win["known"])
+    w = win["valid"].astype(jnp.float32)[..., None]
+    mean = jnp.sum(x * w, (0, 1)) / jnp.sum(w)
+    std = jnp.sqrt(jnp.sum((x - mean) ** 2 * w, (0, 1)) / jnp.sum(w))
+    assert mean.shape == (dim,)
+    return np.asarray(mean, np.float32), np.maximum(np.asarray(std, np.float32), min_std)
+
+
+def make_optimizer(cfg: InbetweenConfig):
+    lr = optax.warmup_cosine_decay_schedule(0.0, cfg.learning_rate, max(cfg.warmup_steps, 1),
+                                            max(cfg.steps, cfg.warmup_steps + 1),
+                                            end_value=0.1 * cfg.learning_rate)
+    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip) if cfg.grad_clip > 0
+                       else optax.identity(), optax.adamw(lr, weight_decay=cfg.weight_decay))
+
+
+def init_params(cfg: InbetweenConfig, rng):
+    """Network parameters; the mask encoder's from `mask_encoder_weights` when given."""
+    W, S, dim = cfg.window, cfg.mask_size, F.feature_dim(cfg.use_joint_pos)
+    params = jax.jit(Denoiser(cfg).init)(rng, jnp.zeros((1, W, dim)), jnp.zeros((1, W), bool),
+                                jnp.zeros((1, W, dim)), jnp.zeros((1,), jnp.int32),
+                                jnp.zeros((1, W, S, S)), jnp.zeros((1, W, 3)),
+                                jnp.zeros((1, W), bool))
+    if cfg.mask_encoder_weights and cfg.use_masks:
+        params = load_mask_encoder(params, cfg.mask_encoder_weights)
+    return params
+
+
+def load_mask_encoder(params, path: str):
+    """Replace the mask encoder's parameters with a flax msgpack file of the same structure (as
+    written by `flax.serialization.to_bytes(params['params']['mask_encoder'])`)."""
+    from flax import serialization
+
+    target = params["params"]["mask_encoder"]
+    try:
+        with open(path, "rb") as f:
+            loaded = serialization.from_bytes(target, f.read())
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"{path}: field 'mask_encoder_weights': cannot load ViT parameters "
+                         f"matching the configured encoder: {e}") from e
+    for a, b in zip(jax.tree_util.tree_leaves(target), jax.tree_util.tree_leaves(loaded)):
+        if np.shape(a) != np.shape(b):
+            raise ValueError(f"{path}: field 'mask_encoder_weights': parameter shape "
+                             f"{np.shape(b)} does not match the configured {np.shape(a)}")
+    inner = dict(params["params"])
+    inner["mask_encoder"] = loaded
+    return {**params, "params": inner}
+
+
+def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
+    """Diffusion loss of one batch (x0 or eps target, masked terms; see `diffusion_loss`)."""
+    x0, known_x, crops, view_c = inputs
+    B = x0.shape[0]
+    sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
+    k_t, k_n, k_d = jax.random.split(rng, 3)
+    t = jax.random.randint(k_t, (B,), 0, cfg.num_timesteps)
+    noise = jax.random.normal(k_n, x0.shape)
+    x_t = D.q_sample(sched, x0, t, noise)
+    drop = jax.random.uniform(k_d, (B,)) < cfg.cond_dropout
+    c = win["known"] & ~drop[:, None]
+    kx = jnp.where(drop[:, None, None], 0.0, known_x)
+    mask_valid = win["valid"] & ~drop[:, None]
+    out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid)
+    target = x0 if cfg.prediction == "x0" else noise
+    weights = dict(w_root=cfg.w_root, w_rot=cfg.w_rot, w_pos=cfg.w_pos, w_target=cfg.w_target)
+    return D.diffusion_loss(out, target, win["valid"], win["generate"], weights, cfg.use_joint_pos)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",), donate_argnames=("state",))
+def train_step(cfg: InbetweenConfig, state: TrainState, data: TrainData, mean, std, rng):
+    """One optimiser step on a fresh batch: (new state, loss terms)."""
+    k_win, k_in, k_loss = jax.random.split(jax.random.fold_in(rng, state.step), 3)
+    win = sample_train_windows(data, cfg, k_win, cfg.batch_size)
+    inputs = batch_inputs(win, cfg, mean, std, k_in)
+    (_, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        state.params, cfg, win, inputs, mean, std, k_loss)
+    updates, opt_state = make_optimizer(cfg).update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    ema = optax.incremental_update(params, state.ema, 1.0 - cfg.ema_decay)
+    terms = dict(terms, grad_norm=optax.tree.norm(grads))
+    return TrainState(state.step + 1, params, ema, opt_state), terms
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def eval_loss(cfg: InbetweenConfig, params, data: TrainData, mean, std, rng):
+    """Loss terms of `params` on the batch that `rng` draws (the same rng, the same batch)."""
+    k_win, k_in, k_loss = jax.random.split(rng, 3)
+    win = sample_train_windows(data, cfg, k_win, cfg.batch_size)
+    inputs = batch_inputs(win, cfg, mean, std, k_in)
+    return loss_fn(params, cfg, win, inputs, mean, std, k_loss)[1]
+
+
+def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
+          log: Callable[[int, dict], None] | None = None):
+    """Train an in-betweener on `clips` for `cfg.steps` steps.
+
+    Args:
+      cfg: model and training config.
+      clips: training clips (any fps; resampled to cfg.fps).
+      rng: key (default key 0).
+      out_dir: folder for orbax checkpoints (resumed when present) and the final model; None keeps
+        everything in memory.
+      log: called as log(step, terms) every `log_every` steps (host floats).
+    Returns:
+      (InbetweenModel with the EMA weights, history: list of (step, terms)).
+    """
+    rng = jax.random.key(0) if rng is None else rng
+    k_stats, k_init, k_train = jax.random.split(rng, 3)
+    data = make_train_data(clips, cfg.fps, cfg.window)
+    mean, std = feature_stats(data, cfg, k_stats)
+    params = init_params(cfg, k_init)
+    ema = jax.tree_util.tree_map(jnp.copy, params)  # own buffers: the step donates the state
+    state = TrainState(jnp.int32(0), params, ema, make_optimizer(cfg).init(params))
+    manager = None
+    if out_dir is not None:
+        import orbax.checkpoint as ocp
+
+        ckpt_dir = pathlib.Path(out_dir).resolve() / "checkpoints"
+        manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(
+            max_to_keep=cfg.keep_checkpoints))
+        if manager.latest_step() is not None:
+            restored = manager.restore(manager.latest_step(), args=ocp.args.StandardRestore(
+                {"state": state._asdict(), "mean": mean, "std": std}))
+            state = TrainState(**restored["state"])
+            mean, std = np.asarray(restored["mean"]), np.asarray(restored["std"])
+    mean_j, std_j = jnp.asarray(mean), jnp.asarray(std)
+    history = []
+    t0 = time.time()
+    while int(state.step) < cfg.steps:
+        state, terms = train_step(cfg, state, data, mean_j, std_j, k_train)
+        step = int(state.step)
+        if step % cfg.log_every == 0 or step == cfg.steps or step == 1:
+            host = {k: float(v) for k, v in terms.items()}
+            host["seconds"] = time.time() - t0
+            history.append((step, host))
+            if log is not None:
+                log(step, host)
+        if manager is not None and (step % cfg.checkpoint_every == 0 or step == cfg.steps):
+            manager.save(step, args=ocp.args.StandardSave(
+                {"state": state._asdict(), "mean": mean, "std": std}))
+    if manager is not None:
+        manager.wait_until_finished()
+    model = InbetweenModel(cfg, jax.device_get(state.ema), mean, std)
+    if out_dir is not None:
+        model.save(pathlib.Path(out_dir) / "model")
+    return model, history
+
+
+@dataclasses.dataclass
+class InbetweenRunConfig:
+    """Root schema of `train-inbetween`: the sections of configs/inbetween.yaml."""
+
+    seed: int = 0
+    out_dir: str = "runs/inbetween"
+    inbetween: InbetweenConfig = dataclasses.field(default_factory=InbetweenConfig)
+    correct: CorrectConfig = dataclasses.field(default_factory=CorrectConfig)
+
+
+def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[str] = ("inbetween",)
+                         ) -> int:
+    """`mjxrestore train-inbetween [key=value ...]`: train on `inbetween.clips`, write
+    `<out_dir>/config.yaml`, checkpoints and `<out_dir>/model`. Returns an exit code."""
+    from mjxrestore.config import load_config, save_config
+
+    run = load_config(*config_files, overrides=list(overrides), schema=InbetweenRunConfig)
+    cfg = run.inbetween
+    os.makedirs(run.out_dir, exist_ok=True)
+    save_config(run, run.out_dir)
+    clips = load_training_clips(cfg.clips, cfg.fps, cfg.mirror)
+    frames = sum(c.num_frames for c in clips)
+    print(f"train-inbetween: {len(clips)} clips, {frames} frames at {cfg.fps:g} fps, "
+          f"{cfg.steps} steps of {cfg.batch_size} windows x {cfg.window} frames on "
+          f"{jax.devices()[0].device_kind}", flush=True)
+
+    def log(step, terms):
+        text = " ".join(f"{k}={v:.4g}" for k, v in terms.items())
+        print(f"step {step}: {text}", flush=True)
+
+    _, history = train(cfg, clips, jax.random.key(run.seed), run.out_dir, log)
+    print(f"train-inbetween: done in {history[-1][1]['seconds']:.0f} s; model in "
+          f"{pathlib.Path(run.out_dir) / 'model'}", flush=True)
+    return 0

@@ -1,0 +1,217 @@
+"""MCM inputs and mismatch detection: file layouts and their errors, segment logic by hand, flawed
+frames of a real clip found and clean ones left alone, the slerp baseline, and `correct` without
+video signals."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, detect,
+                                interpolate_segments, load_camera, load_keypoints, load_masks)
+from mjxrestore.correct.detect import dilate, running_median, segments_from_flags
+from mjxrestore.correct.inputs import camera_from_clip
+from mjxrestore.degrade import DegradeConfig, degrade
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.clip import ClipError
+from mjxrestore.motion.formats.smpl import CAMERA_TO_WORLD
+from mjxrestore.motion.io import load_clip
+
+# Only flawed-frame bursts that a whole-body 2D signal can see (collapse, root jump); every
+# continuous flaw and the detector noise off, a small image.
+BURSTS = dict(rot_jitter_deg=0.0, root_jitter_m=0.0, depth_drift_m=0.0, vertical_offset_m=0.0,
+              skate_speed=0.0, kp_noise_px=0.0, kp_dropout=0.0, burst_rate=0.5, w_swap=0.0,
+              w_flip_knee=0.0, w_flip_elbow=0.0, image_width=96, image_height=72)
+
+
+@pytest.fixture(scope="module")
+def cmu(motions_dir):
+    """Five seconds of CMU 01_01 (jumps, turns) at 30 fps."""
+    return load_clip(motions_dir / "cmu" / "01_01.bvh", fps=30.0, ground_align=True).slice(0, 150)
+
+
+@pytest.fixture(scope="module")
+def degraded(cmu):
+    bad, info = degrade(cmu, DegradeConfig(**BURSTS), jax.random.key(1))
+    return bad, jax.tree_util.tree_map(np.asarray, info)
+
+
+# --- inputs -------------------------------------------------------------------------------------
+
+
+def test_masks_from_png_folder_in_natural_order_and_errors(tmp_path):
+    from PIL import Image
+
+    folder = tmp_path / "masks"
+    folder.mkdir()
+    for k in (1, 2, 10):  # natural order: 1, 2, 10 (not 1, 10, 2)
+        img = np.zeros((6, 8), np.uint8)
+        img[k % 6, :k % 8] = 255
+        Image.fromarray(img).save(folder / f"frame_{k}.png")
+    m = load_masks(folder, num_frames=3, size=(6, 8))
+    assert m.shape == (3, 6, 8) and m.dtype == bool
+    assert m[0].sum() == 1 and m[1].sum() == 2 and m[2].sum() == 2  # 10 -> row 4, 2 pixels
+    assert m[2][4, :2].all()
+    with pytest.raises(ClipError, match=r"masks.*'masks'.*3 frames but the clip has 4"):
+        load_masks(folder, num_frames=4)
+    with pytest.raises(ClipError, match=r"'masks'.*8x6 pixels.*camera image is 9x6"):
+        load_masks(folder, num_frames=3, size=(6, 9))
+    Image.fromarray(np.zeros((7, 8), np.uint8)).save(folder / "frame_11.png")
+    with pytest.raises(ClipError, match=r"frame_11.png: field 'mask'.*8x7"):
+        load_masks(folder)
+    npz = tmp_path / "m.npz"
+    np.savez(npz, masks=np.zeros((2, 4)))
+    with pytest.raises(ClipError, match=r"m.npz: field 'masks': expected shape \[T, H, W\]"):
+        load_masks(npz)
+
+
+def test_keypoints_json_layouts_and_errors(tmp_path):
+    kp = np.random.default_rng(0).uniform(1, 50, (3, 17, 3))
+    per_frame = tmp_path / "frames.json"
+    per_frame.write_text(json.dumps([{"keypoints": kp[0].ravel().tolist()}, None,
+                                     kp[2].ravel().tolist()]))
+    out = load_keypoints(per_frame, num_frames=3)
+    np.testing.assert_allclose(out[0], kp[0], rtol=1e-6)
+    assert np.all(out[1] == 0)
+    np.testing.assert_allclose(out[2], kp[2], rtol=1e-6)
+    # Detector results: two people in image 0 (the higher score wins), nothing in 1, 3 frames.
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"annotations": [
+        {"image_id": 0, "score": 0.2, "keypoints": kp[1].ravel().tolist()},
+        {"image_id": 0, "score": 0.9, "keypoints": kp[0].ravel().tolist()},
+        {"image_id": 2, "keypoints": kp[2].ravel().tolist()}]}))
+    out = load_keypoints(results, num_frames=4)
+    assert out.shape == (4, 17, 3)
+    np.testing.assert_allclose(out[0], kp[0], rtol=1e-6)
+    assert np.all(out[1] == 0) and np.all(out[3] == 0)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{"keypoints": [0.0] * 50}]))
+    with pytest.raises(ClipError, match=r"bad.json: field '\[0\].keypoints': expected 51"):
+        load_keypoints(bad)
+    with pytest.raises(ClipError,
+                       match=r"frames.json: field 'keypoints': has 3 frames but the clip has 5"):
+        load_keypoints(per_frame, num_frames=5)
+    np.savez(tmp_path / "k.npz", keypoints=kp[..., :2])
+    with pytest.raises(ClipError, match=r"k.npz: field 'keypoints': expected shape \[T, 17, 3\]"):
+        load_keypoints(tmp_path / "k.npz")
+
+
+def test_camera_files_in_camera_and_errors(tmp_path):
+    K = [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]
+    f = tmp_path / "cam.json"
+    f.write_text(json.dumps({"K": K, "R": np.eye(3).tolist(), "t": [0, 0, 3], "width": 640,
+                             "height": 480}))
+    cam = load_camera(f, num_frames=4)
+    assert cam.R.shape == (4, 3, 3) and cam.t.shape == (4, 3)
+    assert (cam.width, cam.height) == (640, 480)
+    np.testing.assert_allclose(cam.t[2], [0, 0, 3])
+    # GVHMR in-camera: identity extrinsic of the camera's own axes, i.e. the fixed axis change.
+    incam = load_camera({"fx": 500, "fy": 500, "cx": 320, "cy": 240, "in_camera": True}, 2)
+    np.testing.assert_allclose(incam.R[1], CAMERA_TO_WORLD.T)
+    np.testing.assert_allclose(incam.t, 0.0)
+    # Our +x (forward) is the camera's depth axis: a point 2 m ahead projects to the centre.
+    assert np.allclose(incam.R[0] @ np.array([2.0, 0, 0]), [0, 0, 2])
+    g = tmp_path / "cam.npz"
+    np.savez(g, K=np.array(K), R=np.tile(np.eye(3), (3, 1, 1)), t=np.zeros((3, 3)))
+    with pytest.raises(ClipError, match=r"cam.npz: field 'R': has 3 frames but the clip has 4"):
+        load_camera(g, num_frames=4)
+    np.savez(g, K=np.array(K), R=2 * np.eye(3), t=np.zeros(3))
+    with pytest.raises(ClipError, match=r"cam.npz: field 'R': expected rotation matrices"):
+        load_camera(g, num_frames=4)
+    np.savez(g, R=np.eye(3), t=np.zeros(3))
+    with pytest.raises(ClipError, match=r"cam.npz: field 'K': missing intrinsics"):
+        load_camera(g, num_frames=4)
+
+
+# --- segments -----------------------------------------------------------------------------------
+
+
+def test_segments_dilation_and_merging_by_hand():
+    f = np.zeros(20, bool)
+    f[[0, 1, 5, 9, 10, 19]] = True
+    assert segments_from_flags(f) == [(0, 2), (5, 6), (9, 11), (19, 20)]
+    # Gaps: 2-4 (3 frames), 6-8 (3 frames), 11-18 (8 frames).
+    assert segments_from_flags(f, merge_gap=3) == [(0, 11), (19, 20)]
+    assert segments_from_flags(f, merge_gap=2, min_length=2) == [(0, 2), (9, 11)]
+    d = dilate(f, 1)
+    assert segments_from_flags(d) == [(0, 3), (4, 7), (8, 12), (18, 20)]
+    # The running median ignores a 3-frame outlier inside a 9-frame window, and NaN rows.
+    x = np.zeros((12, 1))
+    x[4:7] = 100.0
+    x[0] = np.nan
+    assert np.all(running_median(x, 9) == 0.0)
+
+
+# --- detection on a real clip -------------------------------------------------------------------
+
+
+def _pixel_error(clean, bad, cam):
+    """Mean 2D distance (px) per frame between the COCO keypoints of two clips."""
+    from mjxrestore.metrics.keypoints import project_coco
+    from mjxrestore.motion.kinematics import forward_kinematics
+
+    uv = [np.asarray(project_coco(*forward_kinematics(c.root_pos, c.local_rot), cam.K, cam.R,
+                                  cam.t)[0]) for c in (clean, bad)]
+    return np.linalg.norm(uv[0] - uv[1], axis=-1).mean(-1)
+
+
+def test_detection_flags_injected_bursts_and_not_clean_frames(cmu, degraded):
+    bad, info = degraded
+    flawed, kind = info["flawed"], info["burst_kind"]
+    cam = camera_from_clip(bad)
+    # A root jump along the camera ray moves nothing in the image (depth ambiguity): only bursts
+    # that move the keypoints by 5 px on average (the person is ~50 px tall) can be asked of a
+    # 2D signal.
+    err = _pixel_error(cmu, bad, cam)
+    bursts = segments_from_flags(flawed)
+    visible = [(s, e) for s, e in bursts if err[s:e].mean() > 5.0]
+    assert len(visible) >= 3 and {int(kind[s]) for s, _ in visible} == {3, 4}
+    jumps = [(s, e) for s, e in visible if kind[s] == 4]  # root jumps
+    cfg = CorrectConfig()
+    cases = (({"keypoints": info["keypoints"]}, visible), ({"masks": info["masks"]}, jumps),
+             ({"keypoints": info["keypoints"], "masks": info["masks"]}, visible))
+    for signals, expected in cases:
+        det = detect(bad, camera=cam, config=cfg, **signals)
+        for s, e in expected:  # most frames of every visible burst lie in a detected segment
+            assert det.flags[s:e].mean() >= 0.75, (signals.keys(), s, e, det.segments)
+        # Clean frames are flagged only next to a burst (dilation and merging).
+        near = dilate(flawed, cfg.dilate + cfg.merge_gap)
+        assert not np.any(det.flags & ~near), (signals.keys(), det.segments)
+    # The clean clip seen through its own video signals: nothing flagged, OKS ~ 1.
+    det = detect(cmu, masks=info["masks"], keypoints=info["keypoints"], camera=cam, config=cfg)
+    assert det.segments == [] and not det.flags.any()
+    assert np.nanmin(det.oks) > 0.999 and np.nanmin(det.mask_share) > 0.95
+
+
+def test_interpolation_baseline_and_correct_paths(cmu, degraded):
+    bad, info = degraded
+    with pytest.warns(UserWarning, match="neither masks nor keypoints"):
+        same = correct(bad)
+    assert same is bad
+    cfg = CorrectConfig(method="interpolate")
+    out, report = correct_with_report(bad, masks=info["masks"], keypoints=info["keypoints"],
+                                      config=cfg)
+    det = report.detection
+    assert report.method == "interpolate" and det.segments
+    assert out.num_frames == bad.num_frames
+    q = np.asarray(out.local_rot)
+    assert np.all(np.isfinite(q)) and np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(out.local_rot)[~det.flags],
+                                  np.asarray(bad.local_rot)[~det.flags])
+    assert out.meta["corrected_frames"] == int(det.flags.sum())
+    # Interpolated frames: halfway through a 3-frame segment is the slerp at 1/2 of its neighbours.
+    s, e = 10, 13
+    mid = interpolate_segments(cmu, [(s, e)])
+    expect = R.slerp(cmu.local_rot[s - 1], cmu.local_rot[e], 0.5 * np.ones(24))
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(mid.local_rot[s + 1]) * np.asarray(expect),
+                                             -1)), 1.0, atol=1e-5)
+    np.testing.assert_allclose(mid.root_pos[s + 1], 0.5 * (cmu.root_pos[s - 1] + cmu.root_pos[e]),
+                               atol=1e-6)
+    # A segment touching the start is held at the first clean frame.
+    held = interpolate_segments(cmu, [(0, 4)])
+    np.testing.assert_array_equal(held.local_rot[:4], np.repeat(cmu.local_rot[4:5], 4, 0))
+    # The corrected clip agrees with the video better than the degraded one on the segments.
+    after = detect(out, masks=info["masks"], keypoints=info["keypoints"],
+                   camera=camera_from_clip(bad))
+    assert np.nanmean(after.oks[det.flags]) > np.nanmean(det.oks[det.flags]) + 0.1

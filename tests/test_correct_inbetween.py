@@ -1,0 +1,227 @@
+"""The diffusion in-betweener: schedule and loss by hand, canonical features, mask crops matching
+video crops, a tiny training run whose loss falls, sampling that keeps known frames exactly, the
+regenerated clip valid and continuous, model files, configs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjxrestore.config import ConfigError, load_config
+from mjxrestore.correct import diffusion as D
+from mjxrestore.correct import features as F
+from mjxrestore.correct import train as TR
+from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correct.inbetween import InbetweenModel, blend_weights, regenerate, sample_windows
+from mjxrestore.correct.masks import crop_masks, render_crops
+from mjxrestore.degrade import video
+from mjxrestore.metrics import camera
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.formats.deepmimic import load_deepmimic
+from mjxrestore.motion.kinematics import forward_kinematics
+
+TINY = InbetweenConfig(window=16, base_channels=16, channel_mults=(1, 2), res_blocks=1, groups=4,
+                       time_dim=16, mask_size=16, patch=8, vit_dim=16, vit_depth=1, vit_heads=2,
+                       mask_dim=16, num_timesteps=50, ddim_steps=5, batch_size=8, steps=60,
+                       learning_rate=3e-3, warmup_steps=5, ema_decay=0.0, segment_min=2,
+                       segment_max=8, log_every=20)
+
+
+@pytest.fixture(scope="module")
+def clips(motions_dir):
+    return [load_deepmimic(motions_dir / "deepmimic" / f"humanoid3d_{n}.txt")
+            for n in ("walk", "run")]
+
+
+@pytest.fixture(scope="module")
+def trained(clips):
+    """The tiny model before and after 60 steps, with the loss of one fixed batch for both."""
+    data = TR.make_train_data(clips, TINY.fps, TINY.window)
+    model, history = TR.train(TINY, clips, jax.random.key(0))
+    init = TR.init_params(TINY, jax.random.split(jax.random.key(0), 3)[1])
+    mean, std = jnp.asarray(model.mean), jnp.asarray(model.std)
+    key = jax.random.key(123)
+    before = TR.eval_loss(TINY, init, data, mean, std, key)
+    after = TR.eval_loss(TINY, model.params, data, mean, std, key)
+    return model, history, before, after
+
+
+def test_schedules_by_hand():
+    lin = D.make_schedule("linear", 1000)
+    np.testing.assert_allclose(np.asarray(lin.betas)[[0, -1]], [1e-4, 0.02], rtol=1e-6)
+    np.testing.assert_allclose(lin.abar[1], (1 - 1e-4) * (1 - lin.betas[1]), rtol=1e-6)
+    cos = D.make_schedule("cosine", 100)
+    # abar_t = f(t) / f(0), f(t) = cos^2(((t + 1) / N + s) / (1 + s) pi / 2), s = 0.008.
+    f = lambda t: np.cos(((t / 100) + 0.008) / 1.008 * np.pi / 2) ** 2  # noqa: E731
+    np.testing.assert_allclose(cos.abar[49], f(50) / f(0), rtol=1e-4)
+    assert np.all(np.diff(np.asarray(cos.abar)) < 0) and cos.abar[-1] < 1e-3
+    # The posterior at t = 0 is x0 itself: mean coefficient 1 on x0, 0 on x_t, no variance.
+    np.testing.assert_allclose([cos.post_c0[0], cos.post_ct[0], cos.post_var[0]], [1, 0, 0],
+                               atol=1e-6)
+    x0, eps, t = jnp.ones((1, 2, 3)), 2 * jnp.ones((1, 2, 3)), jnp.array([10])
+    xt = D.q_sample(cos, x0, t, eps)
+    np.testing.assert_allclose(xt, cos.sqrt_abar[10] + 2 * cos.sqrt_1m_abar[10], rtol=1e-6)
+    np.testing.assert_allclose(D.eps_from_x0(cos, x0, xt, t), eps, rtol=1e-4)
+    np.testing.assert_allclose(D.x0_from_output(cos, eps, xt, t, "eps"), x0, rtol=1e-4)
+
+
+def test_loss_terms_by_hand():
+    dim = F.feature_dim(False)
+    out = jnp.zeros((1, 4, dim))
+    target = jnp.zeros((1, 4, dim)).at[0, 0, F.ROOT].set(3.0).at[0, 2, F.ROT].set(1.0)
+    valid = jnp.array([[True, True, True, False]])
+    generate = jnp.array([[False, False, True, False]])
+    w = dict(w_root=1.0, w_rot=2.0, w_pos=1.0, w_target=1.0)
+    total, terms = D.diffusion_loss(out, target, valid, generate, w, False)
+    # Frame weights 1, 1, 2 (target), 0 (padding): sum 4.
+    # root: frame 0 has 3 of 9 root channels at error 9 -> mean 3; weighted 3 * 1 / 4 = 0.75.
+    # rot: frame 2 has every channel at error 1 -> mean 1; weighted 1 * 2 / 4 = 0.5.
+    np.testing.assert_allclose([terms["root"], terms["rot"]], [0.75, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(total, 0.75 + 2.0 * 0.5, rtol=1e-6)
+    np.testing.assert_allclose(terms["total"], total)
+
+
+def test_features_round_trip_and_canonical_invariance(clips):
+    clip = clips[0]
+    root, local = jnp.asarray(clip.root_pos[:16]), jnp.asarray(clip.local_rot[:16])
+    frame = F.canonical_frame(root, local[:, 0], 3)
+    x = F.encode(root, local, frame, use_joint_pos=True)
+    assert x.shape == (16, F.feature_dim(True))
+    np.testing.assert_allclose(x[3, :2], 0.0, atol=1e-6)  # the reference sits at the origin
+    r2, q2 = F.decode(x, frame)
+    np.testing.assert_allclose(r2, root, atol=1e-5)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(q2) * np.asarray(local), -1)), 1.0,
+                               atol=1e-5)
+    # Moving and turning the whole motion about z changes nothing in the canonical features.
+    yaw = R.quat_from_axis(2, jnp.float32(1.1))
+    root_w = R.quat_rotate(jnp.broadcast_to(yaw, (16, 4)), root) + jnp.array([3.0, -2.0, 0.0])
+    local_w = local.at[:, 0].set(R.quat_mul(jnp.broadcast_to(yaw, (16, 4)), local[:, 0]))
+    x_w = F.encode(root_w, local_w, F.canonical_frame(root_w, local_w[:, 0], 3), True)
+    np.testing.assert_allclose(x_w, x, atol=1e-4)
+
+
+def test_rendered_crops_match_cropped_video_masks(clips):
+    clip = clips[1]
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos[:6]), jnp.asarray(clip.local_rot[:6]))
+    Rc, t = camera.look_at(jnp.tile(jnp.array([[3.0, 1.0, 1.3]]), (6, 1)), pos[:, 0])
+    K = camera.intrinsics(160, 120, 55.0)
+    full = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), 120, 160))
+    video_crops, has = crop_masks(full, 32, 0.15)
+    rendered = np.asarray(render_crops(pos, rot, K, Rc, t, 32, 0.15))
+    assert has.all()
+    inter = (video_crops * rendered).sum((1, 2))
+    union = np.maximum(video_crops, rendered).sum((1, 2))
+    assert np.all(inter / union > 0.8), inter / union
+    assert np.all(rendered.mean((1, 2)) > 0.1)  # the body fills a good part of its square
+
+
+def test_tiny_training_run_lowers_the_loss(trained):
+    model, history, before, after = trained
+    assert history[-1][0] == TINY.steps
+    assert all(np.isfinite(h["total"]) for _, h in history)
+    assert float(after["total"]) < 0.7 * float(before["total"]), (before, after)
+
+
+def test_samplers_keep_known_frames_exactly():
+    sched = D.make_schedule("cosine", 50)
+    known = jax.random.normal(jax.random.key(1), (2, 8, 5))
+    c = jnp.zeros((2, 8), bool).at[:, :3].set(True).at[:, 6:].set(True)
+    shrink = lambda x, t: 0.5 * x  # noqa: E731 - any x0 estimate will do
+    for sampler in ("ddim", "ddpm"):
+        x = D.sample(shrink, sched, known, c, jax.random.key(2), sampler, 5)
+        assert np.all(np.isfinite(x))
+        keep = np.asarray(c)
+        np.testing.assert_array_equal(np.asarray(x)[keep], np.asarray(known)[keep])
+        assert not np.allclose(x[:, 3:6], known[:, 3:6])
+
+
+def test_model_sampling_and_regenerated_clip(trained, clips):
+    model, *_ = trained
+    clip = clips[0]
+    W = TINY.window
+    root, local = jnp.asarray(clip.root_pos[None, :W]), jnp.asarray(clip.local_rot[None, :W])
+    known = jnp.ones((1, W), bool).at[0, 5:10].set(False)
+    crops = jnp.zeros((1, W, TINY.mask_size, TINY.mask_size))
+    view = jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1))
+    r2, q2 = sample_windows(TINY, model.params, jnp.asarray(model.mean), jnp.asarray(model.std),
+                            root, local, known, crops, jnp.zeros((1, W), bool), view,
+                            jax.random.key(0))
+    k = np.asarray(known[0])
+    np.testing.assert_array_equal(np.asarray(r2[0])[k], np.asarray(root[0])[k])
+    np.testing.assert_array_equal(np.asarray(q2[0])[k], np.asarray(local[0])[k])
+    assert np.all(np.isfinite(np.asarray(q2)))
+    # The whole clip: a middle segment and one at the end; everything outside the widened
+    # segments is untouched, the result is a valid clip, and the border frames blend.
+    segs = [(12, 16), (clip.num_frames - 3, clip.num_frames)]
+    cfg = CorrectConfig(blend_frames=2)
+    out = regenerate(clip, segs, model, config=cfg)
+    assert out.num_frames == clip.num_frames
+    q = np.asarray(out.local_rot)
+    assert np.all(np.isfinite(q)) and np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-5)
+    touched = np.zeros(clip.num_frames, bool)
+    touched[10:18] = True
+    touched[clip.num_frames - 5:] = True
+    np.testing.assert_array_equal(q[~touched], np.asarray(clip.local_rot)[~touched])
+    assert not np.allclose(q[12:16], clip.local_rot[12:16], atol=1e-3)
+    np.testing.assert_allclose(blend_weights(12, 16, 10, 18), [1 / 3, 2 / 3, 1, 1, 1, 1, 2 / 3,
+                                                               1 / 3])
+
+
+def test_model_save_load_round_trip(trained, tmp_path):
+    model, *_ = trained
+    path = model.save(tmp_path / "model")
+    back = InbetweenModel.load(path)
+    assert back.config == model.config
+    np.testing.assert_array_equal(back.mean, model.mean)
+    leaves = jax.tree_util.tree_leaves
+    for a, b in zip(leaves(model.params), leaves(back.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(FileNotFoundError, match="not an in-betweener model folder"):
+        InbetweenModel.load(tmp_path)
+
+
+def test_configs_validate_and_yaml_loads():
+    with pytest.raises(ValueError, match="field 'window'.*multiple of 4"):
+        InbetweenConfig(window=30)
+    with pytest.raises(ValueError, match="field 'sampler'"):
+        InbetweenConfig(sampler="euler")
+    with pytest.raises(ValueError, match="field 'end_mode'"):
+        CorrectConfig(end_mode="extrapolate")
+    run = load_config("inbetween", overrides=["inbetween.ddim_steps=8", "correct.dilate=1"],
+                      schema=TR.InbetweenRunConfig)
+    assert run.inbetween.ddim_steps == 8 and run.correct.dilate == 1
+    assert run.inbetween == InbetweenConfig(ddim_steps=8)  # the YAML writes out the defaults
+    with pytest.raises(ConfigError, match="inbetween.wndow"):
+        load_config("inbetween", overrides=["inbetween.wndow=8"], schema=TR.InbetweenRunConfig)
+
+
+def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
+    """A clip whose pelvis tips over for 6 frames, seen through masks of the clean clip: `correct`
+    flags those frames, regenerates them with the model and leaves the rest alone."""
+    from mjxrestore.correct import correct_with_report
+    from mjxrestore.correct.inputs import Camera
+
+    model, *_ = trained
+    clip = clips[0]
+    T = clip.num_frames
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    eye = jnp.tile(jnp.array([[4.0, 0.5, 1.2]]), (T, 1))
+    Rc, t = camera.look_at(eye, jnp.tile(pos[T // 2, 0][None], (T, 1)))
+    K = camera.intrinsics(64, 48, 60.0)
+    masks = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), 48, 64))
+    tip = R.quat_from_axis(0, jnp.float32(np.pi / 2))
+    local = np.array(clip.local_rot)
+    local[15:21, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (6, 4)), local[15:21, 0]))
+    bad = clip.replace(local_rot=local)
+    cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), 64, 48)
+    cfg = CorrectConfig(align_window=0, blend_frames=2)
+    out, report = correct_with_report(bad, masks=masks, camera=cam, model=model, config=cfg)
+    flags = report.detection.flags
+    assert report.method == "diffusion" and flags[15:21].all() and flags.sum() <= 6 + 2 * 2 + 2
+    q = np.asarray(out.local_rot)
+    assert out.num_frames == T and np.all(np.isfinite(q))
+    assert np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-5)
+    far = ~np.convolve(flags, np.ones(2 * cfg.blend_frames + 1), "same").astype(bool)
+    np.testing.assert_array_equal(q[far], local[far])
+    assert out.meta["corrected_segments"] == ",".join(f"{s}-{e}" for s, e in
+                                                      report.detection.segments)
