@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from mjxrestore.cli import main
 from mjxrestore.motion.clip import Clip

@@ -23,7 +23,6 @@ import zlib
 from collections.abc import Callable, Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.bench.stages import resolve_stage

@@ -20,7 +20,7 @@ import zipfile
 
 import numpy as np
 
-from mjxrestore.motion.clip import FORMAT_TAG, Clip, ClipError
+from mjxrestore.motion.clip import Clip, ClipError
 
 FORMATS = ("clip", "amass", "gvhmr", "tram", "bvh", "deepmimic")
 

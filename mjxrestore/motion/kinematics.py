@@ -14,6 +14,7 @@ Layouts:
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -137,16 +138,41 @@ def body_velocities(qpos, qvel, offsets=REST_OFFSETS, parents=PARENTS):
     return pos, rot, jnp.stack(lin, axis=-2), jnp.stack(ang, axis=-2)
 
 
-def clip_kinematics(clip, offsets=REST_OFFSETS):
-    """Everything derived from a clip, as a dict of arrays with leading axis T:
+def trajectory_kinematics(root_pos, local_rot, fps, offsets=REST_OFFSETS):
+    """Everything derived from a motion, as a dict of arrays with leading axis T:
     joint_pos [T,24,3], joint_rot [T,24,4], joint_linvel, joint_angvel [T,24,3] (world),
-    qpos [T,76], qvel [T,75]."""
-    pos, rot = forward_kinematics(clip.root_pos, clip.local_rot, offsets)
-    lin, ang = finite_difference_velocities(pos, rot, clip.fps)
-    qpos = to_qpos(clip.root_pos, clip.local_rot)
-    qvel = qvel_from_qpos(qpos, clip.fps)
+    qpos [T,76], qvel [T,75]. Jit-able (fps static)."""
+    pos, rot = forward_kinematics(root_pos, local_rot, offsets)
+    lin, ang = finite_difference_velocities(pos, rot, fps)
+    qpos = to_qpos(root_pos, local_rot)
+    qvel = qvel_from_qpos(qpos, fps)
     return dict(joint_pos=pos, joint_rot=rot, joint_linvel=lin, joint_angvel=ang,
                 qpos=qpos, qvel=qvel)
+
+
+_trajectory_kinematics_jit = jax.jit(trajectory_kinematics, static_argnums=(2,))
+
+
+def clip_kinematics(clip, offsets=REST_OFFSETS, pad_to: int | None = None):
+    """`trajectory_kinematics` of a clip, compiled once per padded length.
+
+    The clip is padded to `pad_to` frames (default: the next multiple of 64) by repeating its last
+    frame, so clips of similar length share one compiled program; the result is cut back to the
+    clip's length, with the last frame's velocities repeating the frame before it.
+    """
+    T = clip.num_frames
+    L = int(pad_to or -(-T // 64) * 64)
+    root = np.asarray(clip.root_pos, np.float32)
+    rot = np.asarray(clip.local_rot, np.float32)
+    if L > T:
+        root = np.concatenate([root, np.repeat(root[-1:], L - T, axis=0)])
+        rot = np.concatenate([rot, np.repeat(rot[-1:], L - T, axis=0)])
+    out = _trajectory_kinematics_jit(jnp.asarray(root), jnp.asarray(rot), float(clip.fps),
+                                     jnp.asarray(offsets, jnp.float32))
+    out = {k: v[:T] for k, v in out.items()}
+    for k in ("joint_linvel", "joint_angvel", "qvel"):
+        out[k] = out[k].at[T - 1].set(out[k][T - 2])
+    return out
 
 
 def joint_positions(clip, offsets=REST_OFFSETS):
