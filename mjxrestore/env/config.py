@@ -105,12 +105,15 @@ class EnvConfig:
     reference's hinge rate (damping feed-forward, so action 0 replays the reference) + action_scale
     x action (radians). With residual forces on, 6 (root wrench) and 72 (per-body forces) more.
     Control at `control_hz` over physics substeps of the humanoid's timestep.
+    The default is "reference_offset": action 0 already replays the clip for a few tenths of a
+    second, so a policy learns corrections rather than the whole pose, which trains in far fewer
+    env steps than PHC's absolute targets (kept as an option).
     """
 
     num_envs: int = 4096
     control_hz: float = 30.0
-    action_mode: str = "absolute"
-    action_scale: float = 1.0
+    action_mode: str = "reference_offset"
+    action_scale: float = 0.5
     future_frames: int = 1
     start: str = "random"
     auto_reset: bool = True

@@ -233,13 +233,17 @@ def _start(params: EnvParams, rng):
     else:
         span = jnp.maximum(lib.durations()[clip_id] - params.static.control_dt, 0.0)
         time = (jax.random.uniform(r_t) * span).astype(jnp.float32)
-    ref = sample(lib, clip_id, time)
+    return clip_id, time, _data_at(params, clip_id, time)
+
+
+def _data_at(params: EnvParams, clip_id, time):
+    """Physics data set to the reference state of clip `clip_id` at `time`."""
+    ref = sample(params.lib, clip_id, time)
     d0 = params.data0
-    data = d0.replace(qpos=ref.qpos.astype(d0.qpos.dtype), qvel=ref.qvel.astype(d0.qvel.dtype),
+    return d0.replace(qpos=ref.qpos.astype(d0.qpos.dtype), qvel=ref.qvel.astype(d0.qvel.dtype),
                       ctrl=ref.qpos[7:].astype(d0.ctrl.dtype),
                       qacc_warmstart=jnp.zeros_like(d0.qacc_warmstart),
                       xfrc_applied=jnp.zeros_like(d0.xfrc_applied), time=jnp.zeros_like(d0.time))
-    return clip_id, time, data
 
 
 def reset(params: EnvParams, rng) -> EnvState:
@@ -247,6 +251,17 @@ def reset(params: EnvParams, rng) -> EnvState:
     random time, or frame 0 with `start="zero"`)."""
     rng, r_start = jax.random.split(rng)
     clip_id, time, data = _start(params, r_start)
+    return _initial_state(params, rng, clip_id, time, data)
+
+
+def reset_to(params: EnvParams, rng, clip_id, time) -> EnvState:
+    """A new episode of clip `clip_id` at reference time `time` (s), e.g. frame 0 for evaluation."""
+    clip_id = jnp.asarray(clip_id, jnp.int32)
+    time = jnp.asarray(time, jnp.float32)
+    return _initial_state(params, rng, clip_id, time, _data_at(params, clip_id, time))
+
+
+def _initial_state(params: EnvParams, rng, clip_id, time, data) -> EnvState:
     sim = body_state(data.qpos, data.qvel)
     obs = _observe(params, sim, clip_id, time)
     amp = amp_features(data.qpos, data.qvel).astype(jnp.float32)
