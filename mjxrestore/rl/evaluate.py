@@ -1,0 +1,122 @@
+"""Deterministic evaluation of a policy: one rollout from frame 0 of each clip to its end.
+
+The env runs without auto-reset so each rollout is one episode; success is judged afterwards by the
+imitation protocol (`metrics.imitation`: the mean joint distance never exceeds 0.5 m), and the
+simulated joint positions and qpos are returned so the rollout can be turned back into a clip.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.env import imitation as E
+from mjxrestore.env.observation import body_state
+from mjxrestore.metrics.imitation import imitation_metrics
+from mjxrestore.rl import normalization as N
+
+
+def eval_env(env_params: E.EnvParams) -> E.EnvParams:
+    """The same env, episodes from frame 0 and no auto-reset."""
+    return env_params.replace(static=dataclasses.replace(env_params.static, auto_reset=False,
+                                                         start_zero=True))
+
+
+def mean_action(nets, policy_params, obs_stats, obs, obs_clip=None):
+    """Deterministic action (the Gaussian's mean) [B, A] at raw observations [B, O];
+    `obs_stats=None` skips observation normalisation."""
+    x = obs if obs_stats is None else N.normalize(obs_stats, obs, clip=obs_clip)
+    return nets.policy_apply(policy_params, x)[0]
+
+
+@functools.partial(jax.jit, static_argnums=(1, 5, 7))
+def rollout(env_params: E.EnvParams, nets, policy_params, obs_stats, clip_ids, num_steps: int,
+            rng, obs_clip=None):
+    """Roll out the mean policy from frame 0 of each clip in `clip_ids` [B] for `num_steps`
+    control steps.
+
+    Returns dict: qpos [num_steps + 1, B, 76] (frame 0 included), joint_pos [num_steps + 1, B, 24,
+    3], terminated [num_steps, B] (the env's own termination flags), residual_force [num_steps, B].
+    """
+    params = eval_env(env_params)
+    clip_ids = jnp.asarray(clip_ids, jnp.int32)
+    keys = jax.random.split(rng, clip_ids.shape[0])
+    state = jax.vmap(E.reset_to, in_axes=(None, 0, 0, None))(params, keys, clip_ids, 0.0)
+    vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
+
+    def body(s, _):
+        s = vstep(params, s, mean_action(nets, policy_params, obs_stats, s.obs, obs_clip))
+        return s, (s.data.qpos, s.terminated, s.metrics["residual_force"])
+
+    _, (qpos, term, force) = jax.lax.scan(body, state, None, length=num_steps)
+    qpos = jnp.concatenate([state.data.qpos[None], qpos], axis=0)
+    zeros = jnp.zeros(qpos.shape[:-1] + (75,), qpos.dtype)
+    joint_pos = body_state(qpos, zeros).pos
+    return {"qpos": qpos, "joint_pos": joint_pos, "terminated": term, "residual_force": force}
+
+
+def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=None, rng=None,
+             threshold: float = 0.5) -> dict:
+    """Evaluate the mean policy on every clip of the env's library from frame 0 to its end.
+
+    Returns per-clip lists (host floats): success, mpjpe_g, mpjpe, pa_mpjpe (mm), fail_frame,
+    env_terminated (the env's own strict or relative condition fired), plus `success_rate` and
+    the means; and `rollout` (device arrays, see `rollout`)."""
+    lib = env_params.lib
+    lengths = np.asarray(lib.lengths)
+    steps = int(lib.padded_length) - 1  # the padded length: new clips of the bucket reuse it
+    ids = jnp.arange(lib.num_clips)
+    out = rollout(env_params, nets, policy_params, obs_stats, ids, steps,
+                  rng if rng is not None else jax.random.PRNGKey(0), obs_clip)
+    ref = lib.joint_pos[:, : steps + 1]  # [B, T, 24, 3]
+    sim = jnp.swapaxes(out["joint_pos"], 0, 1)
+    mask = (jnp.arange(steps + 1)[None, :] < jnp.asarray(lengths)[:, None]).astype(jnp.float32)
+    m = jax.vmap(lambda s, r, w: imitation_metrics(s, r, w, threshold))(sim, ref, mask)
+    term_mask = mask[:, 1:]
+    env_term = jnp.any((jnp.swapaxes(out["terminated"], 0, 1) > 0) & (term_mask > 0), axis=1)
+    res = {k: np.asarray(v).tolist() for k, v in m.items()}
+    res["env_terminated"] = np.asarray(env_term).astype(float).tolist()
+    res["success_rate"] = float(np.mean(res["success"]))
+    for k in ("mpjpe_g", "mpjpe", "pa_mpjpe"):
+        res[f"mean_{k}"] = float(np.mean(res[k]))
+    res["rollout"] = out
+    return res
+
+
+def evaluate_export(path, clip_paths=None, cfg=None, threshold: float = 0.5) -> dict:
+    """`evaluate` of a policy export on clips (files; default: the shipped ones) with the env
+    settings stored in the export's header; adds `names`."""
+    from mjxrestore.config import load_config
+    from mjxrestore.motion.library import build_library
+    from mjxrestore.rl.checkpoint import load_policy_export
+    from mjxrestore.rl.networks import make_ppo_networks
+    from mjxrestore.rl.run import load_training_clips
+
+    params, header = load_policy_export(path)
+    cfg = cfg or load_config()
+    saved = header["config"]
+    env_cfg = dataclasses.replace(cfg.env, action_mode=saved["env"]["action_mode"],
+                                  action_scale=saved["env"]["action_scale"],
+                                  future_frames=saved["env"]["future_frames"])
+    if header["action_size"] > 69:  # trained with residual forces
+        env_cfg = dataclasses.replace(env_cfg, residual=dataclasses.replace(
+            env_cfg.residual, enabled=True, body_forces=header["action_size"] > 75))
+    cfg = dataclasses.replace(cfg, env=env_cfg, train=dataclasses.replace(
+        cfg.train, clips=list(clip_paths or []), mirror=False))
+    clips = load_training_clips(cfg)
+    lib = build_library(clips, fps=env_cfg.control_hz)
+    env_params = E.make_params(dataclasses.replace(env_cfg, num_envs=len(clips)), lib,
+                               cfg.humanoid)
+    p = saved["ppo"]
+    nets = make_ppo_networks(header["observation_size"], header["action_size"],
+                             p["policy_sizes"], p["value_sizes"], p["activation"],
+                             p["log_std_init"], p["learn_log_std"])
+    stats = N.RunningStats(**params["obs_stats"]) if p["normalize_obs"] else None
+    res = evaluate(env_params, nets, params["policy"], stats,
+                   p["obs_clip"] if p["normalize_obs"] else None, threshold=threshold)
+    res["names"] = [c.name for c in clips]
+    return res

@@ -1,0 +1,357 @@
+"""PPO+AMP training as one jitted iteration over vmapped MJX envs, data-parallel over devices.
+
+One iteration = rollout of `unroll_length` control steps over all envs (lax.scan), AMP style reward
+from the discriminator, GAE, PPO epochs over shuffled minibatches, discriminator epochs (reference
+positives vs current and replayed policy negatives), normaliser updates. `Trainer.iteration` is a
+pure function of `TrainState`; `Trainer.compile` jits it with explicit shardings and buffer
+donation; the host loop (`mjxrestore.rl.run`) only logs and checkpoints.
+
+Sharding: one mesh with the single axis `AXIS` over the devices; every array with a leading env
+axis (the env state, AMP history) is split along it, everything else is replicated. Means over the
+env batch (losses, statistics) are global means, so XLA all-reduces gradients exactly where the loss
+averages the batch: that is the one place where gradients are averaged, and 1-device and N-device
+runs of one seed compute the same numbers up to float rounding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from mjxrestore.env import imitation as E
+from mjxrestore.env.observation import AMP_DIM
+from mjxrestore.rl import amp as A
+from mjxrestore.rl import normalization as N
+from mjxrestore.rl import replay as RB
+from mjxrestore.rl.config import AMPConfig, PPOConfig, amp_hparams, ppo_hparams
+from mjxrestore.rl.networks import (PPOParams, log_prob, make_discriminator,
+                                    ppo_networks_from_config, sample_action)
+from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
+from mjxrestore.rl.ppo_loss import PPOBatch, kl_adaptive_lr, ppo_loss
+
+AXIS = "data"
+
+
+class TrainState(NamedTuple):
+    params: PPOParams
+    opt_state: Any
+    disc_params: Any
+    disc_opt_state: Any
+    obs_stats: N.RunningStats
+    amp_stats: N.RunningStats
+    replay: RB.ReplayState
+    env_state: E.EnvState       # [num_envs, ...]
+    amp_hist: A.AMPHistory      # [num_envs, K-1, D]
+    rng: jax.Array
+    iteration: jax.Array        # [] int32
+
+
+class Transition(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    final_obs: jax.Array
+    amp_sample: jax.Array       # [N, K, D]
+    metrics: dict
+
+
+def make_mesh(num_devices: int = 0) -> Mesh:
+    """A 1-D mesh over the first `num_devices` devices (0: all)."""
+    devices = jax.devices()
+    n = num_devices or len(devices)
+    if n > len(devices):
+        raise ValueError(f"train: {n} devices requested, {len(devices)} available")
+    return Mesh(np.asarray(devices[:n]), (AXIS,))
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    """Static pieces of a training program; `iteration` is pure over `TrainState`."""
+
+    env_params: E.EnvParams
+    ppo: PPOConfig
+    amp: AMPConfig
+    num_envs: int
+    mesh: Mesh
+
+    def __post_init__(self):
+        n_dev = self.mesh.devices.size
+        if self.num_envs % n_dev:
+            raise ValueError(f"env.num_envs={self.num_envs} must divide by the device count "
+                             f"{n_dev}")
+        batch = self.num_envs * self.ppo.unroll_length
+        if self.num_envs % self.ppo.num_minibatches:
+            raise ValueError(f"env.num_envs={self.num_envs} must divide by ppo.num_minibatches="
+                             f"{self.ppo.num_minibatches} (a minibatch is a set of whole envs, "
+                             f"{batch} samples per iteration)")
+        if self.amp.enabled and self.amp.num_minibatches > self.num_envs * self.ppo.unroll_length:
+            raise ValueError("amp.num_minibatches exceeds the number of policy samples per "
+                             "iteration")
+
+    # --- static helpers ---------------------------------------------------------------------
+    @functools.cached_property
+    def nets(self):
+        st = self.env_params.static
+        return ppo_networks_from_config(self.ppo, st.observation_size, st.action_size)
+
+    @functools.cached_property
+    def disc(self):
+        return make_discriminator(tuple(self.amp.disc_sizes), self.amp.activation)
+
+    @functools.cached_property
+    def optimizer(self):
+        return make_optimizer(self.ppo.learning_rate, self.ppo.max_grad_norm)
+
+    @functools.cached_property
+    def disc_optimizer(self):
+        return make_optimizer(self.amp.learning_rate, self.amp.max_grad_norm)
+
+    @property
+    def dt(self) -> float:
+        return self.env_params.static.control_dt
+
+    def _normalize_obs(self, stats, obs):
+        if not self.ppo.normalize_obs:
+            return obs
+        return N.normalize(stats, obs, clip=self.ppo.obs_clip)
+
+    def _amp_stats_or_none(self, stats):
+        return stats if self.amp.normalize_obs else None
+
+    # --- init -----------------------------------------------------------------------------------
+    def init(self, rng) -> TrainState:
+        r_net, r_disc, r_env, r_state = jax.random.split(rng, 4)
+        params = self.nets.init(r_net)
+        K = self.amp.num_frames
+        disc_params = self.disc.init(r_disc, jnp.zeros((1, K * AMP_DIM), jnp.float32))
+        env_state = jax.vmap(E.reset, in_axes=(None, 0))(
+            self.env_params, jax.random.split(r_env, self.num_envs))
+        past = A.reference_window(self.env_params.lib, env_state.clip_id, env_state.time, K,
+                                  self.dt)[..., :-1, :]
+        return TrainState(
+            params=params, opt_state=self.optimizer.init(params),
+            disc_params=disc_params, disc_opt_state=self.disc_optimizer.init(disc_params),
+            obs_stats=N.init((self.env_params.static.observation_size,)),
+            amp_stats=N.init((AMP_DIM,)),
+            replay=RB.init(self.amp.replay_size if self.amp.enabled else 1,
+                           jax.ShapeDtypeStruct((K, AMP_DIM), jnp.float32)),
+            env_state=env_state, amp_hist=A.history_init(env_state.amp_obs, K, past),
+            rng=r_state, iteration=jnp.zeros((), jnp.int32))
+
+    # --- one iteration --------------------------------------------------------------------------
+    def rollout(self, state: TrainState, rng):
+        """`unroll_length` env steps with the current policy: (env_state, amp_hist, Transition)."""
+        vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
+        lib = self.env_params.lib
+        K = self.amp.num_frames
+
+        def body(carry, key):
+            env_state, hist = carry
+            obs_n = self._normalize_obs(state.obs_stats, env_state.obs)
+            mean, log_std = self.nets.policy_apply(state.params.policy, obs_n)
+            action = sample_action(key, mean, log_std)
+            logp = log_prob(action, mean, log_std)
+            value = self.nets.value_apply(state.params.value, obs_n)
+            nxt = vstep(self.env_params, env_state, action)
+            reset_past = A.reference_window(lib, nxt.clip_id, nxt.time, K, self.dt)[..., :-1, :]
+            sample, hist = A.history_step(hist, nxt.final_amp_obs, nxt.amp_obs, nxt.done,
+                                          reset_past)
+            tr = Transition(obs=env_state.obs, action=action, log_prob=logp, value=value,
+                            reward=nxt.reward, terminated=nxt.terminated, truncated=nxt.truncated,
+                            final_obs=nxt.final_obs, amp_sample=sample,
+                            metrics={**nxt.metrics,
+                                     "episode_len": (env_state.steps + 1).astype(jnp.float32)})
+            return (nxt, hist), tr
+
+        keys = jax.random.split(rng, self.ppo.unroll_length)
+        (env_state, hist), traj = jax.lax.scan(body, (state.env_state, state.amp_hist), keys)
+        return env_state, hist, traj
+
+    def iteration(self, state: TrainState):
+        """One full PPO(+AMP) iteration. Returns (new state, metrics dict of scalars)."""
+        hp = ppo_hparams(self.ppo)
+        ahp = amp_hparams(self.amp)
+        rng, r_roll, r_ppo, r_amp = jax.random.split(state.rng, 4)
+        env_state, amp_hist, traj = self.rollout(state, r_roll)
+        T, Nenv = traj.reward.shape
+
+        # Style reward and the total reward.
+        amp_stats = self._amp_stats_or_none(state.amp_stats)
+        if self.amp.enabled:
+            x_pol = A.disc_input(amp_stats, traj.amp_sample, clip=self.amp.obs_clip)
+            logits = self.disc.apply(state.disc_params, x_pol)
+            style = A.style_reward(logits, self.amp.loss)
+            reward = traj.reward + ahp.reward_weight * style
+        else:
+            style = jnp.zeros_like(traj.reward)
+            reward = traj.reward
+
+        # Advantages.
+        norm = functools.partial(self._normalize_obs, state.obs_stats)
+        final_values = self.nets.value_apply(state.params.value, norm(traj.final_obs))
+        bootstrap = self.nets.value_apply(state.params.value, norm(env_state.obs))
+        from mjxrestore.rl.gae import gae  # local: keeps the import graph shallow
+
+        adv, targets = gae(reward, traj.value, final_values, bootstrap, traj.terminated,
+                           traj.truncated, hp.gamma, hp.gae_lambda)
+
+        # PPO epochs; a minibatch is a set of whole envs (all their time steps).
+        batch = PPOBatch(obs=norm(traj.obs), action=traj.action, log_prob=traj.log_prob,
+                         value=traj.value, advantage=adv, target=targets)
+        batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), batch)  # [N, T, ...]
+        M = self.ppo.num_minibatches
+        grad_fn = jax.value_and_grad(
+            lambda p, b: ppo_loss(p, self.nets, _flatten(b), hp, self.ppo.normalize_adv),
+            has_aux=True)
+
+        def minibatch(carry, idx):
+            params, opt_state = carry
+            mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
+            (loss, terms), grads = grad_fn(params, mb)
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            return (params, opt_state), {**terms, "loss": loss,
+                                         "grad_norm": optax.global_norm(grads)}
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, Nenv).reshape(M, Nenv // M)
+            (params, opt_state), terms = jax.lax.scan(minibatch, (params, opt_state), perm)
+            if self.ppo.lr_schedule == "kl_adaptive":
+                lr = kl_adaptive_lr(get_learning_rate(opt_state), terms["approx_kl"].mean(),
+                                    hp.kl_target, self.ppo.lr_factor, self.ppo.lr_min,
+                                    self.ppo.lr_max)
+                opt_state = set_learning_rate(opt_state, lr)
+            return (params, opt_state), terms
+
+        (params, opt_state), ppo_terms = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(r_ppo, self.ppo.num_epochs))
+
+        # Discriminator.
+        disc_params, disc_opt_state = state.disc_params, state.disc_opt_state
+        new_amp_stats, replay = state.amp_stats, state.replay
+        disc_metrics = {}
+        if self.amp.enabled:
+            pol = traj.amp_sample.reshape((T * Nenv,) + traj.amp_sample.shape[2:])
+            disc_params, disc_opt_state, new_amp_stats, replay, disc_metrics = \
+                self._disc_update(state, pol, r_amp)
+
+        obs_stats = state.obs_stats
+        if self.ppo.normalize_obs:
+            obs_stats = N.update(obs_stats, traj.obs)
+
+        done = traj.terminated + traj.truncated
+        n_done = jnp.maximum(done.sum(), 1.0)
+        metrics = {f"env/{k}": v.mean() for k, v in traj.metrics.items()
+                   if k != "episode_len"}
+        metrics.update({
+            "reward/task": traj.reward.mean(), "reward/style": style.mean(),
+            "reward/total": reward.mean(),
+            "episode/terminated_rate": traj.terminated.sum() / n_done,
+            "episode/done_per_step": done.mean(),
+            "episode/length": (traj.metrics["episode_len"] * done).sum() / n_done * self.dt,
+            "ppo/lr": get_learning_rate(opt_state),
+            "value/mean": traj.value.mean(), "value/target": targets.mean(),
+        })
+        metrics.update({f"ppo/{k}": v.mean() for k, v in ppo_terms.items()})
+        metrics.update({f"amp/{k}": v for k, v in disc_metrics.items()})
+        new_state = TrainState(params=params, opt_state=opt_state, disc_params=disc_params,
+                               disc_opt_state=disc_opt_state, obs_stats=obs_stats,
+                               amp_stats=new_amp_stats, replay=replay, env_state=env_state,
+                               amp_hist=amp_hist, rng=rng, iteration=state.iteration + 1)
+        return new_state, metrics
+
+    def _disc_update(self, state: TrainState, pol, rng):
+        """Discriminator epochs on reference positives vs current + replayed policy negatives."""
+        ahp = amp_hparams(self.amp)
+        cfg = self.amp
+        n_pol = pol.shape[0]
+        M = cfg.num_minibatches
+        per_mb = n_pol // M
+        n_replay = int(round(cfg.replay_fraction * per_mb))
+        n_fresh = per_mb - n_replay
+        r_ref, r_perm, r_rep, r_add = jax.random.split(rng, 4)
+        refs = A.sample_reference(self.env_params.lib, r_ref, cfg.batch_size * M * cfg.num_epochs,
+                                  cfg.num_frames, self.dt)
+        refs = refs.reshape((cfg.num_epochs, M, cfg.batch_size) + refs.shape[1:])
+        amp_stats = state.amp_stats
+        if cfg.normalize_obs:  # statistics of the features the discriminator sees, both sides
+            amp_stats = N.update(N.update(amp_stats, pol), refs)
+        stats = self._amp_stats_or_none(amp_stats)
+        have_replay = state.replay.size > 0
+        update = functools.partial(A.disc_update, apply_fn=self.disc.apply,
+                                   optimizer=self.disc_optimizer, loss=cfg.loss)
+
+        def minibatch(carry, xs):
+            params, opt_state = carry
+            idx, ref, key = xs
+            fresh = pol[idx[:n_fresh]]
+            replayed = RB.sample(state.replay, key, max(n_replay, 1))[:n_replay]
+            neg = jnp.concatenate([fresh, replayed], axis=0)
+            weight = jnp.concatenate([jnp.ones((n_fresh,)),
+                                      jnp.where(have_replay, 1.0, 0.0) * jnp.ones((n_replay,))])
+            x_pos = A.disc_input(stats, ref, clip=cfg.obs_clip)
+            x_neg = A.disc_input(stats, neg, clip=cfg.obs_clip)
+            params, opt_state, m = update(params, opt_state, x_pos, x_neg, ahp,
+                                          neg_weight=weight)
+            return (params, opt_state), m
+
+        def epoch(carry, xs):
+            refs_e, key = xs
+            k_perm, k_rep = jax.random.split(key)
+            perm = jax.random.permutation(k_perm, n_pol)[:M * per_mb].reshape(M, per_mb)
+            return jax.lax.scan(minibatch, carry, (perm, refs_e, jax.random.split(k_rep, M)))
+
+        (params, opt_state), m = jax.lax.scan(
+            epoch, (state.disc_params, state.disc_opt_state),
+            (refs, jax.random.split(r_perm, cfg.num_epochs)))
+        replay = RB.add(state.replay, pol, rng=r_add, mode=cfg.replay_mode)
+        return params, opt_state, amp_stats, replay, jax.tree_util.tree_map(jnp.mean, m)
+
+    # --- compilation and sharding ---------------------------------------------------------------
+    def shardings(self, state: TrainState):
+        """NamedShardings for a state: leaves with a leading env axis split over AXIS."""
+        split = NamedSharding(self.mesh, P(AXIS))
+        whole = NamedSharding(self.mesh, P())
+
+        def pick(x):
+            return split if (hasattr(x, "shape") and x.ndim >= 1
+                             and x.shape[0] == self.num_envs) else whole
+
+        env = jax.tree_util.tree_map(pick, state.env_state)
+        hist = jax.tree_util.tree_map(pick, state.amp_hist)
+        rest = jax.tree_util.tree_map(lambda _: whole, state._replace(env_state=None,
+                                                                      amp_hist=None))
+        return rest._replace(env_state=env, amp_hist=hist)
+
+    def place(self, state: TrainState) -> TrainState:
+        return jax.device_put(state, self.shardings(state))
+
+    def compile(self, state: TrainState):
+        """jit(iteration) with the state's shardings in and out and its buffers donated."""
+        sh = self.shardings(state)
+        return jax.jit(self.iteration, in_shardings=(sh,), out_shardings=(sh, None),
+                       donate_argnums=(0,))
+
+    def init_placed(self, rng) -> TrainState:
+        """init under jit, placed on the mesh."""
+        abstract = jax.eval_shape(self.init, rng)
+        sh = self.shardings(abstract)
+        return jax.jit(self.init, out_shardings=sh)(rng)
+
+
+def _flatten(b):
+    """[n, T, ...] minibatch of whole envs -> [n*T, ...] samples."""
+    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), b)

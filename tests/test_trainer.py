@@ -1,0 +1,150 @@
+"""The jitted PPO+AMP iteration: runs, learns, resumes exactly, and shards without changing results.
+
+One tiny config is compiled once per session and shared (an MJX env inside a training iteration
+takes minutes to compile on this CPU). The sharded-vs-single check runs in a subprocess with two
+forced host devices.
+"""
+
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from mjxrestore.env import imitation as E
+from mjxrestore.env.config import EnvConfig
+from mjxrestore.humanoid.mjcf import HumanoidConfig
+from mjxrestore.motion.formats.deepmimic import load_deepmimic
+from mjxrestore.motion.library import build_library
+from mjxrestore.rl.checkpoint import Checkpointer
+from mjxrestore.rl.config import AMPConfig, PPOConfig
+from mjxrestore.rl.optim import set_learning_rate
+from mjxrestore.rl.trainer import Trainer, make_mesh
+
+NUM_ENVS = 16
+
+
+def tiny_trainer(motions_dir, num_envs=NUM_ENVS, mesh=None):
+    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30)
+    env = E.make_params(EnvConfig(num_envs=num_envs), build_library([walk], fps=30),
+                        HumanoidConfig(contact_mode="feet"))
+    ppo = PPOConfig(unroll_length=8, num_minibatches=2, num_epochs=2, policy_sizes=[64, 64],
+                    value_sizes=[64, 64], learning_rate=1e-3, log_std_init=-1.5)
+    amp = AMPConfig(disc_sizes=[32], batch_size=16, num_minibatches=2, replay_size=256)
+    return Trainer(env, ppo, amp, num_envs, mesh or make_mesh(1))
+
+
+@pytest.fixture(scope="session")
+def trainer(motions_dir):
+    return tiny_trainer(motions_dir)
+
+
+@pytest.fixture(scope="session")
+def compiled(trainer):
+    state = trainer.init_placed(jax.random.PRNGKey(0))
+    return trainer.compile(state)
+
+
+def _run(trainer, compiled, seed, iters):
+    state = trainer.init_placed(jax.random.PRNGKey(seed))
+    history = []
+    for _ in range(iters):
+        state, m = compiled(state)
+        history.append({k: float(v) for k, v in m.items()})
+    return state, history
+
+
+def test_iteration_runs_finite_without_recompiling(trainer, compiled):
+    state0 = trainer.init_placed(jax.random.PRNGKey(1))
+    p0 = jax.tree_util.tree_map(np.asarray, state0.params)
+    state, m = compiled(state0)
+    state, m = compiled(state)
+    assert int(state.iteration) == 2
+    assert compiled._cache_size() == 1
+    for k, v in m.items():
+        assert np.isfinite(float(v)), k
+    assert 0.0 <= float(m["amp/accuracy"]) <= 1.0 and float(m["reward/style"]) >= 0.0
+    moved = jax.tree_util.tree_map(lambda a, b: float(np.abs(np.asarray(a) - b).max()),
+                                   state.params, p0)
+    assert max(jax.tree_util.tree_leaves(moved)) > 0.0
+    assert float(state.obs_stats.count) == NUM_ENVS * 8 * 2
+    assert int(state.replay.size) == NUM_ENVS * 8 * 2
+
+
+def test_ppo_learns_to_track_the_walk(trainer, compiled):
+    """PPO repairs a controller whose PD targets are all off by +0.3 rad: the tracking reward of
+    the last iterations clearly exceeds the untrained policy's, averaged over two seeds. (The
+    learning rate lives in the optimiser state: raising it here does not recompile.)"""
+    gains = []
+    for seed in (2, 3):
+        state = trainer.init_placed(jax.random.PRNGKey(seed))
+        policy = jax.tree_util.tree_map(lambda x: x, state.params.policy)
+        out = policy["params"]["mean"]["out"]
+        out["bias"] = out["bias"] + 0.6  # x action_scale 0.5 = 0.3 rad on every hinge
+        state = trainer.place(state._replace(params=state.params._replace(policy=policy),
+                                             opt_state=set_learning_rate(state.opt_state, 3e-3)))
+        track = []
+        for _ in range(25):
+            state, m = compiled(state)
+            track.append(float(m["env/reward/pos"]) + float(m["env/reward/rot"]))
+        gains.append(np.mean(track[-5:]) - np.mean(track[:3]))
+    assert np.mean(gains) > 0.05, gains
+
+
+def test_checkpoint_resume_gives_the_identical_next_iteration(trainer, compiled, tmp_path):
+    state, _ = _run(trainer, compiled, 4, 2)
+    host = jax.tree_util.tree_map(np.asarray, state)
+    ckpt = Checkpointer(tmp_path / "ckpt", every=1)
+    ckpt.save(2, state)
+    step, restored = ckpt.restore(state)
+    assert step == 2
+    a, ma = compiled(trainer.place(host))
+    b, mb = compiled(trainer.place(jax.tree_util.tree_map(np.asarray, restored)))
+    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert float(ma["reward/total"]) == float(mb["reward/total"])
+
+
+def test_num_envs_must_divide_by_devices_and_minibatches(trainer):
+    with pytest.raises(ValueError, match="num_minibatches"):
+        Trainer(trainer.env_params, trainer.ppo.__class__(num_minibatches=3), trainer.amp,
+                NUM_ENVS, trainer.mesh)
+
+
+SHARDED = textwrap.dedent("""
+    import os, sys, pathlib
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    import jax, numpy as np
+    jax.config.update("jax_compilation_cache_dir", sys.argv[2])
+    sys.path[:0] = [sys.argv[3], str(pathlib.Path(sys.argv[3]).parent)]
+    from test_trainer import tiny_trainer
+    from mjxrestore.rl.trainer import make_mesh
+    motions = pathlib.Path(sys.argv[1])
+    out = []
+    for n in (1, 2):
+        tr = tiny_trainer(motions, num_envs=8, mesh=make_mesh(n))
+        st = tr.init_placed(jax.random.PRNGKey(0))
+        st, m = tr.compile(st)(st)
+        shards = {d.id for d in st.env_state.obs.sharding.device_set}
+        assert len(shards) == n, shards
+        out.append(jax.tree_util.tree_map(np.asarray, (st.params, st.disc_params)))
+    for a, b in zip(jax.tree_util.tree_leaves(out[0]), jax.tree_util.tree_leaves(out[1])):
+        np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
+    print("SHARDED-OK")
+""")
+
+
+def test_two_devices_give_the_same_parameters_as_one(motions_dir, tmp_path):
+    script = tmp_path / "sharded.py"
+    script.write_text(SHARDED)
+    tests = pathlib.Path(__file__).resolve().parent
+    cache = os.environ.get("MJXRESTORE_JAX_CACHE", str(tests.parent / ".jax_cache"))
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, str(script), str(motions_dir), cache, str(tests)],
+                       capture_output=True, text=True, timeout=1500, env=env)
+    assert r.returncode == 0 and "SHARDED-OK" in r.stdout, r.stdout[-2000:] + r.stderr[-4000:]
