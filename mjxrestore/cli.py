@@ -207,6 +207,91 @@ def cmd_benchmark(args) -> int:
     return 0
 
 
+def _load_cfg(args):
+    from mjxrestore.config import load_config
+
+    return load_config(*args.config, overrides=args.overrides)
+
+
+def cmd_pretrain(args) -> int:
+    from mjxrestore.config import expand_grid, load_config
+    from mjxrestore.rl.run import pretrain
+
+    points = expand_grid(args.overrides)
+    for i, point in enumerate(points):
+        cfg = load_config(*args.config, overrides=point)
+        if len(points) > 1:  # one run per grid point, each in its own folder
+            cfg.train.run_dir = f"{cfg.train.run_dir}/run{i:03d}"
+            print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
+        print(f"policy: {pretrain(cfg)}")
+    return 0
+
+
+def cmd_eval_policy(args) -> int:
+    from mjxrestore.rl.evaluate import evaluate_export
+
+    cfg = _load_cfg(args)
+    res = evaluate_export(args.policy, args.clips or None, cfg)
+    names = res["names"]
+    width = max(len(n) for n in names)
+    print(f"{'clip':<{width}}  success  MPJPE_g  MPJPE  PA-MPJPE  (mm)")
+    for i, n in enumerate(names):
+        print(f"{n:<{width}}  {int(res['success'][i]):>7}  {res['mpjpe_g'][i]:7.1f}  "
+              f"{res['mpjpe'][i]:5.1f}  {res['pa_mpjpe'][i]:8.1f}")
+    print(f"{'all':<{width}}  {res['success_rate'] * 100:6.1f}%  {res['mean_mpjpe_g']:7.1f}  "
+          f"{res['mean_mpjpe']:5.1f}  {res['mean_pa_mpjpe']:8.1f}")
+    if args.json:
+        from mjxrestore.motion.clip import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps({k: v for k, v in res.items() if k != "rollout"},
+                                                indent=2))
+    return 0
+
+
+def cmd_adapt(args) -> int:
+    from mjxrestore.adapt import adapt
+    from mjxrestore.motion.io import load_clip
+
+    cfg = _load_cfg(args)
+    res = adapt(load_clip(args.clip, format=args.format), policy=args.policy or None, config=cfg)
+    path = res.clip.save(args.out)
+    if args.save_policy:
+        res.save_policy(args.save_policy)
+    print(f"wrote {path}: success={res.success}, {res.iterations} iterations, "
+          f"{res.wall_time_s:.1f} s (+{res.compile_time_s:.1f} s compile), tracked "
+          f"{res.tracked_fraction * 100:.0f}% of the clip")
+    return 0 if res.success else 3
+
+
+def cmd_train_inbetween(args) -> int:
+    from mjxrestore.correct.train import train_inbetween_main
+
+    train_inbetween_main(args.overrides, config_files=tuple(args.config) or ("inbetween",))
+    return 0
+
+
+def cmd_restore(args) -> int:
+    from mjxrestore.pipeline import restore
+
+    cfg = _load_cfg(args)
+    r = restore(args.input, masks=args.masks, keypoints=args.keypoints, camera=args.camera,
+                policy=args.policy or None, config=cfg, out_dir=args.out)
+    before, after = r.summary["physical_before"], r.summary["physical_after"]
+    print(f"restored {args.input} -> {', '.join(r.files.values())}")
+    print(f"  success {r.summary['success']}, {r.summary['iterations']} iterations, tracked "
+          f"{r.summary['tracked_fraction'] * 100:.0f}% of the clip")
+    for k in sorted(before):
+        if isinstance(before[k], float):
+            print(f"  {k:<14} {before[k]:9.2f} -> {after[k]:9.2f}")
+    return 0
+
+
+def _add_config_args(p):
+    p.add_argument("-c", "--config", action="append", default=[],
+                   help="YAML config file or name under configs/ (repeatable)")
+    p.add_argument("overrides", nargs="*", help="dotted overrides key=value")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjxrestore", description="Physically plausible human motion from video capture.",
@@ -302,6 +387,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-clips", action="store_true",
                    help="also write clips/<name>/{clean,input,<stage>}.npz and signals.npz")
     p.set_defaults(func=cmd_benchmark)
+    p = sub.add_parser("pretrain", help="pre-train the imitation controller (PPO+AMP); "
+                       "key=v1,v2 overrides run a sweep, one run each")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_pretrain)
+
+    p = sub.add_parser("eval-policy", help="deterministic rollouts of a policy from frame 0 of "
+                       "each clip: success rate, MPJPE_g, MPJPE, PA-MPJPE")
+    p.add_argument("policy", help="policy export (policy.msgpack)")
+    p.add_argument("--clips", nargs="*", default=[], help="motion files (default: shipped)")
+    p.add_argument("--json", default=None, help="also write the results here")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_eval_policy)
+
+    p = sub.add_parser("adapt", help="test-time adaptation of the controller to one clip")
+    p.add_argument("clip")
+    p.add_argument("--out", required=True, help="restored clip (.npz, .bvh, .amass.npz)")
+    p.add_argument("--policy", default=None, help="policy export to start from (default: the "
+                   "shipped controller)")
+    p.add_argument("--save-policy", default=None, help="write the adapted policy here")
+    p.add_argument("--format", default=None)
+    _add_config_args(p)
+    p.set_defaults(func=cmd_adapt)
+
+    p = sub.add_parser("train-inbetween", help="train the mask-conditioned diffusion "
+                       "in-betweener of motion correction (orbax checkpoints in out_dir)")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_train_inbetween)
+
+    p = sub.add_parser("restore", help="the main job: correct (with masks/keypoints), adapt, "
+                       "write the restored clip (npz + BVH) and a metrics summary")
+    p.add_argument("input")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
+    p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
+    p.add_argument("--camera", default=None, help="camera intrinsics/extrinsics (npz or JSON)")
+    p.add_argument("--policy", default=None)
+    _add_config_args(p)
+    p.set_defaults(func=cmd_restore)
     return parser
 
 

@@ -29,9 +29,12 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf import errors as oc_errors
 
+from mjxrestore.adapt.config import AdaptConfig
+from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.humanoid.mjcf import HumanoidConfig
 from mjxrestore.rl.config import AMPConfig, PPOConfig
+from mjxrestore.rl.run import TrainConfig
 
 REPO_CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
 
@@ -63,6 +66,10 @@ class Config:
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
     amp: AMPConfig = dataclasses.field(default_factory=AMPConfig)
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+    adapt: AdaptConfig = dataclasses.field(default_factory=AdaptConfig)
+    correct: CorrectConfig = dataclasses.field(default_factory=CorrectConfig)
+    inbetween: InbetweenConfig = dataclasses.field(default_factory=InbetweenConfig)
 
 
 def resolve_config_path(name: str | os.PathLike) -> pathlib.Path:

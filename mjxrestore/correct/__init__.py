@@ -11,6 +11,8 @@ mask-conditioned diffusion in-betweener.
 from __future__ import annotations
 
 import os
+import sys
+import types
 import warnings
 from typing import NamedTuple
 
@@ -109,4 +111,21 @@ def correct(clip, masks=None, keypoints=None, camera=None, model=None,
 __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "InbetweenModel", "Report",
            "camera_from_clip", "correct", "correct_with_report", "crop_masks", "detect",
            "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
-           "segments_from_flags"]
+           "segments_from_flags", "benchmark_stage"]
+
+
+def benchmark_stage(clip, info):
+    """The `mcm` stage of `mjxrestore benchmark`: correction from the benchmark's video signals."""
+    return correct(clip, masks=info["masks"], keypoints=info["keypoints"])
+
+
+class _CallableModule(types.ModuleType):
+    """`mjxrestore.correct(clip, ...)` is the public entry point (DESIGN.md) while
+    `mjxrestore.correct` stays the package of the correction module: calling the package calls
+    `correct`."""
+
+    def __call__(self, *args, **kwargs):
+        return correct(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

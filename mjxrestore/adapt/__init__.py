@@ -1,0 +1,13 @@
+"""Test-time adaptation of the imitation controller to one clip (and to many at once)."""
+
+from mjxrestore.adapt.config import AdaptConfig
+from mjxrestore.adapt.core import AdaptResult, adapt, adapt_many
+
+
+def benchmark_stage(clip, info):
+    """The `ptm` stage of `mjxrestore benchmark`: the restored clip of `adapt` (meta success)."""
+    res = adapt(clip, progress=False)
+    return res.clip.replace(meta={"success": int(res.success)})
+
+
+__all__ = ["AdaptConfig", "AdaptResult", "adapt", "adapt_many", "benchmark_stage"]

@@ -1,0 +1,42 @@
+"""Configuration of test-time adaptation (the paper's PTM on one clip)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass
+class AdaptConfig:
+    """PPO on one clip from the pretrained controller, until a deterministic rollout from frame 0
+    reaches the clip's end or `max_iters` runs out.
+
+    The three settings of the paper's ablation can each be switched off: relative reward (rela()
+    positions), relative early termination (d_term with height and contact conditions) and
+    residual forces (a root wrench the policy controls, penalised). The PPO shapes here replace
+    those of the `ppo` section; its numeric settings (gamma, clip, ...) are kept.
+    """
+
+    num_envs: int = 1024
+    max_iters: int = 300
+    eval_every: int = 5
+    unroll_length: int = 16
+    num_minibatches: int = 4
+    num_epochs: int = 4
+    learning_rate: float = 1e-4
+    relative_reward: bool = True
+    relative_termination: bool = True
+    residual_forces: bool = True
+    d_term: float = 0.5
+    bucket: int = 64            # clips are padded to a multiple of this many frames
+    success_threshold: float = 0.5  # metres: mean joint error that counts as failure
+    policy: str = ""            # policy export to start from; "" = the shipped default
+
+    def __post_init__(self):
+        for name in ("num_envs", "max_iters", "eval_every", "unroll_length", "num_minibatches",
+                     "num_epochs", "bucket"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"adapt.{name} must be an int >= 1, got {v!r}")
+        if self.learning_rate <= 0 or self.d_term <= 0 or self.success_threshold <= 0:
+            raise ValueError("adapt.learning_rate, adapt.d_term and adapt.success_threshold must "
+                             "be > 0")

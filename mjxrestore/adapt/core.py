@@ -1,0 +1,373 @@
+"""Test-time adaptation: `adapt(clip)` and `adapt_many(clips)` (the paper's PTM).
+
+A pretrained controller that fails on a hard, noisy clip is fine-tuned with PPO on that clip alone:
+many vmapped rollouts of the same clip from random start frames, with relative reward, relative
+early termination and residual forces, until a deterministic rollout from frame 0 reaches the end.
+The simulated trajectory of that rollout is the restored motion.
+
+`adapt_many` runs the same program vmapped over clips (each with its own parameters, optimiser
+state and envs), so one GPU adapts a batch of clips at once; clips that succeed are frozen while
+the others go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+import time
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.adapt.config import AdaptConfig
+from mjxrestore.env import imitation as E
+from mjxrestore.motion.clip import Clip, ClipError
+from mjxrestore.motion.kinematics import from_qpos
+from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.rl import evaluate as EV
+from mjxrestore.rl import normalization as N
+from mjxrestore.rl.checkpoint import load_policy_export, save_policy
+from mjxrestore.rl.trainer import Trainer, make_mesh
+
+DEFAULT_POLICY = pathlib.Path(__file__).resolve().parent.parent / "data" / "policies" / \
+    "default.msgpack"
+MIN_FRAMES = 4
+
+
+@dataclasses.dataclass
+class AdaptResult:
+    """What `adapt` returns.
+
+    clip: the restored motion (simulated rollout from frame 0, same length and fps as the input).
+    success: the deterministic rollout stayed within `success_threshold` of the clip to its end.
+    iterations: PPO iterations used; wall_time_s: adaptation time excluding compilation
+    (compile_time_s); history: per-iteration statistics (reward terms, episode length,
+    residual force, ...); evaluations: (iteration, success, tracked fraction, mpjpe_g) of each
+    evaluation; policy: the adapted parameters ({policy, value, obs_stats}), savable with
+    `save_policy`.
+    """
+
+    clip: Clip
+    success: bool
+    iterations: int
+    wall_time_s: float
+    compile_time_s: float
+    tracked_fraction: float
+    history: list
+    evaluations: list
+    policy: dict
+    header: dict
+
+    def save_policy(self, path) -> str:
+        return save_policy(path, self.policy, self.header)
+
+
+def validate_clip(clip: Clip, control_hz: float, where: str = "adapt") -> Clip:
+    """The clip at the control rate; clear errors before anything compiles."""
+    if not isinstance(clip, Clip):
+        raise ClipError(f"{where}: expected a mjxrestore Clip, got {type(clip).__name__}")
+    src = str(clip.meta.get("source", clip.name))
+    if clip.fps < 10.0:
+        raise ClipError(f"{src}: field 'fps': {clip.fps:g} fps is too coarse to simulate; "
+                        f"expected >= 10 fps (resampled to the {control_hz:g} Hz control rate)")
+    if abs(clip.fps - control_hz) > 1e-6:
+        from mjxrestore.motion.processing import resample
+
+        clip = resample(clip, control_hz)
+    if clip.num_frames < MIN_FRAMES:
+        raise ClipError(f"{src}: clip too short: {clip.num_frames} frames at {control_hz:g} Hz, "
+                        f"adaptation needs at least {MIN_FRAMES}")
+    for name in ("root_pos", "local_rot"):
+        if not np.all(np.isfinite(np.asarray(getattr(clip, name)))):
+            raise ClipError(f"{src}: field '{name}': contains NaN/inf")
+    return clip
+
+
+def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
+    """(env, ppo, amp) configs of adaptation: the ablation switches of `a` on top of `cfg`, the
+    network of the pretrained policy (from its header) when there is one, AMP off."""
+    env = dataclasses.replace(
+        cfg.env, num_envs=a.num_envs, start="random", auto_reset=True,
+        reward=dataclasses.replace(cfg.env.reward,
+                                   mode="relative" if a.relative_reward else "full"),
+        termination=dataclasses.replace(cfg.env.termination, d_term=a.d_term,
+                                        mode="relative" if a.relative_termination else "strict"),
+        residual=dataclasses.replace(cfg.env.residual, enabled=a.residual_forces))
+    ppo = dataclasses.replace(cfg.ppo, unroll_length=a.unroll_length,
+                              num_minibatches=a.num_minibatches, num_epochs=a.num_epochs,
+                              learning_rate=a.learning_rate)
+    if header is not None:
+        p = header["config"]["ppo"]
+        ppo = dataclasses.replace(ppo, policy_sizes=list(p["policy_sizes"]),
+                                  value_sizes=list(p["value_sizes"]), activation=p["activation"],
+                                  log_std_init=p["log_std_init"],
+                                  normalize_obs=p["normalize_obs"], obs_clip=p["obs_clip"])
+        e = header["config"]["env"]
+        env = dataclasses.replace(env, action_mode=e["action_mode"],
+                                  action_scale=e["action_scale"],
+                                  future_frames=e["future_frames"], control_hz=e["control_hz"])
+    amp = dataclasses.replace(cfg.amp, enabled=False)
+    return env, ppo, amp
+
+
+def resolve_policy(policy) -> tuple[Any, dict] | None:
+    """(params dict, header) of a policy given as a path, an AdaptResult, a (params, header)
+    pair, or None / "" for the shipped default (None when no default is shipped)."""
+    if isinstance(policy, AdaptResult):
+        return policy.policy, policy.header
+    if isinstance(policy, tuple):
+        return policy
+    path = policy or (str(DEFAULT_POLICY) if DEFAULT_POLICY.exists() else None)
+    if path is None:
+        return None
+    return load_policy_export(path)
+
+
+def expand_to(loaded, target):
+    """Loaded parameters in the shapes of `target`: equal shapes are copied; an output layer
+    with fewer actions (a pretrained policy without residual-force outputs) is padded with the
+    target's initial values for the new actions (near-zero means, the initial log-std)."""
+
+    def fit(src, dst):
+        src, dst = np.asarray(src), np.asarray(dst)
+        if src.shape == dst.shape:
+            return src.astype(dst.dtype)
+        if src.ndim == dst.ndim and src.shape[:-1] == dst.shape[:-1] and \
+                src.shape[-1] < dst.shape[-1]:
+            out = dst.copy()
+            out[..., : src.shape[-1]] = src
+            return out
+        raise ValueError(f"adapt: pretrained parameter of shape {src.shape} does not fit the "
+                         f"adaptation network's {dst.shape}")
+
+    return jax.tree_util.tree_map(fit, loaded, target)
+
+
+def _header(trainer: Trainer, cfg, iterations: int) -> dict:
+    from mjxrestore.rl.run import policy_header
+
+    env_cfg = dataclasses.replace(cfg.env, action_mode=trainer.env_params.static.action_mode)
+    return policy_header(trainer, dataclasses.replace(cfg, env=env_cfg,
+                                                      ppo=trainer.ppo), iterations)
+
+
+def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float) -> Clip:
+    """The simulated rollout as a clip at the input's fps and length."""
+    qpos = np.asarray(qpos)[:length]
+    root, local = from_qpos(jnp.asarray(qpos))
+    clip = Clip(fps, np.asarray(root), np.asarray(local), betas=source.betas,
+                meta={**dict(source.meta), "restored": 1, "adapt_success": int(success)},
+                source=str(source.meta.get("source", source.name)))
+    return clip
+
+
+def _start_state(trainer: Trainer, rng, start):
+    state = trainer.init_placed(rng)
+    if start is None:
+        return state
+    loaded, _ = start
+    target = {"policy": state.params.policy, "value": state.params.value,
+              "obs_stats": state.obs_stats._asdict()}
+    fitted = expand_to(loaded, jax.tree_util.tree_map(np.asarray, target))
+    params = state.params._replace(policy=fitted["policy"], value=fitted["value"])
+    return trainer.place(state._replace(
+        params=params, opt_state=trainer.optimizer.init(params),
+        obs_stats=N.RunningStats(**fitted["obs_stats"])))
+
+
+def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptResult:
+    """Adapt a controller to one clip (jitted PPO on that clip), return the restored motion.
+
+    Args:
+      clip: the motion to restore (any fps >= 10; resampled to the control rate).
+      policy: a policy export path, an AdaptResult, a (params, header) pair, or None for the
+        shipped default controller (a fresh policy when the package ships none).
+      config: a root `mjxrestore.config.Config` (its `adapt` section and the env/humanoid/ppo
+        settings); None = defaults.
+    Returns:
+      AdaptResult.
+
+    Example:
+      >>> res = mjxrestore.adapt(mjxrestore.load_clip("jump.npz"))
+      >>> res.clip.save("jump_restored.npz"); res.success
+    """
+    from mjxrestore.config import load_config
+    from mjxrestore.metrics.host import to_host
+
+    cfg = config or load_config()
+    a = cfg.adapt
+    start = resolve_policy(policy or a.policy or None)
+    env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
+    src = clip
+    clip = validate_clip(clip, env_cfg.control_hz)
+    lib = build_library([clip], fps=env_cfg.control_hz, bucket=a.bucket)
+    env_params = E.make_params(env_cfg, lib, cfg.humanoid)
+    trainer = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
+    state = _start_state(trainer, jax.random.PRNGKey(cfg.seed), start)
+    t0 = time.perf_counter()
+    step = trainer.compile(state).lower(state).compile()
+    evaluate = _evaluator(trainer)
+    evaluate(state)  # compile the evaluation rollout too
+    compile_s = time.perf_counter() - t0
+    if progress:
+        print(f"adapt {clip.name}: {clip.num_frames} frames, {a.num_envs} envs, compiled in "
+              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}",
+              flush=True)
+    history, evals = [], []
+    t1 = time.perf_counter()
+    ev = evaluate(state)
+    evals.append({"iteration": 0, **{k: ev[k] for k in ("success", "tracked", "mpjpe_g")}})
+    it = 0
+    while not ev["success"] and it < a.max_iters:
+        state, m = step(state)
+        it += 1
+        history.append(to_host(m))
+        if it % a.eval_every == 0 or it == a.max_iters:
+            ev = evaluate(state)
+            evals.append({"iteration": it, **{k: ev[k] for k in ("success", "tracked",
+                                                                  "mpjpe_g")}})
+            if progress:
+                print(f"  iter {it:4d}/{a.max_iters}: tracked {ev['tracked'] * 100:5.1f}% of the "
+                      f"clip, mpjpe_g {ev['mpjpe_g']:.0f} mm, reward "
+                      f"{history[-1]['reward/total']:.3f}"
+                      f"{', SUCCESS' if ev['success'] else ''}", file=sys.stdout, flush=True)
+    wall = time.perf_counter() - t1
+    out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps)
+    if abs(src.fps - out.fps) > 1e-6:
+        from mjxrestore.motion.processing import resample
+
+        out = resample(out, src.fps)
+        if out.num_frames != src.num_frames:  # resampling rounds at the end
+            n = min(out.num_frames, src.num_frames)
+            out = out.slice(0, n)
+    policy_out = jax.tree_util.tree_map(np.asarray, {
+        "policy": state.params.policy, "value": state.params.value,
+        "obs_stats": state.obs_stats._asdict()})
+    return AdaptResult(clip=out, success=bool(ev["success"]), iterations=it, wall_time_s=wall,
+                       compile_time_s=compile_s, tracked_fraction=float(ev["tracked"]),
+                       history=history, evaluations=evals, policy=policy_out,
+                       header=_header(trainer, cfg, it))
+
+
+def _evaluator(trainer: Trainer):
+    """state -> dict(success, tracked, mpjpe_g, qpos [T, 76]) of the deterministic rollout."""
+    env_params = trainer.env_params
+    obs_clip = trainer.ppo.obs_clip
+    normalize = trainer.ppo.normalize_obs
+
+    def run(state):
+        stats = state.obs_stats if normalize else None
+        res = EV.evaluate(env_params, trainer.nets, state.params.policy, stats,
+                          obs_clip if normalize else None)
+        length = int(env_params.lib.lengths[0])
+        return {"success": bool(res["success"][0]),
+                "tracked": min(1.0, float(res["fail_frame"][0]) / max(length - 1, 1)),
+                "mpjpe_g": float(res["mpjpe_g"][0]),
+                "qpos": np.asarray(res["rollout"]["qpos"][:, 0])}
+
+    return run
+
+
+def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True
+               ) -> list[AdaptResult]:
+    """Adapt several clips at once: one program vmapped over clips, each with its own
+    parameters, optimiser state and `adapt.num_envs` envs. Clips are padded to one bucketed
+    length. Returns one AdaptResult per clip (wall and compile times are those of the batch)."""
+    from mjxrestore.config import load_config
+    from mjxrestore.metrics.host import to_host
+
+    cfg = config or load_config()
+    a = cfg.adapt
+    if not clips:
+        raise ValueError("adapt_many: no clips given")
+    start = resolve_policy(policy or a.policy or None)
+    env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
+    clips = [validate_clip(c, env_cfg.control_hz, "adapt_many") for c in clips]
+    L = bucket_length(max(c.num_frames for c in clips), a.bucket)
+    libs = [build_library([c], fps=env_cfg.control_hz, pad_to=L) for c in clips]
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *libs)
+    env_params = E.make_params(env_cfg, libs[0], cfg.humanoid)
+    base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
+
+    def with_lib(lib) -> Trainer:
+        return dataclasses.replace(base, env_params=env_params.replace(lib=lib))
+
+    C = len(clips)
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), C)
+    states = jax.jit(jax.vmap(lambda lib, k: with_lib(lib).init(k)))(stacked, keys)
+    if start is not None:
+        one = _start_state(base, keys[0], start)
+        pick = lambda x: jnp.broadcast_to(x, (C,) + x.shape)  # noqa: E731
+        states = states._replace(
+            params=jax.tree_util.tree_map(pick, one.params),
+            opt_state=jax.tree_util.tree_map(pick, one.opt_state),
+            obs_stats=jax.tree_util.tree_map(pick, one.obs_stats))
+
+    def step_one(lib, state, frozen):
+        new, m = with_lib(lib).iteration(state)
+        keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
+        return jax.tree_util.tree_map(keep, state, new), m
+
+    normalize = ppo.normalize_obs
+    steps = L - 1
+
+    def eval_one(lib, state, key):
+        ep = env_params.replace(lib=lib)
+        stats = state.obs_stats if normalize else None
+        out = EV.rollout(ep, base.nets, state.params.policy, stats,
+                                     jnp.zeros((1,), jnp.int32), steps, key,
+                                     ppo.obs_clip if normalize else None)
+        from mjxrestore.metrics.imitation import imitation_metrics
+
+        mask = (jnp.arange(steps + 1) < lib.lengths[0]).astype(jnp.float32)
+        m = imitation_metrics(out["joint_pos"][:, 0], lib.joint_pos[0, : steps + 1], mask,
+                              a.success_threshold)
+        return m, out["qpos"][:, 0]
+
+    t0 = time.perf_counter()
+    step = jax.jit(jax.vmap(step_one)).lower(stacked, states, jnp.zeros((C,), bool)).compile()
+    evaluate = jax.jit(jax.vmap(eval_one))
+    ekeys = jax.random.split(jax.random.PRNGKey(1), C)
+    m_eval, qpos = evaluate(stacked, states, ekeys)
+    compile_s = time.perf_counter() - t0
+    if progress:
+        print(f"adapt_many: {C} clips x {a.num_envs} envs, padded to {L} frames, compiled in "
+              f"{compile_s:.1f} s", flush=True)
+    success = np.asarray(m_eval["success"]) > 0.5
+    iters = np.zeros(C, int)
+    histories: list[list] = [[] for _ in range(C)]
+    t1 = time.perf_counter()
+    it = 0
+    while not success.all() and it < a.max_iters:
+        states, m = step(stacked, states, jnp.asarray(success))
+        it += 1
+        host = to_host(m)
+        for c in range(C):
+            if not success[c]:
+                iters[c] = it
+                histories[c].append({k: v[c] for k, v in host.items()})
+        if it % a.eval_every == 0 or it == a.max_iters:
+            m_eval, qpos = evaluate(stacked, states, ekeys)
+            success = success | (np.asarray(m_eval["success"]) > 0.5)
+            if progress:
+                print(f"  iter {it:4d}: {int(success.sum())}/{C} clips tracked to the end",
+                      flush=True)
+    wall = time.perf_counter() - t1
+    qpos = np.asarray(qpos)
+    fail = np.asarray(m_eval["fail_frame"])
+    results = []
+    for c, clip in enumerate(clips):
+        params_c = jax.tree_util.tree_map(lambda x: np.asarray(x[c]), {
+            "policy": states.params.policy, "value": states.params.value,
+            "obs_stats": states.obs_stats._asdict()})
+        results.append(AdaptResult(
+            clip=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps),
+            success=bool(success[c]), iterations=int(iters[c]), wall_time_s=wall,
+            compile_time_s=compile_s,
+            tracked_fraction=min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
+            history=histories[c], evaluations=[], policy=params_c,
+            header=_header(base, cfg, int(iters[c]))))
+    return results

@@ -1,0 +1,88 @@
+"""`restore`: the main job. Load any supported input, correct flawed frames when video signals are
+given (MCM), adapt the controller to the clip (PTM), write the restored motion and a metrics summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+
+import numpy as np
+
+from mjxrestore.motion.clip import Clip, atomic_write_text
+
+
+@dataclasses.dataclass
+class Restored:
+    """What `restore` returns: the restored clip, the adaptation result, what was written, and
+    the physical metrics of the input and of the restored motion."""
+
+    clip: Clip
+    adapt: object
+    corrected: bool
+    files: dict
+    summary: dict
+
+
+def physical_summary(clip: Clip) -> dict:
+    """Ground penetration, floating, foot skate (mm) and self-penetration of a clip (capsule
+    body proxy; see mjxrestore.metrics.physical)."""
+    import jax.numpy as jnp
+
+    from mjxrestore.metrics import physical
+    from mjxrestore.metrics.host import to_host
+    from mjxrestore.motion.kinematics import forward_kinematics
+
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    return to_host(physical.physical_metrics(pos, rot))
+
+
+def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, config=None,
+            out_dir: str | os.PathLike | None = None, progress: bool = True) -> Restored:
+    """MCM (when masks or keypoints are given) then PTM on one clip.
+
+    Args:
+      clip_or_path: a Clip or any supported motion file.
+      masks, keypoints, camera: the video's human masks, COCO-17 keypoints and camera (files or
+        arrays, see mjxrestore.correct); correction is skipped, with a notice, without them.
+      policy: controller to start from (None: the shipped default).
+      config: root config (`adapt` section for the budget); None = defaults.
+      out_dir: where to write restored.npz, restored.bvh, summary.json (None: nothing written).
+    """
+    from mjxrestore.adapt import adapt
+    from mjxrestore.motion.io import load_clip
+
+    clip = clip_or_path if isinstance(clip_or_path, Clip) else load_clip(clip_or_path)
+    corrected = False
+    if masks is not None or keypoints is not None:
+        from mjxrestore.correct import correct
+
+        clip = correct(clip, masks=masks, keypoints=keypoints, camera=camera)
+        corrected = True
+    elif progress:
+        print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
+    res = adapt(clip, policy=policy, config=config, progress=progress)
+    summary = {
+        "input": clip.name, "frames": clip.num_frames, "fps": clip.fps,
+        "corrected": corrected, "success": res.success, "iterations": res.iterations,
+        "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
+        "compile_time_s": res.compile_time_s,
+        "physical_before": physical_summary(clip), "physical_after": physical_summary(res.clip),
+    }
+    files = {}
+    if out_dir is not None:
+        out = pathlib.Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files["npz"] = res.clip.save(out / "restored.npz")
+        files["bvh"] = res.clip.save(out / "restored.bvh")
+        files["summary"] = str(out / "summary.json")
+        atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
+    return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+def _plain(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(type(x).__name__)

@@ -1,0 +1,106 @@
+"""Test-time adaptation on a tiny config: it improves tracking of a degraded real clip over the
+controller it starts from, returns a valid clip of the input's length and fps, logs the residual
+force and its penalty, and rejects bad input before compiling anything."""
+
+import jax
+import numpy as np
+import pytest
+
+from mjxrestore.adapt import adapt
+from mjxrestore.adapt.core import adaptation_settings, validate_clip
+from mjxrestore.config import load_config
+from mjxrestore.degrade import degrade, preset
+from mjxrestore.motion.clip import Clip, ClipError
+from mjxrestore.motion.formats.deepmimic import load_deepmimic
+from mjxrestore.motion.io import load_clip
+
+OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
+             "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
+             "adapt.learning_rate=3e-3", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
+             "ppo.log_std_init=-1.5", "humanoid.contact_mode=feet"]
+
+
+@pytest.fixture(scope="session")
+def degraded_walk(motions_dir):
+    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30).slice(0, 24)
+    clip, _ = degrade(walk, preset("mild"), jax.random.PRNGKey(0))
+    return clip
+
+
+def offset_controller(cfg):
+    """A 'pretrained' controller without residual-force outputs whose PD targets are all off by
+    0.5 rad: it cannot track the clip, so adaptation has something to repair."""
+    from mjxrestore.config import to_dict
+    from mjxrestore.env.observation import obs_size
+    from mjxrestore.rl import normalization as N
+    from mjxrestore.rl.networks import ppo_networks_from_config
+
+    _, ppo, _ = adaptation_settings(cfg, cfg.adapt, None)
+    nets = ppo_networks_from_config(ppo, obs_size(1), 69)
+    params = nets.init(jax.random.PRNGKey(5))
+    policy = jax.tree_util.tree_map(np.asarray, params.policy)
+    policy["params"]["mean"]["out"]["bias"] = policy["params"]["mean"]["out"]["bias"] + 1.0
+    header = {"format": "mjxrestore.policy", "version": 1, "iteration": 0,
+              "observation_size": obs_size(1), "action_size": 69, "config": to_dict(cfg)}
+    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(1),))._asdict())
+    return {"policy": policy, "value": jax.tree_util.tree_map(np.asarray, params.value),
+            "obs_stats": stats}, header
+
+
+@pytest.fixture(scope="session")
+def result(degraded_walk):
+    cfg = load_config(overrides=OVERRIDES)
+    return adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
+
+
+def test_result_is_a_valid_clip_of_the_input(result, degraded_walk, tmp_path):
+    out = result.clip
+    assert out.num_frames == degraded_walk.num_frames and out.fps == degraded_walk.fps
+    assert np.all(np.isfinite(np.asarray(out.local_rot)))
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(out.local_rot), axis=-1), 1.0, atol=1e-4)
+    path = out.save(tmp_path / "restored.npz")
+    back = load_clip(path)
+    np.testing.assert_allclose(np.asarray(back.root_pos), np.asarray(out.root_pos), atol=1e-6)
+    # The first frame is the reference state the rollout starts from.
+    np.testing.assert_allclose(np.asarray(out.root_pos[0]), np.asarray(degraded_walk.root_pos[0]),
+                               atol=1e-3)
+
+
+def test_adaptation_improves_tracking(result):
+    """Over the controller it started from: higher task reward, lower global joint error of the
+    deterministic rollout from frame 0."""
+    assert result.iterations >= 4 and len(result.evaluations) >= 2
+    first = np.mean([h["reward/task"] for h in result.history[:2]])
+    last = np.mean([h["reward/task"] for h in result.history[-3:]])
+    assert last > first + 0.03, (first, last)
+    e0, e1 = result.evaluations[0], result.evaluations[-1]
+    assert e1["mpjpe_g"] < 0.9 * e0["mpjpe_g"], result.evaluations
+    assert 0.0 < result.tracked_fraction <= 1.0
+
+
+def test_residual_force_is_used_penalised_and_logged(result):
+    h = result.history[-1]
+    assert h["env/residual_force"] > 0.0
+    assert h["env/reward/residual"] < 0.0
+
+
+def test_ablation_switches_reach_the_env():
+    cfg = load_config(overrides=["adapt.residual_forces=false", "adapt.relative_reward=false",
+                                 "adapt.relative_termination=false"])
+    env, ppo, amp = adaptation_settings(cfg, cfg.adapt, None)
+    assert not env.residual.enabled and env.reward.mode == "full"
+    assert env.termination.mode == "strict" and not amp.enabled
+    env, _, _ = adaptation_settings(load_config(), load_config().adapt, None)
+    assert env.residual.enabled and env.reward.mode == "relative"
+    assert env.termination.mode == "relative"
+
+
+def test_bad_input_fails_before_compiling(degraded_walk):
+    with pytest.raises(ClipError, match="too short"):
+        validate_clip(degraded_walk.slice(0, 2), 30.0)
+    slow = Clip(5.0, np.zeros((10, 3)), np.broadcast_to([1.0, 0, 0, 0], (10, 24, 4)),
+                meta={"source": "slow.npz"})
+    with pytest.raises(ClipError, match="slow.npz.*fps"):
+        adapt(slow, config=load_config(overrides=OVERRIDES), progress=False)
+    with pytest.raises(ClipError, match="expected a mjxrestore Clip"):
+        validate_clip(np.zeros((3, 3)), 30.0)
