@@ -292,12 +292,10 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     env_params = E.make_params(env_cfg, libs[0], cfg.humanoid)
     base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
 
-    def with_lib(lib) -> Trainer:
-        return dataclasses.replace(base, env_params=env_params.replace(lib=lib))
-
     C = len(clips)
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), C)
-    states = jax.jit(jax.vmap(lambda lib, k: with_lib(lib).init(k)))(stacked, keys)
+    states = jax.jit(jax.vmap(lambda ep, lib, k: base.init(k, ep.replace(lib=lib)),
+                              in_axes=(None, 0, 0)))(env_params, stacked, keys)
     if start is not None:
         one = _start_state(base, keys[0], start)
         pick = lambda x: jnp.broadcast_to(x, (C,) + x.shape)  # noqa: E731
@@ -306,16 +304,16 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             opt_state=jax.tree_util.tree_map(pick, one.opt_state),
             obs_stats=jax.tree_util.tree_map(pick, one.obs_stats))
 
-    def step_one(lib, state, frozen):
-        new, m = with_lib(lib).iteration(state)
+    def step_one(ep, lib, state, frozen):
+        new, m = base.iteration(state, ep.replace(lib=lib))
         keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
         return jax.tree_util.tree_map(keep, state, new), m
 
     normalize = ppo.normalize_obs
     steps = L - 1
 
-    def eval_one(lib, state, key):
-        ep = env_params.replace(lib=lib)
+    def eval_one(ep, lib, state, key):
+        ep = ep.replace(lib=lib)
         stats = state.obs_stats if normalize else None
         out = EV.rollout(ep, base.nets, state.params.policy, stats,
                                      jnp.zeros((1,), jnp.int32), steps, key,
@@ -328,10 +326,11 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         return m, out["qpos"][:, 0]
 
     t0 = time.perf_counter()
-    step = jax.jit(jax.vmap(step_one)).lower(stacked, states, jnp.zeros((C,), bool)).compile()
-    evaluate = jax.jit(jax.vmap(eval_one))
+    step = jax.jit(jax.vmap(step_one, in_axes=(None, 0, 0, 0)), donate_argnums=(2,)).lower(
+        env_params, stacked, states, jnp.zeros((C,), bool)).compile()
+    evaluate = jax.jit(jax.vmap(eval_one, in_axes=(None, 0, 0, 0)))
     ekeys = jax.random.split(jax.random.PRNGKey(1), C)
-    m_eval, qpos = evaluate(stacked, states, ekeys)
+    m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
     compile_s = time.perf_counter() - t0
     if progress:
         print(f"adapt_many: {C} clips x {a.num_envs} envs, padded to {L} frames, compiled in "
@@ -342,7 +341,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     t1 = time.perf_counter()
     it = 0
     while not success.all() and it < a.max_iters:
-        states, m = step(stacked, states, jnp.asarray(success))
+        states, m = step(env_params, stacked, states, jnp.asarray(success))
         it += 1
         host = to_host(m)
         for c in range(C):
@@ -350,7 +349,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 iters[c] = it
                 histories[c].append({k: v[c] for k, v in host.items()})
         if it % a.eval_every == 0 or it == a.max_iters:
-            m_eval, qpos = evaluate(stacked, states, ekeys)
+            m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
             success = success | (np.asarray(m_eval["success"]) > 0.5)
             if progress:
                 print(f"  iter {it:4d}: {int(success.sum())}/{C} clips tracked to the end",

@@ -33,7 +33,7 @@ from mjxrestore.rl import normalization as N
 from mjxrestore.rl import replay as RB
 from mjxrestore.rl.config import AMPConfig, PPOConfig, amp_hparams, ppo_hparams
 from mjxrestore.rl.networks import (PPOParams, log_prob, make_discriminator,
-                                    ppo_networks_from_config, sample_action)
+                                    ppo_networks_from_config)
 from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
 from mjxrestore.rl.ppo_loss import PPOBatch, kl_adaptive_lr, ppo_loss
 
@@ -131,14 +131,15 @@ class Trainer:
         return stats if self.amp.normalize_obs else None
 
     # --- init -----------------------------------------------------------------------------------
-    def init(self, rng) -> TrainState:
+    def init(self, rng, env_params: E.EnvParams | None = None) -> TrainState:
+        ep = self.env_params if env_params is None else env_params
         r_net, r_disc, r_env, r_state = jax.random.split(rng, 4)
         params = self.nets.init(r_net)
         K = self.amp.num_frames
         disc_params = self.disc.init(r_disc, jnp.zeros((1, K * AMP_DIM), jnp.float32))
         env_state = jax.vmap(E.reset, in_axes=(None, 0))(
-            self.env_params, jax.random.split(r_env, self.num_envs))
-        past = A.reference_window(self.env_params.lib, env_state.clip_id, env_state.time, K,
+            ep, jax.random.split(r_env, self.num_envs))
+        past = A.reference_window(ep.lib, env_state.clip_id, env_state.time, K,
                                   self.dt)[..., :-1, :]
         return TrainState(
             params=params, opt_state=self.optimizer.init(params),
@@ -151,40 +152,68 @@ class Trainer:
             rng=r_state, iteration=jnp.zeros((), jnp.int32))
 
     # --- one iteration --------------------------------------------------------------------------
-    def rollout(self, state: TrainState, rng):
-        """`unroll_length` env steps with the current policy: (env_state, amp_hist, Transition)."""
-        vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
-        lib = self.env_params.lib
+    def rollout(self, state: TrainState, rng, env_params: E.EnvParams | None = None):
+        """`unroll_length` env steps with the current policy: (env_state, amp_hist, Transition).
+
+        The physics runs under `shard_map`: each device steps its own envs with no collective
+        inside MJX's solver loops (GSPMD partitioning of those loops deadlocks on the CPU
+        backend). The action noise is drawn for the whole batch outside, so the rollout is the
+        same function of the seed on any number of devices.
+        """
+        ep = self.env_params if env_params is None else env_params
+        T = self.ppo.unroll_length
+        noise = jax.random.normal(rng, (T, self.num_envs, ep.static.action_size), jnp.float32)
+        noise = jax.lax.with_sharding_constraint(noise, NamedSharding(self.mesh, P(None, AXIS)))
         K = self.amp.num_frames
+        vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
 
-        def body(carry, key):
-            env_state, hist = carry
-            obs_n = self._normalize_obs(state.obs_stats, env_state.obs)
-            mean, log_std = self.nets.policy_apply(state.params.policy, obs_n)
-            action = sample_action(key, mean, log_std)
-            logp = log_prob(action, mean, log_std)
-            value = self.nets.value_apply(state.params.value, obs_n)
-            nxt = vstep(self.env_params, env_state, action)
-            reset_past = A.reference_window(lib, nxt.clip_id, nxt.time, K, self.dt)[..., :-1, :]
-            sample, hist = A.history_step(hist, nxt.final_amp_obs, nxt.amp_obs, nxt.done,
-                                          reset_past)
-            tr = Transition(obs=env_state.obs, action=action, log_prob=logp, value=value,
-                            reward=nxt.reward, terminated=nxt.terminated, truncated=nxt.truncated,
-                            final_obs=nxt.final_obs, amp_sample=sample,
-                            metrics={**nxt.metrics,
-                                     "episode_len": (env_state.steps + 1).astype(jnp.float32)})
-            return (nxt, hist), tr
+        def local(ep, params, obs_stats, env_state, hist, noise):
+            def body(carry, eps):
+                env_state, hist = carry
+                obs_n = self._normalize_obs(obs_stats, env_state.obs)
+                mean, log_std = self.nets.policy_apply(params.policy, obs_n)
+                action = mean + jnp.exp(log_std) * eps
+                logp = log_prob(action, mean, log_std)
+                value = self.nets.value_apply(params.value, obs_n)
+                nxt = vstep(ep, env_state, action)
+                reset_past = A.reference_window(ep.lib, nxt.clip_id, nxt.time, K,
+                                                self.dt)[..., :-1, :]
+                sample, hist = A.history_step(hist, nxt.final_amp_obs, nxt.amp_obs, nxt.done,
+                                              reset_past)
+                tr = Transition(obs=env_state.obs, action=action, log_prob=logp, value=value,
+                                reward=nxt.reward, terminated=nxt.terminated,
+                                truncated=nxt.truncated, final_obs=nxt.final_obs,
+                                amp_sample=sample,
+                                metrics={**nxt.metrics,
+                                         "episode_len": (env_state.steps + 1).astype(jnp.float32)})
+                return (nxt, hist), tr
 
-        keys = jax.random.split(rng, self.ppo.unroll_length)
-        (env_state, hist), traj = jax.lax.scan(body, (state.env_state, state.amp_hist), keys)
-        return env_state, hist, traj
+            (env_state, hist), traj = jax.lax.scan(body, (env_state, hist), noise)
+            return env_state, hist, traj
 
-    def iteration(self, state: TrainState):
-        """One full PPO(+AMP) iteration. Returns (new state, metrics dict of scalars)."""
+        run = jax.shard_map(local, mesh=self.mesh,
+                            in_specs=(P(), P(), P(), P(AXIS), P(AXIS), P(None, AXIS)),
+                            out_specs=(P(AXIS), P(AXIS), P(None, AXIS)), check_vma=False)
+        return run(ep, state.params, state.obs_stats, state.env_state, state.amp_hist, noise)
+
+    def iteration(self, state: TrainState, env_params: E.EnvParams | None = None):
+        """One full PPO(+AMP) iteration. Returns (new state, metrics dict of scalars).
+
+        `env_params` (default: the trainer's) is an argument so that the compiled program takes
+        the model and motion library as inputs rather than baking them in as constants."""
+        ep = self.env_params if env_params is None else env_params
+        rng, r_roll = jax.random.split(state.rng)
+        env_state, amp_hist, traj = self.rollout(state, r_roll, ep)
+        return self.learn(state._replace(rng=rng), env_state, amp_hist, traj, ep)
+
+    def learn(self, state: TrainState, env_state, amp_hist, traj: Transition,
+              env_params: E.EnvParams | None = None):
+        """Everything after the rollout: style reward, GAE, PPO epochs, discriminator,
+        normalisers. Returns (new state with `env_state`/`amp_hist`, metrics)."""
+        ep = self.env_params if env_params is None else env_params
         hp = ppo_hparams(self.ppo)
         ahp = amp_hparams(self.amp)
-        rng, r_roll, r_ppo, r_amp = jax.random.split(state.rng, 4)
-        env_state, amp_hist, traj = self.rollout(state, r_roll)
+        rng, r_ppo, r_amp = jax.random.split(state.rng, 3)
         T, Nenv = traj.reward.shape
 
         # Style reward and the total reward.
@@ -246,7 +275,7 @@ class Trainer:
         if self.amp.enabled:
             pol = traj.amp_sample.reshape((T * Nenv,) + traj.amp_sample.shape[2:])
             disc_params, disc_opt_state, new_amp_stats, replay, disc_metrics = \
-                self._disc_update(state, pol, r_amp)
+                self._disc_update(state, pol, r_amp, ep)
 
         obs_stats = state.obs_stats
         if self.ppo.normalize_obs:
@@ -273,7 +302,7 @@ class Trainer:
                                amp_hist=amp_hist, rng=rng, iteration=state.iteration + 1)
         return new_state, metrics
 
-    def _disc_update(self, state: TrainState, pol, rng):
+    def _disc_update(self, state: TrainState, pol, rng, ep: E.EnvParams):
         """Discriminator epochs on reference positives vs current + replayed policy negatives."""
         ahp = amp_hparams(self.amp)
         cfg = self.amp
@@ -283,7 +312,7 @@ class Trainer:
         n_replay = int(round(cfg.replay_fraction * per_mb))
         n_fresh = per_mb - n_replay
         r_ref, r_perm, r_rep, r_add = jax.random.split(rng, 4)
-        refs = A.sample_reference(self.env_params.lib, r_ref, cfg.batch_size * M * cfg.num_epochs,
+        refs = A.sample_reference(ep.lib, r_ref, cfg.batch_size * M * cfg.num_epochs,
                                   cfg.num_frames, self.dt)
         refs = refs.reshape((cfg.num_epochs, M, cfg.batch_size) + refs.shape[1:])
         amp_stats = state.amp_stats
@@ -339,17 +368,53 @@ class Trainer:
     def place(self, state: TrainState) -> TrainState:
         return jax.device_put(state, self.shardings(state))
 
-    def compile(self, state: TrainState):
-        """jit(iteration) with the state's shardings in and out and its buffers donated."""
+    def replicated_env_params(self) -> E.EnvParams:
+        """The env params (MJX model, motion library, hyperparameters) on every device."""
+        return jax.device_put(self.env_params, NamedSharding(self.mesh, P()))
+
+    def compile(self, state: TrainState) -> "CompiledIteration":
+        """jit(iteration) with the state's shardings in and out, its buffers donated, and the
+        env params passed as a replicated argument."""
         sh = self.shardings(state)
-        return jax.jit(self.iteration, in_shardings=(sh,), out_shardings=(sh, None),
-                       donate_argnums=(0,))
+        rep = NamedSharding(self.mesh, P())
+        fn = jax.jit(lambda ep, s: self.iteration(s, ep), in_shardings=(rep, sh),
+                     out_shardings=(sh, None), donate_argnums=(1,))
+        return CompiledIteration(fn, self.replicated_env_params())
 
     def init_placed(self, rng) -> TrainState:
         """init under jit, placed on the mesh."""
-        abstract = jax.eval_shape(self.init, rng)
+        ep = self.replicated_env_params()
+        abstract = jax.eval_shape(self.init, rng, ep)
         sh = self.shardings(abstract)
-        return jax.jit(self.init, out_shardings=sh)(rng)
+        rep = NamedSharding(self.mesh, P())
+        return jax.jit(lambda e, r: self.init(r, e), in_shardings=(rep, rep),
+                       out_shardings=sh)(ep, jax.device_put(rng, rep))
+
+
+class CompiledIteration:
+    """`state -> (state, metrics)` with the env params bound; `.lower(state).compile()` gives
+    the ahead-of-time compiled form with the same call signature."""
+
+    def __init__(self, fn, env_params, compiled=None):
+        self._fn, self._ep, self._compiled = fn, env_params, compiled
+
+    def __call__(self, state):
+        if self._compiled is not None:
+            return self._compiled(self._ep, state)
+        return self._fn(self._ep, state)
+
+    def lower(self, state):
+        lowered = self._fn.lower(self._ep, state)
+        outer = self
+
+        class _Lowered:
+            def compile(self):
+                return CompiledIteration(outer._fn, outer._ep, lowered.compile())
+
+        return _Lowered()
+
+    def _cache_size(self) -> int:
+        return self._fn._cache_size()
 
 
 def _flatten(b):
