@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.adapt import adapt
+from mjxrestore.adapt import adapt, adapt_many
 from mjxrestore.adapt.core import adaptation_settings, validate_clip
 from mjxrestore.config import load_config
 from mjxrestore.degrade import degrade, preset
@@ -104,3 +104,40 @@ def test_bad_input_fails_before_compiling(degraded_walk):
         adapt(slow, config=load_config(overrides=OVERRIDES), progress=False)
     with pytest.raises(ClipError, match="expected a mjxrestore Clip"):
         validate_clip(np.zeros((3, 3)), 30.0)
+
+
+def test_adapt_many_restores_each_clip(degraded_walk):
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"])
+    clips = [degraded_walk.slice(0, 16), degraded_walk.slice(4, 24)]
+    results = adapt_many(clips, policy=offset_controller(cfg), config=cfg, progress=False)
+    assert len(results) == 2
+    for clip, res in zip(clips, results):
+        assert res.clip.num_frames == clip.num_frames and res.clip.fps == clip.fps
+        assert np.all(np.isfinite(np.asarray(res.clip.root_pos)))
+        assert res.iterations in (0, 1, 2) and 0.0 <= res.tracked_fraction <= 1.0
+        np.testing.assert_allclose(np.asarray(res.clip.root_pos[0]), np.asarray(clip.root_pos[0]),
+                                   atol=1e-3)
+    # Each clip trained its own parameters (a clip frozen at success keeps its own).
+    if results[0].iterations and results[1].iterations:
+        a = results[0].policy["policy"]["params"]["mean"]["out"]["bias"]
+        b = results[1].policy["policy"]["params"]["mean"]["out"]["bias"]
+        assert np.abs(a - b).max() > 0.0
+
+
+def test_restore_writes_clip_bvh_and_summary(degraded_walk, tmp_path):
+    import json
+
+    from mjxrestore.pipeline import restore
+
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"])
+    r = restore(degraded_walk, policy=offset_controller(cfg), config=cfg, out_dir=tmp_path,
+                progress=False)
+    assert not r.corrected
+    back = load_clip(r.files["npz"])
+    assert back.num_frames == degraded_walk.num_frames
+    bvh = load_clip(r.files["bvh"], fps=30)
+    assert bvh.num_frames == degraded_walk.num_frames
+    summary = json.loads(open(r.files["summary"]).read())
+    for key in ("success", "iterations", "physical_before", "physical_after"):
+        assert key in summary
+    assert set(summary["physical_before"]) == set(summary["physical_after"])

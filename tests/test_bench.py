@@ -154,12 +154,11 @@ def test_stage_registry(monkeypatch):
     assert stages.resolve_stage("none")(clip, {}) is clip
     with pytest.raises(StageError, match=r"unknown stage 'bogus'.*known stages: none"):
         stages.resolve_stage("none+bogus")
-    # PTM and MCM are registered by module path and report that they are not there yet.
+    # PTM and MCM are registered by module path and load on first use (not run here).
     for name in ("ptm", "mcm+ptm"):
-        with pytest.raises(StageError, match=r"stage '(ptm|mcm)' is not available.*available now: "
-                                             r"none"):
-            stages.resolve_stage(name)
-    assert "none" in stages.available_stages() and "shift" in stages.available_stages()
+        assert callable(stages.resolve_stage(name))
+    available = stages.available_stages()
+    assert {"none", "shift", "ptm", "mcm"} <= set(available)
     monkeypatch.setitem(stages.STAGES, "cut", lambda c, i: c.slice(0, 2))
     with pytest.raises(StageError, match="keep the clip's length"):
         stages.resolve_stage("cut")(clip, {})
@@ -172,8 +171,15 @@ def test_stage_registry(monkeypatch):
 
 def test_bad_benchmark_requests_fail_before_any_work(tmp_path, motions_dir):
     clip = str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
-    with pytest.raises(StageError, match="not available"):
-        harness.run_benchmark([clip], stages=["none", "ptm"], out=str(tmp_path / "a"))
+    # A registered stage whose module cannot be loaded fails before any clip is touched.
+    from mjxrestore.bench import stages as stage_registry
+
+    stage_registry.register_stage("broken", "mjxrestore.no_such_module:stage")
+    try:
+        with pytest.raises(StageError, match="not available"):
+            harness.run_benchmark([clip], stages=["none", "broken"], out=str(tmp_path / "a"))
+    finally:
+        stage_registry.STAGES.pop("broken", None)
     with pytest.raises(ValueError, match="preset"):
         harness.run_benchmark([clip], degrade="extreme", out=str(tmp_path / "b"))
     with pytest.raises(FileNotFoundError, match="nope.bvh"):
