@@ -51,6 +51,7 @@ inbetween:
   w_target: 1.0
   batch_size: 32
   steps: 20000
+  max_minutes: 0.0         # wall-clock budget (stop, checkpoint and save the model); 0 = none
   learning_rate: 0.0002
   weight_decay: 0.0001
   warmup_steps: 500

@@ -103,6 +103,7 @@ class InbetweenConfig:
     # Training.
     batch_size: int = 32
     steps: int = 20000
+    max_minutes: float = 0.0  # wall-clock budget: stop (checkpoint + model) after this; 0 = none
     learning_rate: float = 2e-4
     weight_decay: float = 1e-4
     warmup_steps: int = 500

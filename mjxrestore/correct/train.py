@@ -272,7 +272,8 @@ def eval_loss(cfg: InbetweenConfig, params, data: TrainData, mean, std, rng):
 
 def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
           log: Callable[[int, dict], None] | None = None):
-    """Train an in-betweener on `clips` for `cfg.steps` steps.
+    """Train an in-betweener on `clips` for `cfg.steps` steps (or until `cfg.max_minutes` pass;
+    a later call with the same out_dir resumes from the last checkpoint).
 
     Args:
       cfg: model and training config.
@@ -306,18 +307,23 @@ def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
     mean_j, std_j = jnp.asarray(mean), jnp.asarray(std)
     history = []
     t0 = time.time()
+    budget_s = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
     while int(state.step) < cfg.steps:
         state, terms = train_step(cfg, state, data, mean_j, std_j, k_train)
         step = int(state.step)
-        if step % cfg.log_every == 0 or step == cfg.steps or step == 1:
+        out_of_time = time.time() - t0 >= budget_s
+        if step % cfg.log_every == 0 or step == cfg.steps or step == 1 or out_of_time:
             host = {k: float(v) for k, v in terms.items()}
             host["seconds"] = time.time() - t0
             history.append((step, host))
             if log is not None:
                 log(step, host)
-        if manager is not None and (step % cfg.checkpoint_every == 0 or step == cfg.steps):
+        if manager is not None and (step % cfg.checkpoint_every == 0 or step == cfg.steps
+                                    or out_of_time):
             manager.save(step, args=ocp.args.StandardSave(
                 {"state": state._asdict(), "mean": mean, "std": std}))
+        if out_of_time:
+            break
     if manager is not None:
         manager.wait_until_finished()
     model = InbetweenModel(cfg, jax.device_get(state.ema), mean, std)

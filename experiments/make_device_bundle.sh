@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Build the site bundle that experiments/device_setup.sh unpacks on the GPU machine.
+# Needs the wheels from ../shared/tools/device-wheels.sh (in .whl/) and the warp-lang parts from
+# ../shared/tools/device-warp.sh (in .w1 ... .wN/). Unpacks them (cp312 x86-64 wheels unpack as
+# plain folders), drops what the GPU run never loads (warp's CPU compiler, examples, tests, MuJoCo's
+# studio, MJX's test data), compresses with xz (the deflate wheels come to 176 MiB, this to ~86 MiB)
+# and splits into two parts small enough to travel beside the working tree (64 MiB a call).
+set -euo pipefail
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+cat .w*/part* > "$tmp/warp.whl"
+mkdir "$tmp/site"
+for w in .whl/*.whl "$tmp/warp.whl"; do unzip -q -o "$w" -d "$tmp/site"; done
+rm -rf "$tmp/site/warp/bin/warp-clang.so" "$tmp/site/warp/examples" "$tmp/site/warp/tests" \
+  "$tmp/site/mujoco/experimental" "$tmp/site/mujoco/mjx/test_data" "$tmp/site/mujoco/mjx/integration_test"
+find "$tmp/site" -name "*_test.py" -delete
+tar cf - -C "$tmp/site" . | xz -T0 -6 > "$tmp/site.tar.xz"
+split -n 2 -d -a 1 "$tmp/site.tar.xz" "$tmp/dpart"
+for i in 1 2; do
+  d=".d$i"; grep -qx "/$d/" .git/info/exclude 2>/dev/null || echo "/$d/" >> .git/info/exclude
+  rm -rf "$d"; mkdir "$d"; mv "$tmp/dpart$((i - 1))" "$d/"
+done
+du -sh .d1 .d2
