@@ -429,7 +429,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    # Overrides may come after options (`restore clip --out o adapt.num_envs=8`); argparse leaves
+    # such trailing positionals unparsed, so they are added to the command's overrides here.
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        if hasattr(args, "overrides") and all("=" in e and not e.startswith("-") for e in extra):
+            args.overrides = list(args.overrides) + extra
+        else:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     from mjxrestore.config import ConfigError
     from mjxrestore.motion.clip import ClipError
 

@@ -124,20 +124,41 @@ def test_adapt_many_restores_each_clip(degraded_walk):
         assert np.abs(a - b).max() > 0.0
 
 
-def test_restore_writes_clip_bvh_and_summary(degraded_walk, tmp_path):
+def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, tmp_path, capsys):
+    """The main job through the command line: a clip file and a policy export in, the restored
+    npz + BVH and a summary out (what the README's first command does with the shipped files)."""
     import json
 
-    from mjxrestore.pipeline import restore
+    from mjxrestore.cli import main
+    from mjxrestore.rl.checkpoint import save_policy
 
-    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"])
-    r = restore(degraded_walk, policy=offset_controller(cfg), config=cfg, out_dir=tmp_path,
-                progress=False)
-    assert not r.corrected
-    back = load_clip(r.files["npz"])
-    assert back.num_frames == degraded_walk.num_frames
-    bvh = load_clip(r.files["bvh"], fps=30)
-    assert bvh.num_frames == degraded_walk.num_frames
-    summary = json.loads(open(r.files["summary"]).read())
+    overrides = OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"]
+    params, header = offset_controller(load_config(overrides=overrides))
+    policy = save_policy(tmp_path / "policy.msgpack", params, header)
+    clip_file = tmp_path / "walk.npz"
+    degraded_walk.save(clip_file)
+    out = tmp_path / "out"
+    assert main(["restore", str(clip_file), "--policy", policy, "--out", str(out)] + overrides) == 0
+    printed = capsys.readouterr().out
+    assert "correction skipped" in printed or "no masks" in printed.lower()
+    assert "success" in printed
+    files = sorted(p.name for p in out.iterdir())
+    npz = [f for f in files if f.endswith(".npz")]
+    bvh = [f for f in files if f.endswith(".bvh")]
+    assert len(npz) == 1 and len(bvh) == 1, files
+    back = load_clip(out / npz[0])
+    assert back.num_frames == degraded_walk.num_frames and back.fps == degraded_walk.fps
+    assert load_clip(out / bvh[0], fps=30).num_frames == degraded_walk.num_frames
+    summary = json.loads((out / "summary.json").read_text())
     for key in ("success", "iterations", "physical_before", "physical_after"):
         assert key in summary
     assert set(summary["physical_before"]) == set(summary["physical_after"])
+    assert summary["physical_before"] != summary["physical_after"]
+
+
+def test_restore_command_reports_a_missing_input(tmp_path, capsys):
+    from mjxrestore.cli import main
+
+    assert main(["restore", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "o")]) == 2
+    assert "nope.npz" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
