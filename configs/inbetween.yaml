@@ -64,7 +64,7 @@ inbetween:
   camera_distance: [2.5, 5.0]
   camera_height: [0.6, 2.0]
   camera_fov_deg: [40.0, 70.0]
-  clips: ["mjxrestore/data/motions/deepmimic/*.txt", "mjxrestore/data/motions/cmu/*.bvh"]
+  clips: ["mjxrestore/data/motions/deepmimic/humanoid3d_*.txt", "mjxrestore/data/motions/cmu/*.bvh"]
   log_every: 100
   checkpoint_every: 2000
   keep_checkpoints: 3

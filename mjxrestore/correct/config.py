@@ -116,7 +116,7 @@ class InbetweenConfig:
     camera_distance: Tuple[float, float] = (2.5, 5.0)  # random training cameras (m), uniform ranges
     camera_height: Tuple[float, float] = (0.6, 2.0)
     camera_fov_deg: Tuple[float, float] = (40.0, 70.0)
-    clips: Tuple[str, ...] = ("mjxrestore/data/motions/deepmimic/*.txt",
+    clips: Tuple[str, ...] = ("mjxrestore/data/motions/deepmimic/humanoid3d_*.txt",
                               "mjxrestore/data/motions/cmu/*.bvh")
     log_every: int = 100
     checkpoint_every: int = 2000
