@@ -197,7 +197,7 @@ def cmd_benchmark(args) -> int:
     try:
         run_benchmark(args.clips or None, degrade=args.degrade, stages=stages, out=args.out,
                       seed=args.seed, fps=args.fps, max_frames=args.max_frames or None,
-                      save_clips=args.save_clips)
+                      save_clips=args.save_clips, smpl_model=args.smpl_model)
     except ValueError as e:
         print(f"mjxrestore benchmark: error: {e}", file=sys.stderr)
         return 2
@@ -275,7 +275,8 @@ def cmd_restore(args) -> int:
 
     cfg = _load_cfg(args)
     r = restore(args.input, masks=args.masks, keypoints=args.keypoints, camera=args.camera,
-                policy=args.policy or None, config=cfg, out_dir=args.out)
+                policy=args.policy or None, config=cfg, out_dir=args.out,
+                smpl_model=args.smpl_model)
     before, after = r.summary["physical_before"], r.summary["physical_after"]
     print(f"restored {args.input} -> {', '.join(r.files.values())}")
     print(f"  success {r.summary['success']}, {r.summary['iterations']} iterations, tracked "
@@ -386,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, default=0, help="keep the first N frames (0: all)")
     p.add_argument("--save-clips", action="store_true",
                    help="also write clips/<name>/{clean,input,<stage>}.npz and signals.npz")
+    p.add_argument("--smpl-model", default=None,
+                   help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh instead "
+                   "of the humanoid's capsules")
     p.set_defaults(func=cmd_benchmark)
     p = sub.add_parser("pretrain", help="pre-train the imitation controller (PPO+AMP); "
                        "key=v1,v2 overrides run a sweep, one run each")
@@ -422,7 +426,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
     p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
     p.add_argument("--camera", default=None, help="camera intrinsics/extrinsics (npz or JSON)")
-    p.add_argument("--policy", default=None)
+    p.add_argument("--policy", default=None,
+                   help="policy export (default: the shipped default controller)")
+    p.add_argument("--smpl-model", default=None,
+                   help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh instead "
+                   "of the humanoid's capsules")
     _add_config_args(p)
     p.set_defaults(func=cmd_restore)
     return parser

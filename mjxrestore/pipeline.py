@@ -26,21 +26,18 @@ class Restored:
     summary: dict
 
 
-def physical_summary(clip: Clip) -> dict:
-    """Ground penetration, floating, foot skate (mm) and self-penetration of a clip (capsule
-    body proxy; see mjxrestore.metrics.physical)."""
-    import jax.numpy as jnp
+def physical_summary(clip: Clip, smpl_model=None) -> dict:
+    """Ground penetration, floating, foot skate (mm) and self-penetration of a clip, with
+    `surface`: "capsules" (the body proxy, default) or "smpl_mesh" (the clip's skinned mesh when
+    `smpl_model`, an SMPLModel or model file path, is given); see mjxrestore.metrics.physical."""
+    from mjxrestore.metrics.physical import clip_physical_metrics
 
-    from mjxrestore.metrics import physical
-    from mjxrestore.metrics.host import to_host
-    from mjxrestore.motion.kinematics import forward_kinematics
-
-    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
-    return to_host(physical.physical_metrics(pos, rot))
+    return clip_physical_metrics(clip, smpl_model)
 
 
 def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, config=None,
-            out_dir: str | os.PathLike | None = None, progress: bool = True) -> Restored:
+            out_dir: str | os.PathLike | None = None, progress: bool = True,
+            smpl_model=None) -> Restored:
     """MCM (when masks or keypoints are given) then PTM on one clip.
 
     Args:
@@ -50,9 +47,14 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
       policy: controller to start from (None: the shipped default).
       config: root config (`adapt` section for the budget); None = defaults.
       out_dir: where to write restored.npz, restored.bvh, summary.json (None: nothing written).
+      smpl_model: optional SMPL / SMPL-H model file (or SMPLModel): the summary's physical metrics
+        then measure the skinned mesh instead of the capsule proxy (read before any work).
     """
     from mjxrestore.adapt import adapt
+    from mjxrestore.metrics.physical import as_smpl_model
     from mjxrestore.motion.io import load_clip
+
+    model = None if smpl_model is None else as_smpl_model(smpl_model)
 
     clip = clip_or_path if isinstance(clip_or_path, Clip) else load_clip(clip_or_path)
     corrected = False
@@ -69,7 +71,8 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
         "corrected": corrected, "success": res.success, "iterations": res.iterations,
         "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
-        "physical_before": physical_summary(clip), "physical_after": physical_summary(res.clip),
+        "physical_before": physical_summary(clip, model),
+        "physical_after": physical_summary(res.clip, model),
     }
     files = {}
     if out_dir is not None:

@@ -6,6 +6,8 @@ For every clip: load it (`motion.io.load_clip` at `fps`, on the floor), degrade 
 clip with `mjxrestore.metrics`. Rows: "clean" (the clean clip scored against itself: the sanity
 row, ~0 errors, its own physical metrics), "input" (stage "none", the degraded clip), then one per
 further stage. Writes table.md, table.csv, summary.json and clips/<name>.json under `out`.
+Physical metrics measure the capsule body proxy, or the SMPL mesh when a SMPL model file is given
+(`smpl_model`); the surface is named in every clip record, in summary.json and in the caption.
 
 Every metric is computed by one jitted function on clips padded to a multiple of `bucket` frames
 with a validity mask, so clips of different lengths share compiled programs; the padding does not
@@ -56,7 +58,8 @@ def row_name(stage: str) -> str:
 # --- metrics --------------------------------------------------------------------------------------
 
 
-def _clip_metrics(pred_root, pred_local, gt_root, gt_local, mask, keypoints, masks, K, Rc, t):
+def _clip_metrics(pred_root, pred_local, gt_root, gt_local, mask, keypoints, masks, K, Rc, t,
+                  vertices=None, surface=None):
     from mjxrestore import metrics as M
     from mjxrestore.metrics.camera import world_to_camera
     from mjxrestore.motion.kinematics import forward_kinematics
@@ -68,7 +71,7 @@ def _clip_metrics(pred_root, pred_local, gt_root, gt_local, mask, keypoints, mas
     uv, _ = M.project_coco(pp, pr, K, Rc, t)
     out["oks"] = M.oks(uv, keypoints, mask)
     out["mps"] = M.mask_pose_similarity(M.surface_points(pp, pr), masks, K, Rc, t, mask)
-    out.update(M.physical_metrics(pp, pr, mask))
+    out.update(M.physical_metrics(pp, pr, mask, vertices=vertices, surface=surface))
     imitation = M.imitation_metrics(pp, gp, mask)
     out.update(success=imitation["success"], mpjpe_g=imitation["mpjpe_g"],
                fail_frame=imitation["fail_frame"])
@@ -83,13 +86,16 @@ def _pad(x, n: int):
     return np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)], 0) if n > len(x) else x
 
 
-def evaluate(pred: Clip, clean: Clip, video: dict, bucket: int = 64) -> dict:
+def evaluate(pred: Clip, clean: Clip, video: dict, bucket: int = 64, smpl_model=None) -> dict:
     """Every metric of `pred` against the clean clip and the video signals, as Python floats.
 
     Args:
       pred, clean: clips of the same length T.
       video: masks [T, H, W], keypoints [T, 17, 3], cam_K [3, 3], cam_R [T, 3, 3], cam_t [T, 3].
       bucket: pad to a multiple of this many frames (shared compiled programs; no effect on values).
+      smpl_model: None (physical metrics on the capsule proxy) or an `SMPLModel` / model file path:
+        physical metrics on `pred`'s skinned mesh at its betas (the clean clip's when it has none;
+        mean shape when neither has), plus sp_share (`metrics.physical.mesh_physical_metrics`).
     Returns:
       dict: wa_mpjpe, w_mpjpe (mm), rte (%, NaN if the clean root does not move); mpjpe, pa_mpjpe,
       accel (camera frame, mm); oks, mps; gp, gp_all, gp_rate, float, float_rate, fs, fs_contact,
@@ -108,6 +114,13 @@ def evaluate(pred: Clip, clean: Clip, video: dict, bucket: int = 64) -> dict:
               _pad(clean.local_rot, n), mask, _pad(video["keypoints"], n),
               _pad(video["masks"], n), np.asarray(video["cam_K"]), _pad(video["cam_R"], n),
               _pad(video["cam_t"], n)]
+    if smpl_model is not None:
+        from mjxrestore.metrics.physical import as_smpl_model, smpl_surface
+
+        model = as_smpl_model(smpl_model)
+        betas = pred.betas if pred.betas is not None else clean.betas
+        betas = None if betas is None else np.asarray(betas)
+        arrays += [model.vertices(arrays[1], arrays[0], betas), smpl_surface(model, betas)]
     out = {k: float(v) for k, v in jax.device_get(_clip_metrics_jit(*arrays)).items()}
     out["fail_frame"] = float(min(out["fail_frame"], T))
     if "success" in pred.meta and not float(pred.meta["success"]):
@@ -146,7 +159,8 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
                   stages: Sequence[str] = ("none",), out: str = "bench", seed: int = 0,
                   fps: float = 30.0, max_frames: int | None = None, bucket: int = 64,
                   save_clips: bool = False,
-                  progress: Callable[[int, int, dict], None] | None = print_progress) -> dict:
+                  progress: Callable[[int, int, dict], None] | None = print_progress,
+                  smpl_model=None) -> dict:
     """Run the benchmark and write its files; returns the summary (also in summary.json).
 
     Args:
@@ -160,8 +174,11 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
       fps: clips are resampled to this rate; max_frames: keep only the first frames of each.
       bucket: metric padding (see `evaluate`).
       progress: called as progress(i, n, clip_record) after each clip (None: silent).
+      smpl_model: a SMPL / SMPL-H model file path (or `SMPLModel`): physical metrics on each clip's
+        skinned mesh instead of the capsule proxy (see `evaluate`); read before any work.
     """
     from mjxrestore.degrade import degrade as degrade_clip, preset
+    from mjxrestore.metrics.physical import SURFACE_CAPSULES, SURFACE_MESH, as_smpl_model
     from mjxrestore.motion.io import load_clip
 
     cfg = preset(degrade)
@@ -179,6 +196,8 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
             raise FileNotFoundError(f"benchmark: clip {p}: no such file")
     if max_frames is not None and max_frames < 3:
         raise ValueError(f"benchmark: max_frames must be >= 3, got {max_frames}")
+    model = None if smpl_model is None else as_smpl_model(smpl_model)
+    surface = SURFACE_CAPSULES if model is None else SURFACE_MESH
     out = pathlib.Path(out)
     rows = [CLEAN_ROW] + [row_name(s) for s in stages]
     per_row = {r: [] for r in rows}
@@ -203,9 +222,10 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
         for s in stages:
             outputs[row_name(s)] = fns[s](bad, dict(video))
         record = dict(clip=name, source=path, frames=clean.num_frames, fps=clean.fps,
-                      degrade=degrade, seed=seed,
+                      degrade=degrade, seed=seed, surface=surface,
                       flawed_share=float(np.mean(np.asarray(info["flawed"]))),
-                      rows={r: evaluate(c, clean, video, bucket) for r, c in outputs.items()})
+                      rows={r: evaluate(c, clean, video, bucket, model)
+                            for r, c in outputs.items()})
         for r in rows:
             per_row[r].append(record["rows"][r])
         if save_clips:
@@ -223,9 +243,12 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
     table = {r: aggregate(per_row[r]) for r in rows}
     caption = (f"mjxrestore benchmark: {len(records)} clip(s) at {fps:g} fps, degrade preset "
                f"'{degrade}', seed {seed}. Errors against the clean clips; 'clean' is the "
-               f"clean clip against itself.")
+               f"clean clip against itself. Physical metrics on the "
+               + ("capsule body proxy." if model is None else
+                  f"SMPL mesh of {os.path.basename(model.source)}."))
     summary = dict(config=dict(clips=paths, degrade=degrade, stages=stages, seed=seed, fps=fps,
-                               max_frames=max_frames, bucket=bucket),
+                               max_frames=max_frames, bucket=bucket, surface=surface,
+                               smpl_model=None if model is None else model.source),
                    clips=[r["clip"] for r in records], rows=table)
     atomic_write_text(str(out / "table.md"), to_markdown(table, caption))
     atomic_write_text(str(out / "table.csv"), to_csv(table))
