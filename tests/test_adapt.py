@@ -162,3 +162,25 @@ def test_restore_command_reports_a_missing_input(tmp_path, capsys):
     assert main(["restore", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "o")]) == 2
     assert "nope.npz" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_failed_rollout_falls_back_to_the_input_after_the_failure(degraded_walk):
+    """Frames after a tracking failure come from the input (cross-faded), never the fall."""
+    from mjxrestore.adapt.core import restored_clip
+    from mjxrestore.motion.kinematics import to_qpos
+
+    clip = degraded_walk
+    qpos = np.asarray(to_qpos(clip.root_pos, clip.local_rot))
+    fallen = qpos.copy()
+    fallen[:, 2] -= np.linspace(0.0, 1.0, len(qpos))  # the simulation sinks away
+    out = restored_clip(fallen, clip.num_frames, clip, False, clip.fps, tracked_frames=15, blend=4)
+    assert out.meta["tracked_frames"] == 15 and out.num_frames == clip.num_frames
+    root = np.asarray(out.root_pos)
+    np.testing.assert_allclose(root[15:], np.asarray(clip.root_pos)[15:], atol=1e-5)
+    np.testing.assert_allclose(root[:11], fallen[:11, :3], atol=1e-5)
+    # Cross-fade: the height moves monotonically from the simulation to the input.
+    gap = np.asarray(clip.root_pos)[10:16, 2] - root[10:16, 2]
+    assert np.all(np.diff(gap) < 0) and gap[-1] < 1e-5
+    ok = restored_clip(fallen, clip.num_frames, clip, True, clip.fps, tracked_frames=15)
+    np.testing.assert_allclose(np.asarray(ok.root_pos), fallen[:, :3], atol=1e-5)
+    assert ok.meta["tracked_frames"] == clip.num_frames

@@ -24,6 +24,7 @@ import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.env import imitation as E
+from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.kinematics import from_qpos
 from mjxrestore.motion.library import bucket_length, build_library
@@ -154,12 +155,32 @@ def _header(trainer: Trainer, cfg, iterations: int) -> dict:
                                                       ppo=trainer.ppo), iterations)
 
 
-def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float) -> Clip:
-    """The simulated rollout as a clip at the input's fps and length."""
+def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float,
+                  tracked_frames: int | None = None, blend: int = 6) -> Clip:
+    """The simulated rollout as a clip at the input's fps and length.
+
+    After a tracking failure the simulated humanoid falls (and, with feet-only contacts, sinks
+    through the floor): those frames are useless to anyone. So when the rollout failed at
+    `tracked_frames`, the frames from there on are the input's, cross-faded from the simulation
+    over the `blend` frames before that point; `meta["tracked_frames"]` says how many frames are
+    simulated (= length on success)."""
     qpos = np.asarray(qpos)[:length]
     root, local = from_qpos(jnp.asarray(qpos))
-    clip = Clip(fps, np.asarray(root), np.asarray(local), betas=source.betas,
-                meta={**dict(source.meta), "restored": 1, "adapt_success": int(success)},
+    root, local = np.asarray(root), np.asarray(local)
+    tracked = length if success or tracked_frames is None else int(np.clip(tracked_frames, 1,
+                                                                           length))
+    if tracked < length:
+        ref_root = np.asarray(source.root_pos)[:length]
+        ref_rot = np.asarray(source.local_rot)[:length]
+        start = max(tracked - blend, 1)
+        w = np.zeros(length, np.float32)
+        w[start:tracked] = (np.arange(start, tracked) - start + 1) / (tracked - start + 1)
+        w[tracked:] = 1.0
+        root = root + w[:, None] * (ref_root - root)
+        local = np.asarray(R.slerp(local, ref_rot, np.broadcast_to(w[:, None], local.shape[:2])))
+    clip = Clip(fps, root, local, betas=source.betas,
+                meta={**dict(source.meta), "restored": 1, "adapt_success": int(success),
+                      "tracked_frames": tracked},
                 source=str(source.meta.get("source", source.name)))
     return clip
 
@@ -235,7 +256,8 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
                       f"{history[-1]['reward/total']:.3f}"
                       f"{', SUCCESS' if ev['success'] else ''}", file=sys.stdout, flush=True)
     wall = time.perf_counter() - t1
-    out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps)
+    out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps,
+                        tracked_frames=ev["fail_frame"])
     if abs(src.fps - out.fps) > 1e-6:
         from mjxrestore.motion.processing import resample
 
@@ -265,6 +287,7 @@ def _evaluator(trainer: Trainer):
         length = int(env_params.lib.lengths[0])
         return {"success": bool(res["success"][0]),
                 "tracked": min(1.0, float(res["fail_frame"][0]) / max(length - 1, 1)),
+                "fail_frame": int(res["fail_frame"][0]),
                 "mpjpe_g": float(res["mpjpe_g"][0]),
                 "qpos": np.asarray(res["rollout"]["qpos"][:, 0])}
 
@@ -363,7 +386,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             "policy": states.params.policy, "value": states.params.value,
             "obs_stats": states.obs_stats._asdict()})
         results.append(AdaptResult(
-            clip=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps),
+            clip=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps,
+                               tracked_frames=int(fail[c])),
             success=bool(success[c]), iterations=int(iters[c]), wall_time_s=wall,
             compile_time_s=compile_s,
             tracked_fraction=min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
