@@ -194,10 +194,17 @@ def cmd_benchmark(args) -> int:
     from mjxrestore.bench import run_benchmark
 
     stages = [s.strip() for s in args.stages.split(",") if s.strip()]
+    if args.clips:  # `--clips a b key=value`: nargs="+" takes the overrides too; give them back
+        import os
+
+        moved = [c for c in args.clips if "=" in c and not os.path.exists(c)]
+        args.clips = [c for c in args.clips if c not in moved]
+        args.overrides = list(args.overrides) + moved
     try:
         run_benchmark(args.clips or None, degrade=args.degrade, stages=stages, out=args.out,
                       seed=args.seed, fps=args.fps, max_frames=args.max_frames or None,
-                      save_clips=args.save_clips, smpl_model=args.smpl_model)
+                      save_clips=args.save_clips, smpl_model=args.smpl_model,
+                      config=_load_cfg(args) if args.config or args.overrides else None)
     except ValueError as e:
         print(f"mjxrestore benchmark: error: {e}", file=sys.stderr)
         return 2
@@ -390,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smpl-model", default=None,
                    help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh instead "
                    "of the humanoid's capsules")
+    _add_config_args(p)  # the stages' settings: adapt.* (ptm), correct.* (mcm)
     p.set_defaults(func=cmd_benchmark)
     p = sub.add_parser("pretrain", help="pre-train the imitation controller (PPO+AMP); "
                        "key=v1,v2 overrides run a sweep, one run each")

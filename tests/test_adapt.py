@@ -184,3 +184,21 @@ def test_failed_rollout_falls_back_to_the_input_after_the_failure(degraded_walk)
     ok = restored_clip(fallen, clip.num_frames, clip, True, clip.fps, tracked_frames=15)
     np.testing.assert_allclose(np.asarray(ok.root_pos), fallen[:, :3], atol=1e-5)
     assert ok.meta["tracked_frames"] == clip.num_frames
+
+
+def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
+    """adapt.max_iters=0 (the ablation's rows without TTA): no training step is compiled or run,
+    the starting controller is returned unchanged with its evaluation, and the body simulated is
+    the policy's (its header says contact_mode=feet; the config asks for floor)."""
+    from mjxrestore.adapt.core import adaptation_humanoid
+
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
+    start = offset_controller(cfg)
+    floor = load_config(overrides=OVERRIDES + ["adapt.max_iters=0", "humanoid.contact_mode=floor"])
+    assert adaptation_humanoid(floor, floor.adapt, start[1]).contact_mode == "feet"
+    res = adapt(degraded_walk, policy=start, config=floor, progress=False)
+    assert res.iterations == 0 and len(res.evaluations) == 1 and res.history == []
+    np.testing.assert_array_equal(res.policy["policy"]["params"]["mean"]["out"]["bias"][:69],
+                                  start[0]["policy"]["params"]["mean"]["out"]["bias"])
+    assert not res.success and res.simulated.num_frames == degraded_walk.num_frames
+    assert res.clip.meta["tracked_frames"] < degraded_walk.num_frames

@@ -6,7 +6,7 @@ from mjxrestore.adapt.core import AdaptResult, adapt, adapt_many
 
 def benchmark_stage(clip, info):
     """The `ptm` stage of `mjxrestore benchmark`: the restored clip of `adapt` (meta success)."""
-    res = adapt(clip, progress=False)
+    res = adapt(clip, config=info.get("config"), progress=False)
     return res.clip.replace(meta={"success": int(res.success)})
 
 

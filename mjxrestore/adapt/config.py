@@ -17,7 +17,7 @@ class AdaptConfig:
     """
 
     num_envs: int = 1024
-    max_iters: int = 300
+    max_iters: int = 300        # 0: no adaptation (evaluate the starting controller)
     eval_every: int = 5
     unroll_length: int = 16
     num_minibatches: int = 4
@@ -30,9 +30,14 @@ class AdaptConfig:
     bucket: int = 64            # clips are padded to a multiple of this many frames
     success_threshold: float = 0.5  # metres: mean joint error that counts as failure
     policy: str = ""            # policy export to start from; "" = the shipped default
+    humanoid_from_policy: bool = True  # simulate the humanoid the policy was trained on (its
+    #                                    contact mode, gains, limits), not the `humanoid` section
 
     def __post_init__(self):
-        for name in ("num_envs", "max_iters", "eval_every", "unroll_length", "num_minibatches",
+        if not isinstance(self.max_iters, int) or self.max_iters < 0:
+            raise ValueError(f"adapt.max_iters must be an int >= 0 (0: evaluate the starting "
+                             f"controller only), got {self.max_iters!r}")
+        for name in ("num_envs", "eval_every", "unroll_length", "num_minibatches",
                      "num_epochs", "bucket"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:

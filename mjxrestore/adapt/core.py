@@ -42,7 +42,9 @@ MIN_FRAMES = 4
 class AdaptResult:
     """What `adapt` returns.
 
-    clip: the restored motion (simulated rollout from frame 0, same length and fps as the input).
+    clip: the restored motion (simulated rollout from frame 0, same length and fps as the input;
+      after a tracking failure the input's frames, see `restored_clip`).
+    simulated: the whole simulated rollout (the fall after a failure included), for scoring.
     success: the deterministic rollout stayed within `success_threshold` of the clip to its end.
     iterations: PPO iterations used; wall_time_s: adaptation time excluding compilation
     (compile_time_s); history: per-iteration statistics (reward terms, episode length,
@@ -61,6 +63,7 @@ class AdaptResult:
     evaluations: list
     policy: dict
     header: dict
+    simulated: Clip | None = None
 
     def save_policy(self, path) -> str:
         return save_policy(path, self.policy, self.header)
@@ -114,6 +117,17 @@ def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
     return env, ppo, amp
 
 
+def adaptation_humanoid(cfg, a: AdaptConfig, header: dict | None):
+    """The humanoid to adapt on: the one the policy was pre-trained on (its header's `humanoid`
+    section: contact mode, gains, limits), so that the controller meets the dynamics it learned;
+    `cfg.humanoid` when there is no policy or `adapt.humanoid_from_policy` is off."""
+    saved = (header or {}).get("config", {}).get("humanoid")
+    if not a.humanoid_from_policy or not saved:
+        return cfg.humanoid
+    names = {f.name for f in dataclasses.fields(cfg.humanoid)}
+    return dataclasses.replace(cfg.humanoid, **{k: v for k, v in saved.items() if k in names})
+
+
 def resolve_policy(policy) -> tuple[Any, dict] | None:
     """(params dict, header) of a policy given as a path, an AdaptResult, a (params, header)
     pair, or None / "" for the shipped default (None when no default is shipped)."""
@@ -130,17 +144,19 @@ def resolve_policy(policy) -> tuple[Any, dict] | None:
 def expand_to(loaded, target):
     """Loaded parameters in the shapes of `target`: equal shapes are copied; an output layer
     with fewer actions (a pretrained policy without residual-force outputs) is padded with the
-    target's initial values for the new actions (near-zero means, the initial log-std)."""
+    target's initial values for the new actions (near-zero means, the initial log-std); one with
+    more (residual outputs, adapted with residual forces off) keeps its first actions."""
 
     def fit(src, dst):
         src, dst = np.asarray(src), np.asarray(dst)
         if src.shape == dst.shape:
             return src.astype(dst.dtype)
-        if src.ndim == dst.ndim and src.shape[:-1] == dst.shape[:-1] and \
-                src.shape[-1] < dst.shape[-1]:
-            out = dst.copy()
-            out[..., : src.shape[-1]] = src
-            return out
+        if src.ndim == dst.ndim and src.shape[:-1] == dst.shape[:-1]:
+            if src.shape[-1] < dst.shape[-1]:
+                out = dst.copy()
+                out[..., : src.shape[-1]] = src
+                return out
+            return src[..., : dst.shape[-1]].astype(dst.dtype)  # residual outputs dropped
         raise ValueError(f"adapt: pretrained parameter of shape {src.shape} does not fit the "
                          f"adaptation network's {dst.shape}")
 
@@ -225,13 +241,16 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     src = clip
     clip = validate_clip(clip, env_cfg.control_hz)
     lib = build_library([clip], fps=env_cfg.control_hz, bucket=a.bucket)
-    env_params = E.make_params(env_cfg, lib, cfg.humanoid)
+    env_params = E.make_params(env_cfg, lib,
+                               adaptation_humanoid(cfg, a, start[1] if start else None))
     trainer = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
     state = _start_state(trainer, jax.random.PRNGKey(cfg.seed), start)
     t0 = time.perf_counter()
-    step = trainer.compile(state).lower(state).compile()
-    evaluate = _evaluator(trainer)
-    evaluate(state)  # compile the evaluation rollout too
+    evaluate = _evaluator(trainer, a.success_threshold)
+    evaluate(state)  # compiles the evaluation rollout (and runs it once)
+    step = None
+    if a.max_iters > 0:  # max_iters=0: evaluate the starting controller only
+        step = trainer.compile(state).lower(state).compile()
     compile_s = time.perf_counter() - t0
     if progress:
         print(f"adapt {clip.name}: {clip.num_frames} frames, {a.num_envs} envs, compiled in "
@@ -258,24 +277,29 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     wall = time.perf_counter() - t1
     out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps,
                         tracked_frames=ev["fail_frame"])
+    sim = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps)
     if abs(src.fps - out.fps) > 1e-6:
-        from mjxrestore.motion.processing import resample
-
-        out = resample(out, src.fps)
-        if out.num_frames != src.num_frames:  # resampling rounds at the end
-            n = min(out.num_frames, src.num_frames)
-            out = out.slice(0, n)
+        out, sim = _at_fps(out, src), _at_fps(sim, src)
     policy_out = jax.tree_util.tree_map(np.asarray, {
         "policy": state.params.policy, "value": state.params.value,
         "obs_stats": state.obs_stats._asdict()})
     return AdaptResult(clip=out, success=bool(ev["success"]), iterations=it, wall_time_s=wall,
                        compile_time_s=compile_s, tracked_fraction=float(ev["tracked"]),
                        history=history, evaluations=evals, policy=policy_out,
-                       header=_header(trainer, cfg, it))
+                       header=_header(trainer, cfg, it), simulated=sim)
 
 
-def _evaluator(trainer: Trainer):
-    """state -> dict(success, tracked, mpjpe_g, qpos [T, 76]) of the deterministic rollout."""
+def _at_fps(clip: Clip, src: Clip) -> Clip:
+    """`clip` resampled to the input's fps and cut to its length (resampling rounds at the end)."""
+    from mjxrestore.motion.processing import resample
+
+    out = resample(clip, src.fps)
+    return out.slice(0, min(out.num_frames, src.num_frames))
+
+
+def _evaluator(trainer: Trainer, threshold: float = 0.5):
+    """state -> dict(success, tracked, fail_frame, mpjpe_g, qpos [T, 76]) of the deterministic
+    rollout; failure = mean joint error above `threshold` metres."""
     env_params = trainer.env_params
     obs_clip = trainer.ppo.obs_clip
     normalize = trainer.ppo.normalize_obs
@@ -283,7 +307,7 @@ def _evaluator(trainer: Trainer):
     def run(state):
         stats = state.obs_stats if normalize else None
         res = EV.evaluate(env_params, trainer.nets, state.params.policy, stats,
-                          obs_clip if normalize else None)
+                          obs_clip if normalize else None, threshold=threshold)
         length = int(env_params.lib.lengths[0])
         return {"success": bool(res["success"][0]),
                 "tracked": min(1.0, float(res["fail_frame"][0]) / max(length - 1, 1)),
@@ -312,10 +336,15 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     L = bucket_length(max(c.num_frames for c in clips), a.bucket)
     libs = [build_library([c], fps=env_cfg.control_hz, pad_to=L) for c in clips]
     stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *libs)
-    env_params = E.make_params(env_cfg, libs[0], cfg.humanoid)
-    base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
-
+    humanoid = adaptation_humanoid(cfg, a, start[1] if start else None)
     C = len(clips)
+    if env_cfg.impl != "jax":
+        # MuJoCo Warp sizes its contact buffer for every world the program steps: here clips x
+        # num_envs (the vmap over clips), so the per-env slots are scaled by the clip count.
+        per_env = env_cfg.naconmax or E.WARP_BUFFERS[humanoid.contact_mode][0]
+        env_cfg = dataclasses.replace(env_cfg, naconmax=per_env * C)
+    env_params = E.make_params(env_cfg, libs[0], humanoid)
+    base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), C)
     states = jax.jit(jax.vmap(lambda ep, lib, k: base.init(k, ep.replace(lib=lib)),
                               in_axes=(None, 0, 0)))(env_params, stacked, keys)
@@ -351,7 +380,14 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     t0 = time.perf_counter()
     step = jax.jit(jax.vmap(step_one, in_axes=(None, 0, 0, 0)), donate_argnums=(2,)).lower(
         env_params, stacked, states, jnp.zeros((C,), bool)).compile()
-    evaluate = jax.jit(jax.vmap(eval_one, in_axes=(None, 0, 0, 0)))
+    # The step's outputs carry the mesh's shardings and the initial states do not: canonical
+    # single-device placement keeps the evaluation from compiling twice (once inside the loop).
+    device = jax.devices()[0]
+    jitted_eval = jax.jit(jax.vmap(eval_one, in_axes=(None, 0, 0, 0)))
+
+    def evaluate(ep, lib, st, k):
+        return jitted_eval(ep, lib, jax.device_put(st, device), k)
+
     ekeys = jax.random.split(jax.random.PRNGKey(1), C)
     m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
     compile_s = time.perf_counter() - t0
@@ -392,5 +428,6 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             compile_time_s=compile_s,
             tracked_fraction=min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
             history=histories[c], evaluations=[], policy=params_c,
-            header=_header(base, cfg, int(iters[c]))))
+            header=_header(base, cfg, int(iters[c])),
+            simulated=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps)))
     return results

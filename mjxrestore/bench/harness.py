@@ -160,7 +160,7 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
                   fps: float = 30.0, max_frames: int | None = None, bucket: int = 64,
                   save_clips: bool = False,
                   progress: Callable[[int, int, dict], None] | None = print_progress,
-                  smpl_model=None) -> dict:
+                  smpl_model=None, config=None) -> dict:
     """Run the benchmark and write its files; returns the summary (also in summary.json).
 
     Args:
@@ -176,6 +176,9 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
       progress: called as progress(i, n, clip_record) after each clip (None: silent).
       smpl_model: a SMPL / SMPL-H model file path (or `SMPLModel`): physical metrics on each clip's
         skinned mesh instead of the capsule proxy (see `evaluate`); read before any work.
+      config: a root `mjxrestore.config.Config` handed to the stages (as info["config"]: the
+        adapt settings and policy of `ptm`, the correction settings and model of `mcm`); None =
+        each stage's defaults.
     """
     from mjxrestore.degrade import degrade as degrade_clip, preset
     from mjxrestore.metrics.physical import SURFACE_CAPSULES, SURFACE_MESH, as_smpl_model
@@ -220,7 +223,7 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
                  for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
         outputs = {CLEAN_ROW: clean}
         for s in stages:
-            outputs[row_name(s)] = fns[s](bad, dict(video))
+            outputs[row_name(s)] = fns[s](bad, dict(video, config=config))
         record = dict(clip=name, source=path, frames=clean.num_frames, fps=clean.fps,
                       degrade=degrade, seed=seed, surface=surface,
                       flawed_share=float(np.mean(np.asarray(info["flawed"]))),

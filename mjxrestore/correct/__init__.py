@@ -115,8 +115,11 @@ __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "Inbetween
 
 
 def benchmark_stage(clip, info):
-    """The `mcm` stage of `mjxrestore benchmark`: correction from the benchmark's video signals."""
-    return correct(clip, masks=info["masks"], keypoints=info["keypoints"])
+    """The `mcm` stage of `mjxrestore benchmark`: correction from the benchmark's video signals
+    (settings and model from info["config"].correct when the benchmark has a config)."""
+    cfg = info.get("config")
+    return correct(clip, masks=info["masks"], keypoints=info["keypoints"],
+                   config=cfg.correct if cfg is not None else None)
 
 
 class _CallableModule(types.ModuleType):

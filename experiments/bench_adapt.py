@@ -1,0 +1,706 @@
+"""Test-time adaptation (PTM) on degraded real clips: the paper's ablation, time to success and
+throughput of `adapt_many`.
+
+Every clip (the shipped DeepMimic and CMU motions by default) is loaded at the controller's control
+rate, put on the floor and degraded by `mjxrestore.degrade` at a preset, seeded per clip exactly as
+`mjxrestore benchmark` does (fold_in(key(seed), crc32(name))). Then, for each ablation row
+(cumulative, the paper's form):
+
+  none   the pretrained policy as is (strict early termination, no residual outputs)
+  +ret   + relaxed (relative) early termination
+  +rf    + residual force (root wrench)
+  +tta   + test-time adaptation iterations (PPO on the clip, full reward)
+  +rr    + relative reward: the full PTM, `adapt`'s defaults
+
+Rows without TTA run zero adaptation iterations: the deterministic rollout from frame 0 of the
+policy `adapt` would start from under that row's settings (residual outputs at their initial
+values). Rows with TTA call `adapt`. Each row's resulting motion is scored against the degraded
+input it tracks (success by the 0.5 m protocol, MPJPE_g / MPJPE / PA-MPJPE, whether the row's own
+early termination would have fired: column "completed") and against the clean clip (world errors,
+GP / Float / FS / SP physical metrics, via `mjxrestore.bench.evaluate`). Then `adapt_many` (full
+PTM) runs over batches of the clips for clips per hour.
+
+JSON (`bench_adapt.json`: meta, per-clip records, adapt_many batches, summary) and a markdown table
+(`bench_adapt.md`) are rewritten after every row, so a cut-off run keeps what it measured.
+`--minutes` stops starting new rows, clips or batches once the budget is spent.
+
+  python experiments/bench_adapt.py --policy runs/pt/policy.msgpack --minutes 9 env.impl=warp
+  python experiments/bench_adapt.py --policy runs/pt/policy.msgpack --rows none,+tta,+rr \\
+      --clips 'deepmimic/humanoid3d_walk.txt,deepmimic/humanoid3d_run.txt' --many-batch 2 \\
+      --minutes 4 --many-minutes 1.5 env.impl=warp adapt.max_iters=100
+  JAX_PLATFORMS=cpu python experiments/bench_adapt.py --policy /tmp/pt1/policy.msgpack -c cpu \\
+      --clips deepmimic/humanoid3d_walk.txt adapt.max_iters=2 adapt.num_envs=8
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import functools
+import glob
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+import types
+import zlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjxrestore.adapt import adapt, adapt_many
+from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid, adaptation_settings,
+                                   expand_to, restored_clip, validate_clip)
+from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, shipped_clips
+from mjxrestore.bench.harness import evaluate as score_against_clean
+from mjxrestore.config import load_config, to_dict
+from mjxrestore.degrade import degrade, preset
+from mjxrestore.env import imitation as E
+from mjxrestore.env.observation import BodyState
+from mjxrestore.env.termination import termination_terms
+from mjxrestore.metrics.imitation import imitation_metrics
+from mjxrestore.motion.clip import ClipError, atomic_write_text
+from mjxrestore.motion.io import detect_format, load_clip
+from mjxrestore.motion.kinematics import forward_kinematics
+from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.rl import evaluate as EV
+from mjxrestore.rl import normalization as N
+from mjxrestore.rl.checkpoint import load_policy_export
+from mjxrestore.rl.networks import ppo_networks_from_config
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+MOTIONS = MOTIONS_DIR
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One ablation row: the three `adapt` switches and whether adaptation iterations run."""
+
+    name: str
+    label: str
+    relative_termination: bool
+    residual_forces: bool
+    relative_reward: bool
+    tta: bool
+    note: str
+
+
+ROWS = (
+    Row("none", "pretrained policy as is", False, False, False, False,
+        "zero adaptation iterations; strict (pre-training) early termination, no residual outputs"),
+    Row("+ret", "+ relaxed early termination", True, False, False, False,
+        "zero iterations: the termination mode does not change a deterministic rollout (the "
+        "evaluation never resets), only whether the env's own condition fires ('completed')"),
+    Row("+rf", "+ residual force", True, True, False, False,
+        "zero iterations: the residual-force outputs are adapt's initial (untrained) values"),
+    Row("+tta", "+ TTA", True, True, False, True,
+        "adaptation iterations on (adapt.max_iters), full (absolute-position) reward"),
+    Row("+rr", "+ relative reward", True, True, True, True,
+        "the full PTM: adapt's defaults (relative reward, relative termination, residual force)"),
+)
+ROW_BY_NAME = {r.name: r for r in ROWS}
+PHYSICAL = ("gp", "float", "fs", "sp")
+
+
+# --- set-up -------------------------------------------------------------------------------------
+
+
+def enable_compile_cache() -> str:
+    """JAX's persistent compilation cache: programs of clips with the same bucketed length (and
+    rows with the same settings) compile once across clips and runs. JAX_COMPILATION_CACHE_DIR
+    wins (the device recipe sets it), else MJXRESTORE_JAX_CACHE, else the repo's .jax_cache."""
+    path = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get(
+        "MJXRESTORE_JAX_CACHE", str(REPO / ".jax_cache"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
+def resolve_policy_path(arg: str | None, cfg) -> str:
+    """--policy, else adapt.policy, else the shipped default; a clear error when it is missing."""
+    path = arg or cfg.adapt.policy or str(DEFAULT_POLICY)
+    if not os.path.exists(path) or not os.path.exists(path + ".json"):
+        which = ("--policy" if arg else "adapt.policy" if cfg.adapt.policy else
+                 "the shipped default controller (adapt with policy=None)")
+        raise SystemExit(f"bench_adapt: policy export {path} not found ({which}; expected {path} "
+                         f"and {path}.json). Pass --policy PATH to a policy.msgpack written by "
+                         f"experiments/pretrain_gpu.py or `mjxrestore pretrain`.")
+    return path
+
+
+def select_clips(patterns: list[str] | None) -> list[str]:
+    """Motion files matching comma-separated glob patterns (relative to the working directory or
+    to mjxrestore/data/motions); files a glob matches that are not motions (licences, READMEs)
+    are skipped, an explicit path that is not one is an error."""
+    if not patterns:
+        return shipped_clips()
+    out = []
+    for item in patterns:
+        for pat in (p.strip() for p in item.split(",")):
+            if not pat:
+                continue
+            is_glob = any(ch in pat for ch in "*?[")
+            hits = sorted(glob.glob(pat)) or sorted(glob.glob(str(MOTIONS / pat)))
+            if not hits:
+                raise SystemExit(f"bench_adapt: --clips {pat!r} matches no file (looked in "
+                                 f"{os.getcwd()} and {MOTIONS})")
+            for h in hits:
+                try:
+                    detect_format(h)
+                except ClipError:
+                    if not is_glob:
+                        raise
+                    continue
+                if h not in out:
+                    out.append(h)
+    if not out:
+        raise SystemExit(f"bench_adapt: --clips {patterns} matches no motion file")
+    return out
+
+
+def row_config(cfg, row: Row):
+    return dataclasses.replace(cfg, adapt=dataclasses.replace(
+        cfg.adapt, relative_termination=row.relative_termination,
+        residual_forces=row.residual_forces, relative_reward=row.relative_reward))
+
+
+def humanoid_mismatch(cfg, header) -> list[str]:
+    """Humanoid settings on which the simulated body differs from the one the policy was trained
+    on (empty unless adapt.humanoid_from_policy=false and the config differs)."""
+    mine = to_dict(adaptation_humanoid(cfg, cfg.adapt, header))
+    theirs = header.get("config", {}).get("humanoid", {})
+    return sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+
+
+# --- scoring ------------------------------------------------------------------------------------
+
+
+def _pad(x, n: int) -> np.ndarray:
+    x = np.asarray(x)
+    return np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)], 0) if n > len(x) else x
+
+
+@functools.partial(jax.jit, static_argnames=("strict", "use_height", "use_contact"))
+def _tracking(sim_root, sim_local, ref_root, ref_local, mask, threshold, term_hp, strict,
+              use_height, use_contact):
+    sim, _ = forward_kinematics(sim_root, sim_local)
+    ref, _ = forward_kinematics(ref_root, ref_local)
+    out = imitation_metrics(sim, ref, mask, threshold)
+    hp = types.SimpleNamespace(**term_hp)
+
+    def fired(s, r):  # the env checks after every step: frame t of the rollout vs frame t
+        terms = termination_terms(hp, BodyState(s, None, None, None),
+                                  BodyState(r, None, None, None), strict, use_height, use_contact)
+        return jnp.any(jnp.stack(list(terms.values())))
+
+    hits = jax.vmap(fired)(sim[1:], ref[1:]) & (mask[1:] > 0)
+    out["completed"] = 1.0 - jnp.any(hits).astype(jnp.float32)
+    out["term_frame"] = jnp.where(jnp.any(hits), jnp.argmax(hits) + 1, sim.shape[0])
+    return out
+
+
+def tracking(out_clip, ref_clip, cfg, bucket: int) -> dict:
+    """The motion against the degraded clip it tracks: success (0.5 m protocol, the criterion of
+    adapt), mpjpe_g / mpjpe / pa_mpjpe (mm), fail_frame, tracked (share of the clip before the
+    first failing frame), completed (the row's own early-termination condition never fired)."""
+    T = ref_clip.num_frames
+    n = bucket_length(T, bucket)
+    term = adaptation_settings(cfg, cfg.adapt, None)[0].termination
+    hp = {k: jnp.float32(getattr(term, k)) for k in
+          ("max_body_dist", "min_root_height", "d_term", "fall_height", "contact_height", "margin")}
+    m = _tracking(_pad(out_clip.root_pos, n), _pad(out_clip.local_rot, n),
+                  _pad(ref_clip.root_pos, n), _pad(ref_clip.local_rot, n),
+                  (np.arange(n) < T).astype(np.float32),
+                  jnp.float32(cfg.adapt.success_threshold), hp, strict=term.mode == "strict",
+                  use_height=term.use_height, use_contact=term.use_contact)
+    m = {k: float(v) for k, v in jax.device_get(m).items()}
+    m["fail_frame"] = min(m["fail_frame"], T)
+    m["term_frame"] = min(m["term_frame"], T)
+    m["tracked"] = min(1.0, m["fail_frame"] / max(T - 1, 1))
+    return m
+
+
+# --- one row ------------------------------------------------------------------------------------
+
+
+def pretrained_rollout(bad, start, cfg):
+    """Zero adaptation iterations: the deterministic rollout from frame 0 of the policy `adapt`
+    starts from (pretrained outputs; missing residual outputs at the values adapt pads them with)
+    under the row's env settings. Returns (clip, record)."""
+    a = cfg.adapt
+    env_cfg, ppo, _ = adaptation_settings(cfg, a, start[1])
+    clip = validate_clip(bad, env_cfg.control_hz, "bench_adapt")
+    lib = build_library([clip], fps=env_cfg.control_hz, bucket=a.bucket)
+    env_params = E.make_params(env_cfg, lib, adaptation_humanoid(cfg, a, start[1]))
+    st = env_params.static
+    nets = ppo_networks_from_config(ppo, st.observation_size, st.action_size)
+    # Trainer.init draws the network from the first of four keys of PRNGKey(seed): the same
+    # initial residual outputs as adapt's iteration 0.
+    fresh = nets.init(jax.random.split(jax.random.PRNGKey(cfg.seed), 4)[0])
+    target = jax.tree_util.tree_map(np.asarray, {
+        "policy": fresh.policy, "value": fresh.value,
+        "obs_stats": N.init((st.observation_size,))._asdict()})
+    fitted = expand_to(start[0], target)
+    stats = N.RunningStats(**fitted["obs_stats"]) if ppo.normalize_obs else None
+    t0 = time.perf_counter()
+    res = EV.evaluate(env_params, nets, fitted["policy"], stats,
+                      ppo.obs_clip if ppo.normalize_obs else None,
+                      threshold=a.success_threshold)
+    qpos = np.asarray(res["rollout"]["qpos"][:, 0])
+    force = np.asarray(res["rollout"]["residual_force"][: clip.num_frames - 1, 0])
+    eval_s = time.perf_counter() - t0
+    out = restored_clip(qpos, clip.num_frames, clip, bool(res["success"][0]), clip.fps)
+    return out, {"iterations": 0, "eval_s": eval_s, "env_success": float(res["success"][0]),
+                 "env_mpjpe_g": float(res["mpjpe_g"][0]),
+                 "env_terminated": float(res["env_terminated"][0]),
+                 "residual_force_mean_n": float(force.mean()) if force.size else 0.0}
+
+
+def adapted(bad, start, cfg, verbose: bool):
+    """`adapt` under the row's settings. Returns (clip, record)."""
+    res = adapt(bad, policy=start, config=cfg, progress=verbose)
+    h = res.history
+    # Scored on the whole simulated rollout (res.clip takes the input's frames after a failure).
+    curve = {k: [float(x.get(k, float("nan"))) for x in h] for k in
+             ("reward/task", "episode/length", "env/residual_force", "episode/terminated_rate")}
+    return res.simulated, {
+        "iterations": res.iterations, "adapt_success": bool(res.success),
+        "adapt_s": res.wall_time_s, "compile_s": res.compile_time_s,
+        "s_per_iteration": res.wall_time_s / max(res.iterations, 1),
+        "tracked_fraction": res.tracked_fraction, "evaluations": res.evaluations,
+        "iteration0": res.evaluations[0] if res.evaluations else None,
+        "curve": curve}
+
+
+def run_row(row: Row, item: dict, start, cfg, bucket: int, verbose: bool) -> tuple[dict, object]:
+    rcfg = row_config(cfg, row)
+    t0 = time.perf_counter()
+    if row.tta:
+        out, rec = adapted(item["bad"], start, rcfg, verbose)
+    else:
+        out, rec = pretrained_rollout(item["bad"], start, rcfg)
+    rec["seconds"] = time.perf_counter() - t0
+    rec["tracking"] = tracking(out, item["bad"], rcfg, bucket)
+    rec["restoration"] = score_against_clean(out, item["clean"], item["video"], bucket)
+    return rec, out
+
+
+# --- clips --------------------------------------------------------------------------------------
+
+
+def prepare(path: str, fps: float, preset_name: str, seed: int, max_frames: int | None,
+            names: set, bucket: int) -> dict:
+    """Clean clip on the floor at `fps`, its degraded version and the video signals."""
+    clean = load_clip(path, fps=fps, ground_align=True)
+    if max_frames and clean.num_frames > max_frames:
+        clean = clean.slice(0, max_frames)
+    name, k = clean.name, 2
+    while name in names:
+        name, k = f"{clean.name}-{k}", k + 1
+    names.add(name)
+    rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+    bad, info = degrade(clean, preset(preset_name), rng)
+    video = {k: np.asarray(v) for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
+    item = {"name": name, "source": path, "clean": clean, "bad": bad, "video": video,
+            "frames": clean.num_frames, "flawed_share": float(np.mean(np.asarray(info["flawed"])))}
+    item["reference"] = {"input": score_against_clean(bad, clean, video, bucket),
+                         "clean": score_against_clean(clean, clean, video, bucket)}
+    return item
+
+
+# --- adapt_many -----------------------------------------------------------------------------------
+
+
+def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bool,
+             over_budget, out: list, write) -> None:
+    """adapt_many (full PTM) over batches of `batch` clips, shortest first (less padding); one
+    record per batch appended to `out`, `write()` after each."""
+    full = row_config(cfg, ROWS[-1])
+    order = sorted(items, key=lambda it: it["frames"])
+    batch = batch or len(order)
+    for b in range(0, len(order), batch):
+        chunk = order[b: b + batch]
+        rec = {"clips": [it["name"] for it in chunk], "frames": [it["frames"] for it in chunk],
+               "padded_to": bucket_length(max(it["frames"] for it in chunk), cfg.adapt.bucket),
+               "num_envs_per_clip": cfg.adapt.num_envs}
+        if over_budget():
+            rec["skipped"] = "time budget reached"
+            out.append(rec)
+            print(f"adapt_many batch {len(out)}: skipped (time budget)", flush=True)
+            continue
+        t0 = time.perf_counter()
+        try:
+            results = adapt_many([it["bad"] for it in chunk], policy=start, config=full,
+                                 progress=verbose)
+        except Exception as e:  # noqa: BLE001 - record the failure, keep what was measured
+            rec.update(error=repr(e)[:1000], seconds=time.perf_counter() - t0)
+            print(f"adapt_many batch {len(out) + 1} ({len(chunk)} clips): FAILED {rec['error']}",
+                  flush=True)
+            out.append(rec)
+            write()
+            continue
+        total = time.perf_counter() - t0
+        compile_s, wall = results[0].compile_time_s, results[0].wall_time_s
+        succ = [bool(r.success) for r in results]
+        rec.update(
+            seconds=total, compile_s=compile_s, adapt_s=wall, success=succ,
+            iterations=[int(r.iterations) for r in results],
+            tracking=[tracking(r.clip, it["bad"], full, bucket) for r, it in zip(results, chunk)],
+            clips_per_hour=len(chunk) * 3600.0 / max(wall, 1e-9),
+            clips_per_hour_with_compile=len(chunk) * 3600.0 / max(wall + compile_s, 1e-9),
+            successes_per_hour=sum(succ) * 3600.0 / max(wall, 1e-9),
+            note="adapt_s is adapt_many's wall time; it includes compiling its evaluation "
+                 "program a second time (first called on states of another sharding than the "
+                 "compiled step returns; a cache hit when the persistent cache is warm), so "
+                 "clips/h is a lower bound")
+        out.append(rec)
+        print(f"adapt_many batch {len(out)}: {len(chunk)} clips padded to {rec['padded_to']} "
+              f"frames, {sum(succ)}/{len(chunk)} succeeded, max {max(rec['iterations'])} it, "
+              f"compile {compile_s:.1f} s, adapt {wall:.1f} s -> {rec['clips_per_hour']:.0f} "
+              f"clips/h ({rec['clips_per_hour_with_compile']:.0f} with compile)", flush=True)
+        write()
+
+
+# --- summary and tables -------------------------------------------------------------------------
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return float(np.mean(xs)) if xs else float("nan")
+
+
+def _stats(xs) -> dict:
+    xs = [float(x) for x in xs]
+    if not xs:
+        return {"n": 0}
+    return {"n": len(xs), "mean": float(np.mean(xs)), "median": float(np.median(xs)),
+            "min": float(np.min(xs)), "max": float(np.max(xs))}
+
+
+def summarize(records: list[dict], rows: list[str], many: list[dict]) -> dict:
+    """Means over the clips that have every requested row (so rows compare the same clips)."""
+    done = [r for r in records if all(n in r["rows"] for n in rows)]
+    ablation = {}
+    for n in rows:
+        rs = [r["rows"][n] for r in done]
+        ablation[n] = {
+            "clips": len(rs),
+            "iterations": _mean([x["iterations"] for x in rs]),
+            "success_rate": _mean([x["tracking"]["success"] for x in rs]),
+            "completed_rate": _mean([x["tracking"]["completed"] for x in rs]),
+            "mpjpe_g": _mean([x["tracking"]["mpjpe_g"] for x in rs]),
+            "mpjpe": _mean([x["tracking"]["mpjpe"] for x in rs]),
+            "pa_mpjpe": _mean([x["tracking"]["pa_mpjpe"] for x in rs]),
+            "clean_success_rate": _mean([x["restoration"]["success"] for x in rs]),
+            "wa_mpjpe": _mean([x["restoration"]["wa_mpjpe"] for x in rs]),
+            "w_mpjpe": _mean([x["restoration"]["w_mpjpe"] for x in rs]),
+            **{k: _mean([x["restoration"][k] for x in rs]) for k in PHYSICAL},
+        }
+    reference = {k: {m: _mean([r["reference"][k][m] for r in done])
+                     for m in ("wa_mpjpe", "w_mpjpe") + PHYSICAL} for k in ("input", "clean")}
+    tta = [n for n in rows if ROW_BY_NAME[n].tta]
+    final = tta[-1] if tta else None
+    before_after = None
+    timing = None
+    if final:
+        got = [r for r in records if final in r["rows"]]
+        if "none" in rows:
+            pre = [(r["rows"]["none"]["tracking"]["success"],
+                    r["rows"]["none"]["tracking"]["mpjpe_g"]) for r in got if "none" in r["rows"]]
+            pre_src = "row none"
+        else:
+            pre = [(float(r["rows"][final]["iteration0"]["success"]),
+                    r["rows"][final]["iteration0"]["mpjpe_g"]) for r in got]
+            pre_src = f"iteration-0 evaluation of row {final}"
+        post = [r["rows"][final] for r in got]
+        ok = [x for x in post if x["tracking"]["success"] > 0.5]
+        before_after = {
+            "clips": len(got), "pretrained_source": pre_src, "adapted_row": final,
+            "pretrained_success_rate": _mean([p[0] for p in pre]),
+            "pretrained_mpjpe_g": _mean([p[1] for p in pre]),
+            "adapted_success_rate": _mean([x["tracking"]["success"] for x in post]),
+            "adapted_mpjpe_g": _mean([x["tracking"]["mpjpe_g"] for x in post])}
+        timing = {
+            "row": final,
+            "compile_s": _stats([x["compile_s"] for x in post]),
+            "compile_s_first": post[0]["compile_s"] if post else None,
+            "to_success_iterations": _stats([x["iterations"] for x in ok]),
+            "to_success_adapt_s": _stats([x["adapt_s"] for x in ok]),
+            "s_per_iteration": _stats([x["s_per_iteration"] for x in post if x["iterations"]]),
+            "failed_clips": [r["clip"] for r in got
+                             if r["rows"][final]["tracking"]["success"] < 0.5]}
+    ran = [m for m in many if "success" in m]
+    many_sum = None
+    if ran:
+        n = sum(len(m["clips"]) for m in ran)
+        wall = sum(m["adapt_s"] for m in ran)
+        comp = sum(m["compile_s"] for m in ran)
+        many_sum = {"batches": len(ran), "clips": n,
+                    "successes": int(sum(sum(m["success"]) for m in ran)),
+                    "compile_s": comp, "adapt_s": wall,
+                    "clips_per_hour": n * 3600.0 / max(wall, 1e-9),
+                    "clips_per_hour_with_compile": n * 3600.0 / max(wall + comp, 1e-9)}
+    return {"clips_complete": len(done), "ablation": ablation, "reference": reference,
+            "before_after": before_after, "time_to_success": timing, "adapt_many": many_sum}
+
+
+def _f(x, fmt="{:.1f}", scale=1.0):
+    """A table cell: '–' for a missing value (None after JSON clean-up, NaN)."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return fmt.format(x * scale)
+
+
+def markdown(result: dict) -> str:
+    meta, s = result["meta"], result["summary"]
+    lines = [(f"# bench_adapt: {meta['device']} ({meta['backend']}, impl {meta['impl']}), "
+             f"{meta['date']}"), "",
+             (f"Policy `{meta['policy']}` (iteration {meta['policy_iteration']}); degrade preset "
+             f"'{meta['degrade']}', seed {meta['seed']}; adapt: {meta['adapt']['num_envs']} envs, "
+             f"max {meta['adapt']['max_iters']} iterations, eval every "
+             f"{meta['adapt']['eval_every']}. Status: {result['status']}."), "",
+             f"## Ablation (mean over {s['clips_complete']} clips with every row)", "",
+             ("Success / MPJPE_g against the degraded input the controller tracks (0.5 m "
+             "protocol); completed: the row's own early termination never fired; WA-MPJPE and "
+             "physical metrics of the resulting motion against the clean clip."), "",
+             ("| row | TTA iters | success % | completed % | MPJPE_g mm | WA-MPJPE mm | GP mm | "
+             "Float mm | FS mm/f | SP mm |"), "|---|---|---|---|---|---|---|---|---|---|"]
+    for n, a in s["ablation"].items():
+        lines.append(f"| {n} ({ROW_BY_NAME[n].label}) | {_f(a['iterations'])} | "
+                     f"{_f(a['success_rate'], scale=100)} | {_f(a['completed_rate'], scale=100)} | "
+                     f"{_f(a['mpjpe_g'])} | {_f(a['wa_mpjpe'])} | {_f(a['gp'], '{:.2f}')} | "
+                     f"{_f(a['float'])} | {_f(a['fs'], '{:.2f}')} | {_f(a['sp'], '{:.2f}')} |")
+    for k, r in s["reference"].items():
+        lines.append(f"| ({k} clip, reference) | | | | | {_f(r['wa_mpjpe'])} | "
+                     f"{_f(r['gp'], '{:.2f}')} | {_f(r['float'])} | {_f(r['fs'], '{:.2f}')} | "
+                     f"{_f(r['sp'], '{:.2f}')} |")
+    notes = [f"- {n}: {ROW_BY_NAME[n].note}" for n in s["ablation"]]
+    lines += ["", *notes, ""]
+    ba, t = s["before_after"], s["time_to_success"]
+    if ba:
+        lines += ["## Pretrained vs adapted", "",
+                  (f"{ba['clips']} clips; pretrained from {ba['pretrained_source']}, adapted = row "
+                  f"{ba['adapted_row']}."), "",
+                  "| | success % | MPJPE_g mm |", "|---|---|---|",
+                  (f"| pretrained | {_f(ba['pretrained_success_rate'], scale=100)} | "
+                  f"{_f(ba['pretrained_mpjpe_g'])} |"),
+                  (f"| adapted | {_f(ba['adapted_success_rate'], scale=100)} | "
+                  f"{_f(ba['adapted_mpjpe_g'])} |"),
+                  ""]
+        st = t["to_success_iterations"]
+        lines += [(f"Time to success (row {t['row']}, {st['n']} successful clips): iterations "
+                  f"median {_f(st.get('median'), '{:.0f}')}, adaptation median "
+                  f"{_f(t['to_success_adapt_s'].get('median'))} s (max "
+                  f"{_f(t['to_success_adapt_s'].get('max'))} s); compile median "
+                  f"{_f(t['compile_s'].get('median'))} s, first clip {_f(t['compile_s_first'])} s "
+                  f"(later clips of a seen bucket length can hit the persistent compilation "
+                  f"cache); "
+                  f"{_f(t['s_per_iteration'].get('median'), '{:.3f}')} s per iteration."), ""]
+    lines += ["## Per clip", "",
+              ("| clip | frames | flawed % | row | success | MPJPE_g mm | iters | compile s | "
+               "adapt s |"),
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["clips"]:
+        for n, x in r["rows"].items():
+            lines.append(f"| {r['clip']} | {r['frames']} | {r['flawed_share'] * 100:.0f} | {n} | "
+                         f"{_f(x['tracking']['success'], '{:.0f}')} | "
+                         f"{_f(x['tracking']['mpjpe_g'], '{:.0f}')} | "
+                         f"{x['iterations']} | {_f(x.get('compile_s'))} | {_f(x.get('adapt_s'))} |")
+    if result["adapt_many"]:
+        lines += ["", "## adapt_many (full PTM)", "",
+                  ("| clips | padded to | succeeded | max iters | compile s | adapt s | clips/h | "
+                  "clips/h incl. compile |"), "|---|---|---|---|---|---|---|---|"]
+        for m in result["adapt_many"]:
+            if "success" not in m:
+                lines.append(f"| {len(m['clips'])} | {m['padded_to']} | "
+                             f"{m.get('skipped') or 'error: ' + m.get('error', '')[:80]} "
+                             f"| | | | | |")
+                continue
+            lines.append(f"| {len(m['clips'])} | {m['padded_to']} | {sum(m['success'])} | "
+                         f"{max(m['iterations'])} | {m['compile_s']:.1f} | {m['adapt_s']:.1f} | "
+                         f"{m['clips_per_hour']:.0f} | {m['clips_per_hour_with_compile']:.0f} |")
+        if s["adapt_many"]:
+            a = s["adapt_many"]
+            lines += ["", (f"Overall: {a['clips']} clips in {a['batches']} batch(es), "
+                      f"{a['successes']} succeeded, {a['clips_per_hour']:.0f} clips/h "
+                      f"({a['clips_per_hour_with_compile']:.0f} including compilation).")]
+    return "\n".join(lines) + "\n"
+
+
+def _json_ready(x):
+    if isinstance(x, dict):
+        return {str(k): _json_ready(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_ready(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+# --- main ---------------------------------------------------------------------------------------
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--policy", default=None, help="policy export (default: adapt.policy, else "
+                    "the shipped default controller)")
+    ap.add_argument("--clips", action="append", default=None,
+                    help="comma-separated globs (cwd or mjxrestore/data/motions); default: every "
+                    "shipped clip")
+    ap.add_argument("--degrade", default="default", help="degradation preset: mild|default|hard")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="degradation seed (as `mjxrestore benchmark`)")
+    ap.add_argument("--max-clips", type=int, default=0, help="0: all selected")
+    ap.add_argument("--max-frames", type=int, default=0, help="keep only the first frames (0: all)")
+    ap.add_argument("--rows", default=",".join(r.name for r in ROWS),
+                    help=f"ablation rows, a subset of {','.join(r.name for r in ROWS)}")
+    ap.add_argument("--many-batch", type=int, default=0,
+                    help="clips per adapt_many call (0: all selected clips in one call)")
+    ap.add_argument("--no-many", action="store_true", help="skip the adapt_many throughput part")
+    ap.add_argument("--minutes", type=float, default=0.0,
+                    help="overall budget: start no new row/clip/batch after it (0: no limit)")
+    ap.add_argument("--many-minutes", type=float, default=0.0,
+                    help="of --minutes, reserved for adapt_many: the per-clip rows stop this "
+                    "much earlier")
+    ap.add_argument("-c", "--config", action="append", default=[],
+                    help="config YAML (name under configs/ or path), repeatable")
+    ap.add_argument("--out", default=os.environ.get("OUT", "."),
+                    help="folder for bench_adapt.json and bench_adapt.md (default $OUT or .)")
+    ap.add_argument("--save-clips", action="store_true",
+                    help="also write each row's motion as clips/<clip>/<row>.npz")
+    ap.add_argument("--verbose", action="store_true", help="adapt's own per-evaluation lines")
+    ap.add_argument("overrides", nargs="*", help="root config overrides key=value")
+    args = ap.parse_intermixed_args(argv)
+
+    t_start = time.perf_counter()
+    budget = args.minutes * 60.0
+
+    def over_budget(reserve: float = 0.0) -> bool:
+        return budget > 0 and time.perf_counter() - t_start > budget - reserve
+
+    reserve = 0.0 if args.no_many else args.many_minutes * 60.0
+
+    rows = [r.strip() for r in args.rows.split(",") if r.strip()]
+    bad_rows = [r for r in rows if r not in ROW_BY_NAME]
+    if bad_rows or not rows:
+        raise SystemExit(f"bench_adapt: unknown row(s) {bad_rows} in --rows; choose from "
+                         f"{', '.join(ROW_BY_NAME)}")
+    rows = [r.name for r in ROWS if r.name in rows]  # canonical (cumulative) order
+    preset(args.degrade)  # a bad preset name fails here, before anything compiles
+    cache = enable_compile_cache()
+    cfg = load_config(*args.config, overrides=args.overrides)
+    policy_path = resolve_policy_path(args.policy, cfg)
+    start = load_policy_export(policy_path)
+    header = start[1]
+    paths = select_clips(args.clips)
+    if args.max_clips:
+        paths = paths[: args.max_clips]
+    fps = adaptation_settings(cfg, cfg.adapt, header)[0].control_hz
+    bucket = cfg.adapt.bucket
+    mismatch = humanoid_mismatch(cfg, header)
+    impl = E.resolve_impl(cfg.env.impl)
+    os.makedirs(args.out, exist_ok=True)
+    json_path = os.path.join(args.out, "bench_adapt.json")
+    md_path = os.path.join(args.out, "bench_adapt.md")
+    device = jax.devices()[0]
+    meta = {
+        "argv": sys.argv if argv is None else ["bench_adapt.py", *argv],
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "device": str(device.device_kind), "backend": jax.default_backend(),
+        "num_devices": jax.device_count(), "jax": jax.__version__, "impl": impl,
+        "compilation_cache": cache, "policy": policy_path,
+        "policy_iteration": header.get("iteration"),
+        "policy_action_size": header.get("action_size"),
+        "policy_sizes": header["config"]["ppo"]["policy_sizes"],
+        "humanoid_differs_from_policy": mismatch, "degrade": args.degrade, "seed": args.seed,
+        "fps": fps, "clips": paths, "rows": [dataclasses.asdict(ROW_BY_NAME[n]) for n in rows],
+        "adapt": dataclasses.asdict(cfg.adapt), "config": to_dict(cfg), "minutes": args.minutes,
+        "max_frames": args.max_frames or None,
+    }
+    result = {"meta": meta, "status": "running", "clips": [], "adapt_many": [], "summary": {}}
+
+    def write():
+        result["summary"] = summarize(result["clips"], rows, result["adapt_many"])
+        atomic_write_text(json_path, json.dumps(_json_ready(result), indent=1, allow_nan=False))
+        atomic_write_text(md_path, markdown(_json_ready(result)))
+
+    print(f"bench_adapt: {device.device_kind} ({jax.default_backend()}), impl {impl}, "
+          f"{len(paths)} clips, rows {','.join(rows)}, policy {policy_path} (iteration "
+          f"{header.get('iteration')}), {cfg.adapt.num_envs} envs, max {cfg.adapt.max_iters} "
+          f"iterations", flush=True)
+    if mismatch:
+        print(f"  WARNING: the simulated humanoid differs from the policy's on {mismatch} "
+              f"(adapt.humanoid_from_policy=false)", flush=True)
+    items, names = [], set()
+    stopped = None
+    for i, path in enumerate(paths, 1):
+        if over_budget(reserve):
+            stopped = f"time budget reached before clip {i}/{len(paths)}"
+            break
+        t0 = time.perf_counter()
+        item = prepare(path, fps, args.degrade, args.seed, args.max_frames or None, names, bucket)
+        items.append(item)
+        rec = {"clip": item["name"], "source": path, "frames": item["frames"], "fps": fps,
+               "flawed_share": item["flawed_share"], "reference": item["reference"], "rows": {}}
+        result["clips"].append(rec)
+        print(f"[{i}/{len(paths)}] {item['name']}: {item['frames']} frames, "
+              f"{item['flawed_share'] * 100:.0f}% flawed, input WA-MPJPE "
+              f"{item['reference']['input']['wa_mpjpe']:.0f} mm", flush=True)
+        for n in rows:
+            if over_budget(reserve):
+                stopped = f"time budget reached in clip {i}/{len(paths)} before row {n}"
+                break
+            row = ROW_BY_NAME[n]
+            try:
+                x, out = run_row(row, item, start, cfg, bucket, args.verbose)
+            except Exception as e:  # noqa: BLE001 - record, keep going with the next row
+                rec.setdefault("errors", {})[n] = repr(e)[:1000]
+                print(f"    {n:5}: FAILED {rec['errors'][n]}", flush=True)
+                write()
+                continue
+            rec["rows"][n] = x
+            tr, rs = x["tracking"], x["restoration"]
+            timing = (f"{x['iterations']} it, compile {x['compile_s']:.1f} s, adapt "
+                      f"{x['adapt_s']:.1f} s" if row.tta else f"eval {x['eval_s']:.1f} s")
+            print(f"    {n:5}: success {int(tr['success'])} (tracked {tr['tracked'] * 100:.0f}%, "
+                  f"completed {int(tr['completed'])}), MPJPE_g {tr['mpjpe_g']:.0f} mm, WA-MPJPE "
+                  f"{rs['wa_mpjpe']:.0f} mm, GP {rs['gp']:.1f} Float {rs['float']:.0f} FS "
+                  f"{rs['fs']:.1f} SP {rs['sp']:.1f}; {timing}", flush=True)
+            if args.save_clips:
+                out.save(os.path.join(args.out, "clips", item["name"], f"{n.lstrip('+')}.npz"))
+            write()
+        rec["seconds"] = time.perf_counter() - t0
+        if "+rf" in rec["rows"] and "+tta" in rec["rows"]:  # same policy, same env: same rollout
+            it0 = rec["rows"]["+tta"]["iteration0"]["mpjpe_g"]
+            rec["check_rf_equals_tta_iteration0_mm"] = abs(
+                rec["rows"]["+rf"]["tracking"]["mpjpe_g"] - it0)
+        stats = device.memory_stats() or {}
+        if "peak_bytes_in_use" in stats:
+            rec["peak_bytes_in_use"] = int(stats["peak_bytes_in_use"])
+        write()
+        if stopped:
+            break
+    if not args.no_many and items:
+        if over_budget():
+            result["adapt_many"].append({"skipped": "time budget reached",
+                                         "clips": [it["name"] for it in items],
+                                         "padded_to": 0})
+        else:
+            run_many(items, start, cfg, args.many_batch, bucket, args.verbose, over_budget,
+                     result["adapt_many"], write)
+    result["status"] = stopped or "complete"
+    result["seconds"] = time.perf_counter() - t_start
+    write()
+    print("\n" + markdown(_json_ready(result)), flush=True)
+    print(f"wrote {json_path} and {md_path}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
