@@ -42,6 +42,7 @@ inbetween:
   schedule: cosine         # cosine | linear
   prediction: x0           # x0 | eps
   cond_dropout: 0.1        # classifier-free dropout of keyframes and masks
+  mask_dropout: 0.1        # masks dropped alone (keyframes kept): no-mask input seen in training
   sampler: ddim            # ddim | ddpm
   ddim_steps: 20
   guidance_scale: 1.0

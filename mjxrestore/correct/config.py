@@ -92,6 +92,7 @@ class InbetweenConfig:
     schedule: str = "cosine"
     prediction: str = "x0"  # the network predicts the clean sample x0 (or the noise eps)
     cond_dropout: float = 0.1  # share of samples trained with c and mask condition dropped (CFG)
+    mask_dropout: float = 0.1  # further share trained with the mask condition dropped alone
     sampler: str = "ddim"
     ddim_steps: int = 20
     guidance_scale: float = 1.0  # 1 = conditional only; > 1 extrapolates away from unconditional
@@ -159,7 +160,7 @@ class InbetweenConfig:
                f"expected one of {SAMPLERS}, got {self.sampler!r}")
         _check(n, self.ddim_steps <= self.num_timesteps, "ddim_steps",
                f"must be <= num_timesteps {self.num_timesteps}, got {self.ddim_steps}")
-        for f in ("cond_dropout", "end_segment_prob", "mask_margin"):
+        for f in ("cond_dropout", "mask_dropout", "end_segment_prob", "mask_margin"):
             v = getattr(self, f)
             _check(n, 0.0 <= v <= 1.0, f, f"must be in [0, 1], got {v}")
         _check(n, 0.0 <= self.ema_decay < 1.0, "ema_decay",

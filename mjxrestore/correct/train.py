@@ -232,14 +232,17 @@ def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     x0, known_x, crops, view_c = inputs
     B = x0.shape[0]
     sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
-    k_t, k_n, k_d = jax.random.split(rng, 3)
+    k_t, k_n, k_d, k_m = jax.random.split(rng, 4)
     t = jax.random.randint(k_t, (B,), 0, cfg.num_timesteps)
     noise = jax.random.normal(k_n, x0.shape)
     x_t = D.q_sample(sched, x0, t, noise)
     drop = jax.random.uniform(k_d, (B,)) < cfg.cond_dropout
+    # Masks are also dropped on their own, so that "keyframes without masks" (a video with no
+    # segmentation, and the no-mask ablation) is an input the model has seen.
+    drop_mask = drop | (jax.random.uniform(k_m, (B,)) < cfg.mask_dropout)
     c = win["known"] & ~drop[:, None]
     kx = jnp.where(drop[:, None, None], 0.0, known_x)
-    mask_valid = win["valid"] & ~drop[:, None]
+    mask_valid = win["valid"] & ~drop_mask[:, None]
     out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid)
     target = x0 if cfg.prediction == "x0" else noise
     weights = dict(w_root=cfg.w_root, w_rot=cfg.w_rot, w_pos=cfg.w_pos, w_target=cfg.w_target)
