@@ -1,8 +1,10 @@
 # CPU-sized settings for the main job on a laptop or CI machine (2 cores): few envs, few
-# iterations, foot-floor contacts only. Adaptation stops earlier than on a GPU, so hard clips may
-# not reach `success` here; the summary says so.
+# iterations. Adaptation stops far earlier than on a GPU, so clips may not reach `success` here;
+# the summary says so (frames after a tracking failure are the input's, see AdaptResult).
+# Body-floor contacts so that a humanoid that loses balance lands on the floor instead of sinking
+# through it (a policy export brings its own humanoid settings: adapt.humanoid_from_policy).
 humanoid:
-  contact_mode: feet
+  contact_mode: floor
 adapt:
   num_envs: 16
   max_iters: 20
