@@ -55,7 +55,7 @@ import numpy as np
 from mjxrestore.adapt import adapt, adapt_many
 from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid, adaptation_settings,
                                    expand_to, restored_clip, validate_clip)
-from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, shipped_clips
+from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, json_ready, shipped_clips
 from mjxrestore.bench.harness import evaluate as score_against_clean
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.degrade import degrade, preset
@@ -532,18 +532,6 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _json_ready(x):
-    if isinstance(x, dict):
-        return {str(k): _json_ready(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_ready(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 # --- main ---------------------------------------------------------------------------------------
 
 
@@ -628,8 +616,8 @@ def main(argv=None):
 
     def write():
         result["summary"] = summarize(result["clips"], rows, result["adapt_many"])
-        atomic_write_text(json_path, json.dumps(_json_ready(result), indent=1, allow_nan=False))
-        atomic_write_text(md_path, markdown(_json_ready(result)))
+        atomic_write_text(json_path, json.dumps(json_ready(result), indent=1, allow_nan=False))
+        atomic_write_text(md_path, markdown(json_ready(result)))
 
     print(f"bench_adapt: {device.device_kind} ({jax.default_backend()}), impl {impl}, "
           f"{len(paths)} clips, rows {','.join(rows)}, policy {policy_path} (iteration "
@@ -698,7 +686,7 @@ def main(argv=None):
     result["status"] = stopped or "complete"
     result["seconds"] = time.perf_counter() - t_start
     write()
-    print("\n" + markdown(_json_ready(result)), flush=True)
+    print("\n" + markdown(json_ready(result)), flush=True)
     print(f"wrote {json_path} and {md_path}", flush=True)
 
 

@@ -77,6 +77,7 @@ from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # no
                                           InbetweenModel, sample_windows)
 from mjxrestore.correct.masks import view_directions  # noqa: E402
 from mjxrestore.degrade import BURST_KINDS, degrade, preset  # noqa: E402
+from mjxrestore.bench.harness import json_ready  # noqa: E402
 from mjxrestore.metrics import keypoints as KP  # noqa: E402
 from mjxrestore.metrics.body import surface_points  # noqa: E402
 from mjxrestore.metrics.pose import per_frame_error  # noqa: E402
@@ -594,21 +595,9 @@ def to_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _json_ready(x):
-    if isinstance(x, dict):
-        return {str(k): _json_ready(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_ready(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def write(out_dir: pathlib.Path, result: dict):
     atomic_write_text(str(out_dir / "bench_correct.json"),
-                      json.dumps(_json_ready(result), indent=1, allow_nan=False) + "\n")
+                      json.dumps(json_ready(result), indent=1, allow_nan=False) + "\n")
     atomic_write_text(str(out_dir / "bench_correct.md"), to_markdown(result))
 
 

@@ -131,18 +131,22 @@ def evaluate(pred: Clip, clean: Clip, video: dict, bucket: int = 64, smpl_model=
 # --- the run -------------------------------------------------------------------------------------
 
 
-def _json_ready(x):
+def json_ready(x):
+    """`x` as strict JSON values: string keys, lists for tuples, Python numbers for numpy scalars,
+    None for NaN/inf (so that `json.dumps(..., allow_nan=False)` never fails half-way)."""
     if isinstance(x, dict):
-        return {str(k): _json_ready(v) for k, v in x.items()}
+        return {str(k): json_ready(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_ready(v) for v in x]
+        return [json_ready(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
 
 
 def _write_json(path, obj):
-    atomic_write_text(str(path), json.dumps(_json_ready(obj), indent=2, allow_nan=False) + "\n")
+    atomic_write_text(str(path), json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n")
 
 
 def print_progress(i: int, n: int, record: dict) -> None:
