@@ -37,6 +37,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--minutes", type=float, default=8.0)
     ap.add_argument("--resume", default=None, help="folder with policy.msgpack and disc.msgpack")
+    ap.add_argument("--save-every", type=float, default=2.0,
+                    help="minutes between exports of policy/disc to --out (a call cut off by its "
+                    "limit still returns the last one); 0: only at the end")
     ap.add_argument("--out", default=os.environ.get("OUT", "runs/pretrain_gpu"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
@@ -67,10 +70,24 @@ def main():
     t_start = time.perf_counter()
     i = start_iter
     per_iter = trainer.num_envs * cfg.ppo.unroll_length
+    def save(state, i):
+        export_policy(os.path.join(args.out, "policy.msgpack"), trainer, state, cfg)
+        blob = serialization.to_bytes({"params": jax.device_get(state.disc_params),
+                                       "amp_stats": jax.device_get(state.amp_stats._asdict())})
+        tmp = os.path.join(args.out, "disc.msgpack.tmp")
+        with open(tmp, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, os.path.join(args.out, "disc.msgpack"))
+        print(f"saved policy and discriminator at iteration {i}", flush=True)
+
+    last_save = time.perf_counter()
     with open(os.path.join(args.out, "metrics.jsonl"), "a") as log:
         while time.perf_counter() - t_start < budget:
             state, m = step(state)
             i += 1
+            if args.save_every > 0 and time.perf_counter() - last_save > args.save_every * 60:
+                save(state, i)
+                last_save = time.perf_counter()
             if i % 10 == 0:
                 h = to_host(m)
                 el = time.perf_counter() - t_start
@@ -81,10 +98,7 @@ def main():
                       f"{h['reward/task']:.3f} style {h['reward/style']:.3f} | ep "
                       f"{h['episode/length']:.2f}s | term {h['episode/terminated_rate']:.2f} | "
                       f"disc acc {h.get('amp/accuracy', float('nan')):.2f}", flush=True)
-    export_policy(os.path.join(args.out, "policy.msgpack"), trainer, state, cfg)
-    with open(os.path.join(args.out, "disc.msgpack"), "wb") as f:
-        f.write(serialization.to_bytes({"params": jax.device_get(state.disc_params),
-                                        "amp_stats": jax.device_get(state.amp_stats._asdict())}))
+    save(state, i)
     res = evaluate(trainer.env_params, trainer.nets, state.params.policy, state.obs_stats,
                    cfg.ppo.obs_clip)
     res.pop("rollout")
