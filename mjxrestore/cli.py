@@ -221,16 +221,11 @@ def _load_cfg(args):
 
 
 def cmd_pretrain(args) -> int:
-    from mjxrestore.config import expand_grid, load_config
-    from mjxrestore.rl.run import pretrain
+    from mjxrestore.rl.run import pretrain_grid
 
-    points = expand_grid(args.overrides)
-    for i, point in enumerate(points):
-        cfg = load_config(*args.config, overrides=point)
-        if len(points) > 1:  # one run per grid point, each in its own folder
-            cfg.train.run_dir = f"{cfg.train.run_dir}/run{i:03d}"
-            print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
-        print(f"policy: {pretrain(cfg)}")
+    # One run per grid point (each in run_dir/runNNN), or one vmapped program over the points with
+    # train.vmap_sweep=true; prints "[sweep i/n] ..." and "policy: ..." itself.
+    pretrain_grid(args.config, args.overrides)
     return 0
 
 

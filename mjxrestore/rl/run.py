@@ -1,9 +1,17 @@
 """The pre-training job: build env and trainer from a config, run the jitted iteration, log,
-checkpoint, resume, export the policy. Python only at the edges."""
+checkpoint, resume, export the policy. Python only at the edges.
+
+Several trainings in one program (`pretrain_many`): `train.vmap_seeds=N` trains seeds
+seed..seed+N-1 side by side, and `train.vmap_sweep=true` runs the points of a grid that varies
+only numeric hyperparameters (`sweepable_keys`) as one vmapped program, points x seeds members,
+each with its own parameters, optimiser state and envs (`Trainer.iteration_many`).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import glob
 import json
 import math
@@ -11,16 +19,24 @@ import os
 import pathlib
 import sys
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.env import imitation as E
+from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.rl.checkpoint import Checkpointer, save_policy
-from mjxrestore.rl.trainer import Trainer, TrainState, make_mesh
+from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
+from mjxrestore.rl.trainer import MemberHP, Trainer, TrainState, make_mesh
 
 SHIPPED_MOTIONS = pathlib.Path(__file__).resolve().parent.parent / "data" / "motions"
+SELECT = ("eval", "reward")
+# Numeric hyperparameters that live in the optimiser states (`rl.optim`), not in PPOHP / AMPHP.
+OPTIMIZER_KEYS = ("ppo.learning_rate", "ppo.max_grad_norm", "amp.learning_rate",
+                  "amp.max_grad_norm")
 
 
 @dataclasses.dataclass
@@ -38,12 +54,20 @@ class TrainConfig:
     clips: list[str] = dataclasses.field(default_factory=list)  # files or globs; empty: shipped
     mirror: bool = True               # add left/right mirrored copies of every clip
     tensorboard: bool = True
+    vmap_seeds: int = 1               # N > 1: seeds seed..seed+N-1 trained in one program
+    vmap_sweep: bool = False          # a numeric grid (`sweepable_keys`) as one vmapped program
+    vmap_select: str = "eval"         # best member: eval (success, then MPJPE-G) | reward (task)
 
     def __post_init__(self):
         if self.iterations < 0 or self.log_every < 1 or self.checkpoint_every < 0:
             raise ValueError(f"train: iterations >= 0, log_every >= 1, checkpoint_every >= 0 "
                              f"required, got {self.iterations}, {self.log_every}, "
                              f"{self.checkpoint_every}")
+        if not isinstance(self.vmap_seeds, int) or self.vmap_seeds < 1:
+            raise ValueError(f"train.vmap_seeds must be an int >= 1, got {self.vmap_seeds!r}")
+        if self.vmap_select not in SELECT:
+            raise ValueError(f"train.vmap_select must be one of {SELECT}, got "
+                             f"{self.vmap_select!r}")
 
 
 def shipped_clip_paths() -> list[str]:
@@ -96,26 +120,32 @@ def export_policy(path, trainer: Trainer, state: TrainState, cfg) -> str:
     return save_policy(path, params, policy_header(trainer, cfg, int(state.iteration)))
 
 
+def _stat(m: dict, spread: dict | None, key: str, digits: int) -> str:
+    text = f"{m.get(key, math.nan):.{digits}f}"
+    return text if spread is None else f"{text}\u00b1{spread.get(key, math.nan):.{digits}f}"
+
+
 class _Progress:
-    """One line per log interval: iteration, env steps/s, ETA and the main statistics."""
+    """One line per log interval: iteration, env steps/s, ETA and the main statistics (with
+    `spread`: mean +- standard deviation over the members of a vmapped run)."""
 
     def __init__(self, total: int, steps_per_iter: int, stream=sys.stdout):
         self.total, self.steps_per_iter, self.stream = total, steps_per_iter, stream
         self.t0 = time.perf_counter()
         self.last_t, self.last_i = self.t0, 0
 
-    def __call__(self, i: int, m: dict):
+    def __call__(self, i: int, m: dict, spread: dict | None = None):
         now = time.perf_counter()
         sps = (i - self.last_i) * self.steps_per_iter / max(now - self.last_t, 1e-9)
         eta = (self.total - i) * (now - self.last_t) / max(i - self.last_i, 1)
         self.last_t, self.last_i = now, i
         bar = "#" * int(20 * i / max(self.total, 1))
+        s = functools.partial(_stat, m, spread)
         print(f"[{bar:<20}] {i}/{self.total} | {sps:,.0f} env steps/s | ETA {eta / 60:.1f} min | "
-              f"reward {m.get('reward/total', math.nan):.3f} (task "
-              f"{m.get('reward/task', math.nan):.3f}, style {m.get('reward/style', math.nan):.3f}) "
-              f"| episode {m.get('episode/length', math.nan):.2f} s | terminated "
-              f"{m.get('episode/terminated_rate', math.nan):.2f} | disc acc "
-              f"{m.get('amp/accuracy', math.nan):.2f}", file=self.stream, flush=True)
+              f"reward {s('reward/total', 3)} (task {s('reward/task', 3)}, style "
+              f"{s('reward/style', 3)}) | episode {s('episode/length', 2)} s | terminated "
+              f"{s('episode/terminated_rate', 2)} | disc acc {s('amp/accuracy', 2)}",
+              file=self.stream, flush=True)
         return sps
 
 
@@ -123,11 +153,14 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     """Run (or resume) pre-training; returns the path of the exported policy.
 
     Writes to cfg.train.run_dir: config.yaml (resolved), checkpoints/ (full state, Orbax),
-    metrics.jsonl, TensorBoard events (tb/), policy.msgpack (+ .json header).
+    metrics.jsonl, TensorBoard events (tb/), policy.msgpack (+ .json header). With
+    `train.vmap_seeds > 1` see `pretrain_many` (one policy per seed, the best as policy.msgpack).
     """
     from mjxrestore.config import save_config
     from mjxrestore.metrics.host import to_host
 
+    if cfg.train.vmap_seeds > 1:  # several seeds in one program: policy.msgpack is the best
+        return pretrain_many([cfg], clips, progress)[0]
     if cfg.train.distributed:
         jax.distributed.initialize()
     run_dir = pathlib.Path(cfg.train.run_dir)
@@ -166,11 +199,369 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
                         if isinstance(v, float) and math.isfinite(v):
                             writer.add_scalar(k, v, i)
             ckpt.save(i, state)
-    ckpt.save(int(state.iteration), state, force=True)
+    if ckpt.latest_step() != int(state.iteration):  # Orbax refuses to write a step twice
+        ckpt.save(int(state.iteration), state, force=True)
     ckpt.close()
     if writer is not None:
         writer.close()
     return export_policy(run_dir / "policy.msgpack", trainer, state, cfg)
+
+
+# --- several trainings in one program -------------------------------------------------------------
+def _env_hp_paths() -> dict[str, str]:
+    """EnvHP field -> its config key (`env.reward.w_pos`, ..., `env.action_scale`): each field is
+    named after the one config attribute it comes from."""
+    from mjxrestore.env.config import EnvConfig
+
+    env = EnvConfig()
+    sections = {"env": env}
+    sections.update({f"env.{f.name}": getattr(env, f.name) for f in dataclasses.fields(env)
+                     if dataclasses.is_dataclass(getattr(env, f.name))})
+    out = {}
+    for f in dataclasses.fields(E.EnvHP):
+        hits = [f"{where}.{f.name}" for where, obj in sections.items() if hasattr(obj, f.name)
+                and not dataclasses.is_dataclass(getattr(obj, f.name))]
+        if len(hits) != 1:  # pragma: no cover - guards a future renaming in env.config
+            raise RuntimeError(f"EnvHP.{f.name}: expected one env config key of that name, "
+                               f"found {hits}")
+        out[f.name] = hits[0]
+    return out
+
+
+def sweepable_keys() -> dict[str, str]:
+    """Config keys one vmapped program can sweep -> where they go: `ppo` (PPOHP), `amp` (AMPHP),
+    `env` (EnvHP) or `optimizer` (the learning rates and gradient clips in the optimiser states).
+    Every other key shapes the program or the host loop."""
+    keys = {f"ppo.{f}": "ppo" for f in PPOHP._fields}
+    keys.update({f"amp.{f}": "amp" for f in AMPHP._fields})
+    keys.update({k: "env" for k in _env_hp_paths().values()})
+    keys.update({k: "optimizer" for k in OPTIMIZER_KEYS})
+    return keys
+
+
+def _get(cfg, key: str):
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def env_hparams(env_cfg) -> E.EnvHP:
+    """The env's numeric hyperparameters of an EnvConfig (as `E.make_params` builds them)."""
+    return E.EnvHP(**{name: np.float32(_get(env_cfg, key.split(".", 1)[1]))
+                      for name, key in _env_hp_paths().items()})
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def check_vmap_grid(cfgs: Sequence, labels: Sequence[str] | None = None) -> None:
+    """Raise ValueError, naming the key, when grid points differ in anything one vmapped program
+    cannot take as a traced argument (network sizes, env counts, unroll length, seeds, ...)."""
+    from mjxrestore.config import to_dict
+
+    allowed = sweepable_keys()
+    base = _flat(to_dict(cfgs[0]))
+    for i, cfg in enumerate(cfgs[1:], 1):
+        flat = _flat(to_dict(cfg))
+        where = f"grid point {i}" + (f" ({' '.join(labels[i])})" if labels else "")
+        for key in sorted(set(base) | set(flat)):
+            if base.get(key) != flat.get(key) and key not in allowed:
+                raise ValueError(
+                    f"train.vmap_sweep=true: {where} changes {key} ({base.get(key)!r} -> "
+                    f"{flat.get(key)!r}), which shapes the compiled program or the host loop; one "
+                    f"vmapped program sweeps only numeric hyperparameters (PPOHP, AMPHP, EnvHP "
+                    f"fields and the learning rates / gradient clips: "
+                    f"mjxrestore.rl.run.sweepable_keys()). Drop train.vmap_sweep to run the "
+                    f"points one after another.")
+    for key in ("ppo.max_grad_norm", "amp.max_grad_norm"):  # clipping on/off is static
+        if len({_get(c, key) > 0 for c in cfgs}) > 1:
+            raise ValueError(f"train.vmap_sweep=true: {key} is 0 (no clipping) at some grid "
+                             f"points and > 0 at others; clipping on/off shapes the program")
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One training of a vmapped run: grid point, seed, its config, its output folder."""
+
+    point: int
+    seed: int
+    cfg: Any
+    folder: pathlib.Path
+
+    @property
+    def tag(self) -> str:
+        return f"point{self.point}_seed{self.seed}"
+
+
+def member_hparams(members: Sequence[Member]) -> MemberHP:
+    """The members' traced hyperparameters, stacked [B]."""
+    one = [MemberHP(ppo_hparams(m.cfg.ppo), amp_hparams(m.cfg.amp), env_hparams(m.cfg.env))
+           for m in members]
+    return jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v, np.float32) for v in x]),
+                                  *one)
+
+
+def _with_optimizer_hparams(state: TrainState, members: Sequence[Member]) -> TrainState:
+    """Stacked states whose optimisers use each member's learning rate and gradient clip."""
+
+    def put(opt_state, section):
+        hp = dict(opt_state.hyperparams)
+        for name in ("learning_rate", "max_grad_norm"):
+            vals = [getattr(getattr(m.cfg, section), name) for m in members]
+            hp[name] = jnp.asarray(np.asarray(vals, np.float32), hp[name].dtype)
+        return opt_state._replace(hyperparams=hp)
+
+    return state._replace(opt_state=put(state.opt_state, "ppo"),
+                          disc_opt_state=put(state.disc_opt_state, "amp"))
+
+
+def _layout(members: Sequence[Member], labels) -> dict:
+    return {"points": [list(p) for p in labels],
+            "members": [{"point": m.point, "seed": m.seed} for m in members]}
+
+
+def _member_policy(states: TrainState, b: int) -> dict:
+    return jax.tree_util.tree_map(lambda x: np.asarray(x[b]), {
+        "policy": states.params.policy, "value": states.params.value,
+        "obs_stats": states.obs_stats._asdict()})
+
+
+def _logged_task_rewards(members: Sequence[Member]) -> list[list[float]]:
+    """Per member, `reward/task` of every row its metrics.jsonl holds (resumed runs included)."""
+    out: list[list[float]] = [[] for _ in members]
+    index = {(m.point, m.seed): b for b, m in enumerate(members)}
+    for folder in sorted({m.folder for m in members}):
+        path = folder / "metrics.jsonl"
+        for line in path.read_text().splitlines() if path.exists() else []:
+            row = json.loads(line)
+            b = index.get((row.get("point"), row.get("seed")))
+            if b is not None and members[b].folder == folder:
+                out[b].append(float(row.get("reward/task", math.nan)))
+    return out
+
+
+def _scores(trainer: Trainer, members, states, how: str) -> list[dict]:
+    """Per member, the numbers the best one is picked by (higher `key` is better).
+
+    eval: deterministic rollouts of every training clip from frame 0 (`rl.evaluate`) with the
+      member's env hyperparameters: success rate, then lower MPJPE-G.
+    reward: the task reward (`reward/task`) averaged over the last three logged iterations (not
+      comparable across points that change the env's reward weights)."""
+    from mjxrestore.rl import evaluate as EV
+    from mjxrestore.rl import normalization as N
+
+    out = []
+    history = _logged_task_rewards(members) if how == "reward" else None
+    for b, m in enumerate(members):
+        if how == "reward":
+            r = float(np.mean(history[b][-3:])) if history[b] else -math.inf
+            out.append({"reward_task": r, "key": (r,)})
+            continue
+        p = _member_policy(states, b)
+        ep = trainer.env_params.replace(
+            hp=jax.tree_util.tree_map(jnp.asarray, env_hparams(m.cfg.env)))
+        normalize = m.cfg.ppo.normalize_obs
+        res = EV.evaluate(ep, trainer.nets, p["policy"],
+                          N.RunningStats(**p["obs_stats"]) if normalize else None,
+                          m.cfg.ppo.obs_clip if normalize else None)
+        out.append({"success_rate": res["success_rate"], "mean_mpjpe_g": res["mean_mpjpe_g"],
+                    "key": (res["success_rate"], -res["mean_mpjpe_g"])})
+    return out
+
+
+def _has_checkpoint(folder: pathlib.Path) -> bool:
+    if not folder.is_dir():
+        return False
+    ckpt = Checkpointer(folder)
+    try:
+        return ckpt.latest_step() is not None
+    finally:
+        ckpt.close()
+
+
+def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
+                  labels: Sequence[Sequence[str]] | None = None) -> list[str]:
+    """Train grid points x `train.vmap_seeds` seeds as one vmapped program on one device.
+
+    `cfgs`: one root config per grid point (one for a seeds-only run); they may differ only in
+    `sweepable_keys()` (checked first, before anything is built or written). `labels`: each
+    point's overrides, for logs. Member (point p, seed s) trains with seed cfg.seed + s.
+
+    Writes to train.run_dir: checkpoints/ (the stacked state), members.json (the layout a resume
+    must match), tb/; and per point (run_dir itself for one point, else run_dir/run{p:03d}/):
+    config.yaml, metrics.jsonl (one row per seed per logged iteration, with `seed` and `point`),
+    policy_seed{seed}.msgpack per seed when vmap_seeds > 1, selection.json and policy.msgpack, the
+    point's best seed by `train.vmap_select`. A sweep adds run_dir/sweep.json. Returns each
+    point's policy.msgpack path.
+    """
+    from mjxrestore.config import save_config
+    from mjxrestore.metrics.host import to_host
+
+    cfgs = list(cfgs)
+    base, tc = cfgs[0], cfgs[0].train
+    labels = [list(x) for x in labels] if labels is not None else [[] for _ in cfgs]
+    if len(labels) != len(cfgs):
+        raise ValueError(f"pretrain_many: {len(labels)} labels for {len(cfgs)} grid points")
+    if tc.distributed or tc.num_devices > 1:
+        raise ValueError(f"train.vmap_seeds={tc.vmap_seeds} / train.vmap_sweep: several trainings "
+                         f"in one program run on a single device for now; got "
+                         f"train.num_devices={tc.num_devices}, train.distributed="
+                         f"{tc.distributed} (use train.num_devices=1, or one run per device)")
+    if len(cfgs) > 1:
+        check_vmap_grid(cfgs, labels)
+    run_dir = pathlib.Path(tc.run_dir)
+    sweep = len(cfgs) > 1
+    folders = [run_dir / f"run{p:03d}" for p in range(len(cfgs))] if sweep else [run_dir]
+    point_cfgs = [dataclasses.replace(c, train=dataclasses.replace(c.train, run_dir=str(f)))
+                  for c, f in zip(cfgs, folders)]
+    S = tc.vmap_seeds
+    members = [Member(p, c.seed + k, dataclasses.replace(c, seed=c.seed + k), folders[p])
+               for p, c in enumerate(point_cfgs) for k in range(S)]
+    B = len(members)
+    layout = _layout(members, labels)
+    layout_path = run_dir / "members.json"
+    resume = tc.resume and _has_checkpoint(run_dir / "checkpoints")
+    if resume:  # before anything is built or overwritten
+        saved = json.loads(layout_path.read_text()) if layout_path.exists() else None
+        if saved != layout:
+            raise ValueError(f"{run_dir}: train.resume=true, but its checkpoints hold "
+                             f"{'a single training' if saved is None else saved} and this run "
+                             f"is {layout}")
+
+    one_device = dataclasses.replace(base, train=dataclasses.replace(tc, num_devices=1))
+    trainer, clips = build(one_device, clips)
+    mine = env_hparams(base.env)
+    for name in mine.__dataclass_fields__:  # env_hparams must build what make_params builds
+        if not np.array_equal(np.asarray(getattr(mine, name)),
+                              np.asarray(getattr(trainer.env_params.hp, name))):
+            raise RuntimeError(f"env_hparams: EnvHP.{name} differs from env.make_params'")
+    for f, c in zip(folders, point_cfgs):
+        f.mkdir(parents=True, exist_ok=True)
+        save_config(c, f)
+    ckpt = Checkpointer(run_dir / "checkpoints", every=tc.checkpoint_every,
+                        keep=tc.keep_checkpoints)
+    states = trainer.init_many([jax.random.PRNGKey(m.seed) for m in members])
+    states = _with_optimizer_hparams(states, members)
+    start = 0
+    if resume:
+        start, restored = ckpt.restore(states)
+        states = trainer.place_many(jax.tree_util.tree_map(np.asarray, restored))
+        print(f"resumed from {ckpt.directory} at iteration {start}", flush=True)
+    atomic_write_text(str(layout_path), json.dumps(layout, indent=1))
+    compiled = None
+    if start < tc.iterations:  # a finished run that is resumed only exports again
+        step_fn = trainer.compile_many(states, member_hparams(members))
+        t0 = time.perf_counter()
+        compiled = step_fn.lower(states).compile()
+        print(f"compiled the training iteration in {time.perf_counter() - t0:.1f} s "
+              f"({B} trainings = {len(cfgs)} point(s) x {S} seed(s), each {trainer.num_envs} "
+              f"envs x {base.ppo.unroll_length} steps, 1 device, {len(clips)} clips)", flush=True)
+    writer = _tensorboard(run_dir / "tb") if tc.tensorboard else None
+    show = _Progress(tc.iterations, B * trainer.num_envs * base.ppo.unroll_length)
+    show.last_i = start
+    with contextlib.ExitStack() as stack:
+        logs = [stack.enter_context(open(f / "metrics.jsonl", "a")) for f in folders]
+        for i in range(start + 1, tc.iterations + 1):
+            states, metrics = compiled(states)
+            if i % tc.log_every == 0 or i == tc.iterations:
+                host = to_host(metrics)  # {key: [B]}
+                mean = {k: float(np.mean(v)) for k, v in host.items()}
+                spread = {k: float(np.std(v)) for k, v in host.items()}
+                sps = show(i, mean, spread) if progress else float("nan")
+                for b, m in enumerate(members):
+                    row = {k: v[b] for k, v in host.items()}
+                    row.update(iteration=i, sps=sps, seed=m.seed, point=m.point)
+                    logs[m.point].write(json.dumps(row) + "\n")
+                    if writer is not None:
+                        for k, v in row.items():
+                            if k not in ("seed", "point") and isinstance(v, float) \
+                                    and math.isfinite(v):
+                                writer.add_scalar(f"{k}/{m.tag}", v, i)
+                for log in logs:
+                    log.flush()
+                if writer is not None:
+                    for k, v in mean.items():
+                        if math.isfinite(v):
+                            writer.add_scalar(k, v, i)
+            ckpt.save(i, states)
+    it = int(np.asarray(states.iteration)[0])
+    if ckpt.latest_step() != it:
+        ckpt.save(it, states, force=True)
+    ckpt.close()
+    if writer is not None:
+        writer.close()
+    return _export_members(trainer, members, states, point_cfgs, labels, it, sweep, run_dir)
+
+
+def _export_members(trainer, members, states, point_cfgs, labels, it, sweep,
+                    run_dir) -> list[str]:
+    """policy_seed{s}.msgpack per seed (several seeds), selection.json and the best seed's
+    policy.msgpack per point; sweep.json for a sweep."""
+    how = point_cfgs[0].train.vmap_select
+    scores = _scores(trainer, members, states, how)
+    several = point_cfgs[0].train.vmap_seeds > 1
+    paths, summary = [], []
+    for p, cfg in enumerate(point_cfgs):
+        idx = [b for b, m in enumerate(members) if m.point == p]
+        best = max(idx, key=lambda b: scores[b]["key"])
+        table = []
+        for b in idx:
+            m = members[b]
+            score = {k: v for k, v in scores[b].items() if k != "key"}
+            header = {**policy_header(trainer, m.cfg, it), "seed": m.seed, "selection": score}
+            if several:
+                save_policy(m.folder / f"policy_seed{m.seed}.msgpack", _member_policy(states, b),
+                            header)
+            table.append({"seed": m.seed, **score})
+        m = members[best]
+        header = {**policy_header(trainer, m.cfg, it), "seed": m.seed,
+                  "selection": {"by": how, "seed": m.seed, "members": table}}
+        paths.append(save_policy(m.folder / "policy.msgpack", _member_policy(states, best),
+                                 header))
+        atomic_write_text(str(m.folder / "selection.json"),
+                          json.dumps({"by": how, "best_seed": m.seed, "members": table},
+                                     indent=1))
+        summary.append({"point": p, "overrides": labels[p], "folder": str(m.folder),
+                        "best_seed": m.seed, **{k: v for k, v in scores[best].items()
+                                                if k != "key"}})
+    if sweep:
+        atomic_write_text(str(run_dir / "sweep.json"),
+                          json.dumps({"by": how, "points": summary}, indent=1))
+    return paths
+
+
+def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (),
+                  progress: bool = True) -> list[str]:
+    """`mjxrestore pretrain`: one run per point of the override grid (`key=a,b`), each in
+    run_dir/run{i:03d}, or, with train.vmap_sweep=true, all points as one vmapped program
+    (`pretrain_many`). Returns the policy path of every point."""
+    from mjxrestore.config import expand_grid, load_config
+
+    points = expand_grid(overrides)
+    cfgs = [load_config(*config_files, overrides=p) for p in points]
+    if len(points) > 1 and cfgs[0].train.vmap_sweep:
+        if progress:
+            print(f"[vmapped sweep] {len(points)} points x {cfgs[0].train.vmap_seeds} seed(s) "
+                  f"in one program", flush=True)
+        paths = pretrain_many(cfgs, progress=progress, labels=points)
+        for point, path in zip(points, paths):
+            print(f"policy: {path}  ({' '.join(point)})")
+        return paths
+    paths = []
+    for i, (point, cfg) in enumerate(zip(points, cfgs)):
+        if len(points) > 1:  # one run per grid point, each in its own folder
+            cfg.train.run_dir = f"{cfg.train.run_dir}/run{i:03d}"
+            print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
+        paths.append(pretrain(cfg, progress=progress))
+        print(f"policy: {paths[-1]}")
+    return paths
 
 
 def _tensorboard(path) -> Any:

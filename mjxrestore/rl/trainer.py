@@ -11,6 +11,11 @@ axis (the env state, AMP history) is split along it, everything else is replicat
 env batch (losses, statistics) are global means, so XLA all-reduces gradients exactly where the loss
 averages the batch: that is the one place where gradients are averaged, and 1-device and N-device
 runs of one seed compute the same numbers up to float rounding.
+
+Several trainings in one program (`iteration_many`): the iteration vmapped over a leading member
+axis of stacked `TrainState`s, with the numeric hyperparameters (`MemberHP`: PPO, AMP and env) as
+traced, stacked arguments instead of constants, so seeds and numeric sweeps share one compile. One
+device for now.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from mjxrestore.env.observation import AMP_DIM
 from mjxrestore.rl import amp as A
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import replay as RB
-from mjxrestore.rl.config import AMPConfig, PPOConfig, amp_hparams, ppo_hparams
+from mjxrestore.rl.config import AMPHP, PPOHP, AMPConfig, PPOConfig, amp_hparams, ppo_hparams
 from mjxrestore.rl.networks import (PPOParams, log_prob, make_discriminator,
                                     ppo_networks_from_config)
 from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
@@ -52,6 +57,14 @@ class TrainState(NamedTuple):
     amp_hist: A.AMPHistory      # [num_envs, K-1, D]
     rng: jax.Array
     iteration: jax.Array        # [] int32
+
+
+class MemberHP(NamedTuple):
+    """Traced hyperparameters of the members of a vmapped program, each leaf [B]."""
+
+    ppo: PPOHP
+    amp: AMPHP
+    env: E.EnvHP
 
 
 class Transition(NamedTuple):
@@ -122,10 +135,11 @@ class Trainer:
     def dt(self) -> float:
         return self.env_params.static.control_dt
 
-    def _normalize_obs(self, stats, obs):
+    def _normalize_obs(self, stats, obs, clip=None):
+        """`clip` (traced) replaces the config's constant `ppo.obs_clip` when given."""
         if not self.ppo.normalize_obs:
             return obs
-        return N.normalize(stats, obs, clip=self.ppo.obs_clip)
+        return N.normalize(stats, obs, clip=self.ppo.obs_clip if clip is None else clip)
 
     def _amp_stats_or_none(self, stats):
         return stats if self.amp.normalize_obs else None
@@ -152,13 +166,15 @@ class Trainer:
             rng=r_state, iteration=jnp.zeros((), jnp.int32))
 
     # --- one iteration --------------------------------------------------------------------------
-    def rollout(self, state: TrainState, rng, env_params: E.EnvParams | None = None):
+    def rollout(self, state: TrainState, rng, env_params: E.EnvParams | None = None,
+                obs_clip=None):
         """`unroll_length` env steps with the current policy: (env_state, amp_hist, Transition).
 
         The physics runs under `shard_map`: each device steps its own envs with no collective
         inside MJX's solver loops (GSPMD partitioning of those loops deadlocks on the CPU
         backend). The action noise is drawn for the whole batch outside, so the rollout is the
-        same function of the seed on any number of devices.
+        same function of the seed on any number of devices. `obs_clip` (traced, optional) replaces
+        the config's observation clip.
         """
         ep = self.env_params if env_params is None else env_params
         T = self.ppo.unroll_length
@@ -167,10 +183,12 @@ class Trainer:
         K = self.amp.num_frames
         vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
 
-        def local(ep, params, obs_stats, env_state, hist, noise):
+        def local(ep, params, obs_stats, env_state, hist, noise, *clip):
+            clip = clip[0] if clip else None
+
             def body(carry, eps):
                 env_state, hist = carry
-                obs_n = self._normalize_obs(obs_stats, env_state.obs)
+                obs_n = self._normalize_obs(obs_stats, env_state.obs, clip)
                 mean, log_std = self.nets.policy_apply(params.policy, obs_n)
                 action = mean + jnp.exp(log_std) * eps
                 logp = log_prob(action, mean, log_std)
@@ -191,35 +209,56 @@ class Trainer:
             (env_state, hist), traj = jax.lax.scan(body, (env_state, hist), noise)
             return env_state, hist, traj
 
-        run = jax.shard_map(local, mesh=self.mesh,
-                            in_specs=(P(), P(), P(), P(AXIS), P(AXIS), P(None, AXIS)),
+        args = (ep, state.params, state.obs_stats, state.env_state, state.amp_hist, noise)
+        specs = (P(), P(), P(), P(AXIS), P(AXIS), P(None, AXIS))
+        if obs_clip is not None:
+            args, specs = args + (obs_clip,), specs + (P(),)
+        run = jax.shard_map(local, mesh=self.mesh, in_specs=specs,
                             out_specs=(P(AXIS), P(AXIS), P(None, AXIS)), check_vma=False)
-        return run(ep, state.params, state.obs_stats, state.env_state, state.amp_hist, noise)
+        return run(*args)
 
-    def iteration(self, state: TrainState, env_params: E.EnvParams | None = None):
+    def iteration(self, state: TrainState, env_params: E.EnvParams | None = None,
+                  hp: PPOHP | None = None, ahp: AMPHP | None = None):
         """One full PPO(+AMP) iteration. Returns (new state, metrics dict of scalars).
 
         `env_params` (default: the trainer's) is an argument so that the compiled program takes
-        the model and motion library as inputs rather than baking them in as constants."""
+        the model and motion library as inputs rather than baking them in as constants. `hp` /
+        `ahp` (default: the config's, as constants) may be traced, so that a vmap over them runs
+        a hyperparameter sweep in one program; the env's numeric hyperparameters are
+        `env_params.hp`."""
         ep = self.env_params if env_params is None else env_params
         rng, r_roll = jax.random.split(state.rng)
-        env_state, amp_hist, traj = self.rollout(state, r_roll, ep)
-        return self.learn(state._replace(rng=rng), env_state, amp_hist, traj, ep)
+        env_state, amp_hist, traj = self.rollout(state, r_roll, ep,
+                                                 None if hp is None else hp.obs_clip)
+        return self.learn(state._replace(rng=rng), env_state, amp_hist, traj, ep, hp, ahp)
+
+    def iteration_many(self, states: TrainState, env_params: E.EnvParams, hps: MemberHP):
+        """`iteration` vmapped over members: stacked states [B, ...] and hyperparameters [B]
+        (the env's replace `env_params.hp`). Returns (states, metrics dict of [B] arrays)."""
+
+        def one(state, hp):
+            return self.iteration(state, env_params.replace(hp=hp.env), hp.ppo, hp.amp)
+
+        return jax.vmap(one)(states, hps)
 
     def learn(self, state: TrainState, env_state, amp_hist, traj: Transition,
-              env_params: E.EnvParams | None = None):
+              env_params: E.EnvParams | None = None, hp: PPOHP | None = None,
+              ahp: AMPHP | None = None):
         """Everything after the rollout: style reward, GAE, PPO epochs, discriminator,
-        normalisers. Returns (new state with `env_state`/`amp_hist`, metrics)."""
+        normalisers. Returns (new state with `env_state`/`amp_hist`, metrics). `hp`/`ahp` as in
+        `iteration`."""
         ep = self.env_params if env_params is None else env_params
-        hp = ppo_hparams(self.ppo)
-        ahp = amp_hparams(self.amp)
+        obs_clip = None if hp is None else hp.obs_clip  # None: the config's constant
+        amp_clip = self.amp.obs_clip if ahp is None else ahp.obs_clip
+        hp = ppo_hparams(self.ppo) if hp is None else hp
+        ahp = amp_hparams(self.amp) if ahp is None else ahp
         rng, r_ppo, r_amp = jax.random.split(state.rng, 3)
         T, Nenv = traj.reward.shape
 
         # Style reward and the total reward.
         amp_stats = self._amp_stats_or_none(state.amp_stats)
         if self.amp.enabled:
-            x_pol = A.disc_input(amp_stats, traj.amp_sample, clip=self.amp.obs_clip)
+            x_pol = A.disc_input(amp_stats, traj.amp_sample, clip=amp_clip)
             logits = self.disc.apply(state.disc_params, x_pol)
             style = A.style_reward(logits, self.amp.loss)
             reward = traj.reward + ahp.reward_weight * style
@@ -228,7 +267,7 @@ class Trainer:
             reward = traj.reward
 
         # Advantages.
-        norm = functools.partial(self._normalize_obs, state.obs_stats)
+        norm = functools.partial(self._normalize_obs, state.obs_stats, clip=obs_clip)
         final_values = self.nets.value_apply(state.params.value, norm(traj.final_obs))
         bootstrap = self.nets.value_apply(state.params.value, norm(env_state.obs))
         from mjxrestore.rl.gae import gae  # local: keeps the import graph shallow
@@ -275,7 +314,7 @@ class Trainer:
         if self.amp.enabled:
             pol = traj.amp_sample.reshape((T * Nenv,) + traj.amp_sample.shape[2:])
             disc_params, disc_opt_state, new_amp_stats, replay, disc_metrics = \
-                self._disc_update(state, pol, r_amp, ep)
+                self._disc_update(state, pol, r_amp, ep, ahp, amp_clip)
 
         obs_stats = state.obs_stats
         if self.ppo.normalize_obs:
@@ -302,9 +341,8 @@ class Trainer:
                                amp_hist=amp_hist, rng=rng, iteration=state.iteration + 1)
         return new_state, metrics
 
-    def _disc_update(self, state: TrainState, pol, rng, ep: E.EnvParams):
+    def _disc_update(self, state: TrainState, pol, rng, ep: E.EnvParams, ahp: AMPHP, obs_clip):
         """Discriminator epochs on reference positives vs current + replayed policy negatives."""
-        ahp = amp_hparams(self.amp)
         cfg = self.amp
         n_pol = pol.shape[0]
         M = cfg.num_minibatches
@@ -331,8 +369,8 @@ class Trainer:
             neg = jnp.concatenate([fresh, replayed], axis=0)
             weight = jnp.concatenate([jnp.ones((n_fresh,)),
                                       jnp.where(have_replay, 1.0, 0.0) * jnp.ones((n_replay,))])
-            x_pos = A.disc_input(stats, ref, clip=cfg.obs_clip)
-            x_neg = A.disc_input(stats, neg, clip=cfg.obs_clip)
+            x_pos = A.disc_input(stats, ref, clip=obs_clip)
+            x_neg = A.disc_input(stats, neg, clip=obs_clip)
             params, opt_state, m = update(params, opt_state, x_pos, x_neg, ahp,
                                           neg_weight=weight)
             return (params, opt_state), m
@@ -381,19 +419,58 @@ class Trainer:
                      out_shardings=(sh, None), donate_argnums=(1,))
         return CompiledIteration(fn, self.replicated_env_params())
 
-    def init_placed(self, rng) -> TrainState:
-        """init under jit, placed on the mesh."""
+    def _one_device(self, what: str):
+        if self.mesh.devices.size != 1:
+            raise ValueError(f"{what}: several trainings in one program run on one device for "
+                             f"now; got a mesh of {self.mesh.devices.size} devices "
+                             f"(train.num_devices=1)")
+
+    def init_many(self, rngs) -> TrainState:
+        """Stacked states [B, ...], member b exactly `init_placed(rngs[b])` (one compile)."""
+        self._one_device("init_many")
+        states = [jax.device_get(self.init_placed(r)) for r in rngs]
+        return self.place_many(jax.tree_util.tree_map(lambda *x: np.stack(x), *states))
+
+    def place_many(self, states: TrainState) -> TrainState:
+        """Stacked states (e.g. restored from a checkpoint) on the one device, replicated."""
+        self._one_device("place_many")
+        return jax.device_put(states, NamedSharding(self.mesh, P()))
+
+    def compile_many(self, states: TrainState, hps: MemberHP) -> CompiledIteration:
+        """jit(iteration_many) with the env params and the members' hyperparameters bound as
+        arguments (traced: changing them does not recompile), the states' buffers donated."""
+        self._one_device("compile_many")
+        rep = NamedSharding(self.mesh, P())
+        return CompiledIteration(self._jitted_many, (self.replicated_env_params(),
+                                                     jax.device_put(hps, rep)))
+
+    @functools.cached_property
+    def _jitted_many(self):
+        """One jit per trainer, so new hyperparameters of the same shapes reuse its cache."""
+        rep = NamedSharding(self.mesh, P())
+        return jax.jit(lambda bound, s: self.iteration_many(s, *bound), in_shardings=(rep, rep),
+                       out_shardings=(rep, rep), donate_argnums=(1,))
+
+    @functools.cached_property
+    def _jitted_init(self):
+        """(replicated env params, jit(init) placed on the mesh), built once per trainer."""
         ep = self.replicated_env_params()
-        abstract = jax.eval_shape(self.init, rng, ep)
+        abstract = jax.eval_shape(self.init, jax.random.PRNGKey(0), ep)
         sh = self.shardings(abstract)
         rep = NamedSharding(self.mesh, P())
-        return jax.jit(lambda e, r: self.init(r, e), in_shardings=(rep, rep),
-                       out_shardings=sh)(ep, jax.device_put(rng, rep))
+        return ep, jax.jit(lambda e, r: self.init(r, e), in_shardings=(rep, rep),
+                           out_shardings=sh)
+
+    def init_placed(self, rng) -> TrainState:
+        """init under jit, placed on the mesh."""
+        ep, fn = self._jitted_init
+        return fn(ep, jax.device_put(rng, NamedSharding(self.mesh, P())))
 
 
 class CompiledIteration:
-    """`state -> (state, metrics)` with the env params bound; `.lower(state).compile()` gives
-    the ahead-of-time compiled form with the same call signature."""
+    """`state -> (state, metrics)` with the env params (and, for `compile_many`, the members'
+    hyperparameters) bound; `.lower(state).compile()` gives the ahead-of-time compiled form with
+    the same call signature."""
 
     def __init__(self, fn, env_params, compiled=None):
         self._fn, self._ep, self._compiled = fn, env_params, compiled
