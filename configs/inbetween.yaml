@@ -5,14 +5,17 @@
 #   python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
 
 correct:
-  oks_threshold: 0.5       # flag frames whose OKS (projected clip vs 2D keypoints) is below this
-  mask_threshold: 0.6      # ... or whose share of body-surface points inside the mask is below this
+  keypoint_tolerance: 0.2  # flag a frame with a keypoint farther than this (m) from its detection
+  oks_threshold: 0.5       # ... or a whole-body OKS (projected clip vs keypoints) below this
+  mask_tolerance: 0.15     # ... or a body part on average farther than this (m) outside the mask
+  mask_threshold: 0.0      # ... or a share of body-surface points in the mask below this (0: off)
   vis_threshold: 0.3       # keypoint confidence that counts as visible
   surface_n_along: 3       # body-surface points: stations per capsule
   surface_n_around: 6      # ... and points per ring
-  align_window: 31         # frames of the running median that removes slow 2D drift (0 = off)
-  dilate: 2                # flags grown by this many frames each side
-  merge_gap: 3             # segments this close (clean frames between) are merged
+  align_window: 31         # running-median frames of the slow 2D drift (offset, scale); 0: off
+  vote_frames: 3           # flag a frame when most of this many frames around it fail (odd)
+  dilate: 0                # flags grown by this many frames each side
+  merge_gap: 2             # segments this close (clean frames between) are merged
   min_segment: 1
   blend_frames: 3          # border frames cross-faded from the original into the regenerated motion
   context_frames: 16       # known frames wanted on each side of a segment

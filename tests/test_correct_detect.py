@@ -1,6 +1,8 @@
-"""MCM inputs and mismatch detection: file layouts and their errors, segment logic by hand, flawed
-frames of a real clip found and clean ones left alone, the slerp baseline, and `correct` without
-video signals."""
+"""MCM inputs and mismatch detection: file layouts and their errors, segment logic, the outside
+distance and score filters by hand, flawed frames of a real clip found and clean ones left alone,
+slow drift not flagged, a swapped-limb burst flagged where whole-body scores miss it, padding
+invariance and no recompiles per clip length, the slerp baseline, and `correct` without video
+signals."""
 
 import json
 
@@ -10,19 +12,26 @@ import pytest
 
 from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, detect,
                                 interpolate_segments, load_camera, load_keypoints, load_masks)
-from mjxrestore.correct.detect import dilate, running_median, segments_from_flags
+from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median, bucket, dilate,
+                                       keypoint_scores, mask_scores, outside_distance,
+                                       running_median, segments_from_flags, signal_flags)
+from mjxrestore.correct.inbetween import blend, slerp_np
 from mjxrestore.correct.inputs import camera_from_clip
 from mjxrestore.degrade import DegradeConfig, degrade
+from mjxrestore.humanoid.skeleton import JOINT_INDEX, MIRROR
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.formats.smpl import CAMERA_TO_WORLD
 from mjxrestore.motion.io import load_clip
+from mjxrestore.motion.processing import mirror_quat
 
 # Only flawed-frame bursts that a whole-body 2D signal can see (collapse, root jump); every
 # continuous flaw and the detector noise off, a small image.
 BURSTS = dict(rot_jitter_deg=0.0, root_jitter_m=0.0, depth_drift_m=0.0, vertical_offset_m=0.0,
               skate_speed=0.0, kp_noise_px=0.0, kp_dropout=0.0, burst_rate=0.5, w_swap=0.0,
               w_flip_knee=0.0, w_flip_elbow=0.0, image_width=96, image_height=72)
+# No flaw at all: the video signals of a clean clip (same camera stream as BURSTS' key).
+CLEAN = dict(BURSTS, burst_rate=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -215,3 +224,167 @@ def test_interpolation_baseline_and_correct_paths(cmu, degraded):
     after = detect(out, masks=info["masks"], keypoints=info["keypoints"],
                    camera=camera_from_clip(bad))
     assert np.nanmean(after.oks[det.flags]) > np.nanmean(det.oks[det.flags]) + 0.1
+
+
+# --- detection internals by hand ------------------------------------------------------------------
+
+
+def test_outside_distance_running_median_and_score_filter_by_hand():
+    mask = np.zeros((6, 8), bool)
+    mask[1, 2] = mask[4, 6] = True
+    uv = np.array([[2.0, 1.0],  # on the pixel: 0
+                   [2.0, 3.0],  # two rows below (1, 2): 2
+                   [4.0, 2.0],  # (1, 2) is at sqrt(4 + 1), (4, 6) at sqrt(4 + 4)
+                   [7.0, 0.0],  # (4, 6): sqrt(1 + 16) > cap 3
+                   [9.5, 4.0]], np.float32)  # beyond the image by 2.5 px, then 1 px from (4, 6)
+    d = np.asarray(outside_distance(mask, uv, 3))
+    np.testing.assert_allclose(d, [0.0, 2.0, np.sqrt(5.0), 3.0, 2.5 + 1.0], rtol=1e-6)
+    # Padding frames (valid False) are not part of any window: the window of the 6 valid frames
+    # shifts inwards at their end as it does at a clip end.
+    x = np.array([[0.0], [1], [2], [3], [4], [5], [100], [100]], np.float32)
+    valid = np.arange(8) < 6
+    med = np.asarray(_running_median(x, valid, window=3))[:6, 0]
+    np.testing.assert_array_equal(med, [1, 1, 2, 3, 4, 4])
+    # A one-frame spike is detector noise, a two-frame run a burst (majority of 3 frames;
+    # frames without evidence do not vote, and at frames 0 and 6 one of two is no majority).
+    err = np.array([0.0, 0.5, 0.0, 0.0, 0.5, 0.5, 0.0, np.nan, np.nan])
+    cfg = CorrectConfig()
+    nan = np.full(9, np.nan)
+    kp, mk = signal_flags(err, nan, nan, nan, cfg)
+    np.testing.assert_array_equal(kp, [0, 0, 0, 0, 1, 1, 0, 0, 0])
+    assert not mk.any()
+    kp1, _ = signal_flags(err, np.full(9, 1.0), nan, nan, CorrectConfig(vote_frames=1))
+    np.testing.assert_array_equal(kp1, [0, 1, 0, 0, 1, 1, 0, 0, 0])
+    with pytest.raises(ValueError, match="field 'vote_frames'"):
+        CorrectConfig(vote_frames=2)
+    with pytest.raises(ValueError, match="field 'keypoint_tolerance'"):
+        CorrectConfig(keypoint_tolerance=0.0)
+
+
+# --- drift, swaps, padding ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def clean_video(cmu):
+    """The clean CMU clip carrying the camera, with its masks and exact keypoints."""
+    _, info = degrade(cmu, DegradeConfig(**CLEAN), jax.random.key(1))
+    info = jax.tree_util.tree_map(np.asarray, info)
+    clip = cmu.replace(extras=dict(cam_K=info["cam_K"], cam_R=info["cam_R"], cam_t=info["cam_t"]))
+    return clip, info
+
+
+def test_slow_drift_is_not_flagged(cmu, clean_video):
+    clip, info = clean_video
+    cam = camera_from_clip(clip)
+    signals = dict(masks=info["masks"], keypoints=info["keypoints"], camera=cam)
+    # Twice the default preset's depth drift and foot skating, no bursts: the root wanders 0.7 m.
+    drift = dict(CLEAN, depth_drift_m=0.2, vertical_offset_m=0.05, skate_speed=0.3)
+    bad, _ = degrade(cmu, DegradeConfig(**drift), jax.random.key(3))
+    assert np.linalg.norm(bad.root_pos - cmu.root_pos, axis=-1).max() > 0.6
+    # A constructed drift: 1 m away from the camera along its ray over the clip (the person's
+    # image shrinks by a quarter) and a 5 cm vertical wave.
+    eye = -np.einsum("tji,tj->ti", cam.R, cam.t)
+    ray = cmu.root_pos - eye
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    s = np.linspace(0.0, 1.0, cmu.num_frames)[:, None]
+    ramp = cmu.replace(root_pos=cmu.root_pos + s * ray + 0.05 * np.sin(2 * np.pi * s) * [0, 0, 1])
+    for moved in (bad, ramp):
+        det = detect(moved, config=CorrectConfig(), **signals)
+        assert det.segments == [] and np.nanmax(det.keypoint_error) < 0.15
+        # Without the drift alignment the same clip fails the checks on many frames.
+        raw = detect(moved, config=CorrectConfig(align_window=0), **signals)
+        assert raw.oks_flags.mean() > 0.3
+
+
+def test_swapped_arms_are_flagged_where_whole_body_scores_are_not(clean_video):
+    """Left and right arms exchanged (each mirrored, as a pose estimator's swap) for 3 frames: the
+    swapped hands move ~0.6 m, yet the whole-body OKS stays above its threshold and 80% of the
+    body points stay inside the mask; the worst keypoint and the worst body part see it."""
+    clip, info = clean_video
+    cam = camera_from_clip(clip)
+    arms = [JOINT_INDEX[f"{s}_{n}"] for s in "LR" for n in ("Collar", "Shoulder", "Elbow",
+                                                            "Wrist", "Hand")]
+    local = np.array(clip.local_rot)
+    swapped = mirror_quat(local[:, list(MIRROR)])
+    local[5:8, arms] = swapped[5:8][:, arms]
+    bad = clip.replace(local_rot=local)
+    cfg = CorrectConfig()
+    det = detect(bad, keypoints=info["keypoints"], camera=cam, config=cfg)
+    assert det.segments == [(5, 8)]
+    assert np.all(det.keypoint_error[5:8] > 0.4) and np.all(det.keypoint_error[8:] < 0.01)
+    assert np.all(det.oks[5:8] > 0.8)  # the whole-body OKS test (threshold 0.5) misses it
+    # Masks alone, at the tolerance for mask-only input (CorrectConfig's comment): the swapped
+    # forearms lie ~0.13 m outside the mask on average.
+    det = detect(bad, masks=info["masks"], camera=cam, config=CorrectConfig(mask_tolerance=0.1))
+    assert det.segments == [(5, 8)]
+    assert np.all(det.mask_share[5:8] > 0.75) and np.all(det.mask_error[5:8] > 0.1)
+    assert np.all(det.mask_error[8:] < 0.02)
+    det = detect(bad, keypoints=info["keypoints"], masks=info["masks"], camera=cam, config=cfg)
+    assert det.segments == [(5, 8)]
+
+
+def test_a_person_cut_by_the_image_border_is_not_flagged(cmu):
+    """A camera 1.6 m away sees the person cut by the image border on every frame: the body
+    points beyond the border are no evidence against the mask (which ends there)."""
+    _, info = degrade(cmu, DegradeConfig(**dict(CLEAN, camera_distance_m=1.6)), jax.random.key(1))
+    info = jax.tree_util.tree_map(np.asarray, info)
+    m = info["masks"]
+    assert np.all(m[:, 0].any(1) | m[:, -1].any(1) | m[:, :, 0].any(1) | m[:, :, -1].any(1))
+    clip = cmu.replace(extras=dict(cam_K=info["cam_K"], cam_R=info["cam_R"], cam_t=info["cam_t"]))
+    det = detect(clip, masks=m, keypoints=info["keypoints"], camera=camera_from_clip(clip))
+    assert det.segments == [] and np.nanmax(det.mask_error) < 0.01
+    assert np.nanmin(det.mask_share) < 0.7  # a third of the body points lie beyond the border
+
+
+def test_padding_does_not_change_scores_and_lengths_share_compiles(degraded):
+    bad, info = degraded
+    cam = camera_from_clip(bad)
+    T = bad.num_frames
+    args = []
+    for n in (bucket(T), bucket(T) + PAD):
+        K, Rc, t = _camera_arrays(cam, T, n)
+        args.append((_pad(bad.root_pos, n), _pad(bad.local_rot, n),
+                     _pad(info["keypoints"], n), K, Rc, t, np.arange(n) < T))
+    scores = [keypoint_scores(*a, np.float32(0.3), np.float32(0.2), np.float32(0.5), window=31)
+              for a in args]
+    for a, b in zip(*scores):
+        np.testing.assert_allclose(np.asarray(a)[:T], np.asarray(b)[:T], rtol=1e-5, atol=1e-6)
+    # A shorter clip in the same 64-frame bucket reuses the compiled kernels.
+    det = detect(bad, keypoints=info["keypoints"], masks=info["masks"], camera=cam)
+    sizes = (keypoint_scores._cache_size(), mask_scores._cache_size())
+    short = bad.slice(0, T - 20)
+    det_short = detect(short, keypoints=info["keypoints"][:T - 20], masks=info["masks"][:T - 20],
+                       camera=camera_from_clip(short))
+    assert (keypoint_scores._cache_size(), mask_scores._cache_size()) == sizes
+    assert det_short.flags.shape == (T - 20,) and det.flags.shape == (T,)
+
+
+def test_blending_and_interpolation_run_on_the_host(cmu):
+    """slerp_np is rotations.slerp; blending and interpolation compile nothing for a new length."""
+    import logging
+
+    rng = np.random.default_rng(0)
+    q0 = R.quat_normalize(rng.standard_normal((5, 24, 4))).astype(np.float32)
+    q1 = R.quat_normalize(rng.standard_normal((5, 24, 4))).astype(np.float32)
+    w = rng.uniform(0, 1, (5, 24)).astype(np.float32)
+    np.testing.assert_allclose(slerp_np(q0, q1, w), np.asarray(R.slerp(q0, q1, w)), atol=2e-6)
+    messages = []
+
+    class Catch(logging.Handler):
+        def emit(self, record):
+            messages.append(record.getMessage())
+
+    handler = Catch()
+    logging.getLogger("jax").addHandler(handler)
+    try:
+        with jax.log_compiles():
+            for n in (7, 11):  # segment lengths not seen before
+                out = interpolate_segments(cmu, [(20, 20 + n), (60, 60 + n + 2)])
+                root, rot = blend(cmu.root_pos[:n], cmu.local_rot[:n], cmu.root_pos[n:2 * n],
+                                  cmu.local_rot[n:2 * n], np.linspace(0, 1, n))
+    finally:
+        logging.getLogger("jax").removeHandler(handler)
+    assert not [m for m in messages if "ompil" in m], messages[:3]
+    np.testing.assert_allclose(root[-1], cmu.root_pos[2 * n - 1], atol=1e-6)
+    np.testing.assert_allclose(np.abs(np.sum(rot[0] * cmu.local_rot[0], -1)), 1.0, atol=1e-6)
+    assert out.num_frames == cmu.num_frames

@@ -28,16 +28,22 @@ def _check(name: str, ok: bool, field: str, msg: str):
 class CorrectConfig:
     """Mismatch detection thresholds and segment handling (frames at the clip's fps)."""
 
-    # Defaults separate collapsed poses and root jumps from clean frames under the default
-    # degradation preset (mjxrestore.degrade); OKS barely sees a single bent-wrong limb.
-    oks_threshold: float = 0.5  # frames with OKS below this (and visible keypoints) are flawed
-    mask_threshold: float = 0.6  # frames whose body points fall inside the mask less than this
+    # Defaults tuned on the benchmark's degradation (experiments/bench_correct.py, preset default,
+    # seeds 0 and 1; seed 2 held out): ~1% of burst-free frames flagged. Distances are metres at
+    # the person's depth (pixels / (f / pelvis depth)), after the slow drift is aligned away. The
+    # mask tolerance is conservative, so that masks add few false alarms to keypoints; 0.1 suits
+    # masks alone (mask-only recall ~0.5 instead of 0.35 there, at 93% instead of 99% precision).
+    keypoint_tolerance: float = 0.2  # flawed: a keypoint farther than this (m) from its detection
+    oks_threshold: float = 0.5  # ... or a whole-body OKS below this (after drift alignment)
+    mask_tolerance: float = 0.15  # ... or a body part on average this far (m) outside the mask
+    mask_threshold: float = 0.0  # ... or a share of body-surface points inside below this (0 = off)
     vis_threshold: float = 0.3  # keypoint confidence above which a keypoint counts as visible
     surface_n_along: int = 3  # body-surface sampling (metrics.body.surface_points)
     surface_n_around: int = 6
     align_window: int = 31  # running-median window (frames) of the 2D drift removed; 0 = off
-    dilate: int = 2  # flags grown by this many frames on each side
-    merge_gap: int = 3  # segments separated by at most this many clean frames are merged
+    vote_frames: int = 3  # flagged: most of this many frames around it fail a test (odd)
+    dilate: int = 0  # flags grown by this many frames on each side
+    merge_gap: int = 2  # segments separated by at most this many clean frames are merged
     min_segment: int = 1  # shorter flagged runs (after dilation) are ignored
     blend_frames: int = 3  # regenerated border frames cross-faded (slerp) into the original
     context_frames: int = 16  # known frames wanted on each side of a segment in the window
@@ -51,6 +57,12 @@ class CorrectConfig:
             v = getattr(self, f)
             _check(n, isinstance(v, (int, float)) and 0.0 <= v <= 1.0, f,
                    f"must be in [0, 1], got {v!r}")
+        for f in ("keypoint_tolerance", "mask_tolerance"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, (int, float)) and v > 0, f, f"must be > 0 (metres), got {v!r}")
+        _check(n, isinstance(self.vote_frames, int) and self.vote_frames >= 1
+               and self.vote_frames % 2 == 1, "vote_frames",
+               f"must be an odd integer >= 1, got {self.vote_frames!r}")
         for f in ("surface_n_along", "surface_n_around", "min_segment"):
             v = getattr(self, f)
             _check(n, isinstance(v, int) and v >= 1, f, f"must be an integer >= 1, got {v!r}")

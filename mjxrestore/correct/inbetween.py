@@ -137,11 +137,33 @@ def blend_weights(start: int, end: int, lo: int, hi: int) -> np.ndarray:
     return w
 
 
+def slerp_np(q0, q1, t) -> np.ndarray:
+    """`motion.rotations.slerp` on the host: unit quaternions q0, q1 [..., 4], t [...] in [0, 1].
+    Blending and interpolation run in numpy because their shapes follow the segment lengths:
+    eager JAX ops would compile once per new length."""
+    q0, q1 = np.asarray(q0, np.float32), np.asarray(q1, np.float32)
+    t = np.asarray(t, np.float32)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-6
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    return _normalize(w0 * q0 + w1 * q1)
+
+
+def _normalize(q) -> np.ndarray:
+    return (q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)).astype(np.float32)
+
+
 def blend(root_a, rot_a, root_b, rot_b, w):
-    """Cross-fade from (root_a [N, 3], rot_a [N, 24, 4]) to b with weights w [N] (1 = b)."""
-    w = jnp.asarray(w, jnp.float32)
+    """Cross-fade from (root_a [N, 3], rot_a [N, 24, 4]) to b with weights w [N] (1 = b), numpy."""
+    w = np.asarray(w, np.float32)
+    root_a, root_b = np.asarray(root_a, np.float32), np.asarray(root_b, np.float32)
     root = root_a + w[:, None] * (root_b - root_a)
-    rot = R.slerp(rot_a, rot_b, jnp.broadcast_to(w[:, None], rot_a.shape[:-1]))
+    rot = slerp_np(rot_a, rot_b, np.broadcast_to(w[:, None], np.shape(rot_a)[:-1]))
     return root, rot
 
 
@@ -171,7 +193,7 @@ def interpolate_segments(clip, segments, end_mode: str = "hold"):
         q0 = np.broadcast_to(rot[s - 1], (e - s, 24, 4))
         q1 = np.broadcast_to(rot[e], (e - s, 24, 4))
         root[s:e] = r0 + a[:, None] * (r1 - r0)
-        rot[s:e] = np.asarray(R.slerp(q0, q1, np.broadcast_to(a[:, None], (e - s, 24))))
+        rot[s:e] = slerp_np(q0, q1, np.broadcast_to(a[:, None], (e - s, 24)))
     return clip.replace(root_pos=root, local_rot=rot, source=f"interpolate({clip.name})")
 
 
@@ -228,8 +250,8 @@ def regenerate(clip, segments, model: InbetweenModel, crops=None, has_mask=None,
             count += 1
             sel = np.arange(lo, hi) - ws
             w = blend_weights(ps if ps == s else lo, pe if pe == e else hi, lo, hi)
-            new_root, new_rot = blend(root[lo:hi], rot[lo:hi], np.asarray(gen_root[0])[sel],
-                                      np.asarray(gen_rot[0])[sel], w)
-            root[lo:hi] = np.asarray(new_root)
-            rot[lo:hi] = np.asarray(R.quat_normalize(new_rot))
+            new_root, new_rot = blend(root[lo:hi], rot[lo:hi], np.asarray(gen_root)[0, sel],
+                                      np.asarray(gen_rot)[0, sel], w)
+            root[lo:hi] = new_root
+            rot[lo:hi] = _normalize(new_rot)
     return clip.replace(root_pos=root, local_rot=rot, source=f"inbetween({clip.name})")

@@ -92,5 +92,8 @@ def render_crops(joint_pos, joint_rot, K, Rc, t, size: int, margin: float):
 
 
 def view_directions(Rc):
-    """The camera's optical axis in world coordinates [T, 3] (third row of R world-to-camera)."""
+    """The camera's optical axis in world coordinates [T, 3] (third row of R world-to-camera);
+    numpy in, numpy out (no per-length compile on the host path), else jnp."""
+    if isinstance(Rc, np.ndarray):
+        return Rc[..., 2, :]
     return jnp.asarray(Rc)[..., 2, :]
