@@ -15,7 +15,8 @@ from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, det
 from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median, bucket, dilate,
                                        keypoint_scores, mask_scores, outside_distance,
                                        running_median, segments_from_flags, signal_flags)
-from mjxrestore.correct.inbetween import blend, slerp_np
+from mjxrestore.correct.inbetween import blend
+from mjxrestore.motion.processing import np_slerp
 from mjxrestore.correct.inputs import camera_from_clip
 from mjxrestore.degrade import DegradeConfig, degrade
 from mjxrestore.humanoid.skeleton import JOINT_INDEX, MIRROR
@@ -360,14 +361,14 @@ def test_padding_does_not_change_scores_and_lengths_share_compiles(degraded):
 
 
 def test_blending_and_interpolation_run_on_the_host(cmu):
-    """slerp_np is rotations.slerp; blending and interpolation compile nothing for a new length."""
+    """np_slerp is rotations.slerp; blending and interpolation compile nothing for a new length."""
     import logging
 
     rng = np.random.default_rng(0)
     q0 = R.quat_normalize(rng.standard_normal((5, 24, 4))).astype(np.float32)
     q1 = R.quat_normalize(rng.standard_normal((5, 24, 4))).astype(np.float32)
     w = rng.uniform(0, 1, (5, 24)).astype(np.float32)
-    np.testing.assert_allclose(slerp_np(q0, q1, w), np.asarray(R.slerp(q0, q1, w)), atol=2e-6)
+    np.testing.assert_allclose(np_slerp(q0, q1, w), np.asarray(R.slerp(q0, q1, w)), atol=2e-6)
     messages = []
 
     class Catch(logging.Handler):

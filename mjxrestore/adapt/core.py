@@ -24,10 +24,10 @@ import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.env import imitation as E
-from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.kinematics import from_qpos
 from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.motion.processing import np_slerp
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl.checkpoint import load_policy_export, save_policy
@@ -193,7 +193,7 @@ def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float,
         w[start:tracked] = (np.arange(start, tracked) - start + 1) / (tracked - start + 1)
         w[tracked:] = 1.0
         root = root + w[:, None] * (ref_root - root)
-        local = np.asarray(R.slerp(local, ref_rot, np.broadcast_to(w[:, None], local.shape[:2])))
+        local = np_slerp(local, ref_rot, np.broadcast_to(w[:, None], local.shape[:2]))
     clip = Clip(fps, root, local, betas=source.betas,
                 meta={**dict(source.meta), "restored": 1, "adapt_success": int(success),
                       "tracked_frames": tracked},

@@ -29,6 +29,7 @@ from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.model import Denoiser
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import atomic_write_text
+from mjxrestore.motion.processing import np_slerp
 
 DEFAULT_MODEL_DIR = pathlib.Path(__file__).resolve().parents[1] / "data" / "models" / "inbetween"
 MODEL_CONFIG = "inbetween_config.json"
@@ -137,23 +138,6 @@ def blend_weights(start: int, end: int, lo: int, hi: int) -> np.ndarray:
     return w
 
 
-def slerp_np(q0, q1, t) -> np.ndarray:
-    """`motion.rotations.slerp` on the host: unit quaternions q0, q1 [..., 4], t [...] in [0, 1].
-    Blending and interpolation run in numpy because their shapes follow the segment lengths:
-    eager JAX ops would compile once per new length."""
-    q0, q1 = np.asarray(q0, np.float32), np.asarray(q1, np.float32)
-    t = np.asarray(t, np.float32)[..., None]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)
-    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    near = sin_theta < 1e-6
-    safe = np.where(near, 1.0, sin_theta)
-    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
-    w1 = np.where(near, t, np.sin(t * theta) / safe)
-    return _normalize(w0 * q0 + w1 * q1)
-
-
 def _normalize(q) -> np.ndarray:
     return (q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)).astype(np.float32)
 
@@ -163,7 +147,7 @@ def blend(root_a, rot_a, root_b, rot_b, w):
     w = np.asarray(w, np.float32)
     root_a, root_b = np.asarray(root_a, np.float32), np.asarray(root_b, np.float32)
     root = root_a + w[:, None] * (root_b - root_a)
-    rot = slerp_np(rot_a, rot_b, np.broadcast_to(w[:, None], np.shape(rot_a)[:-1]))
+    rot = np_slerp(rot_a, rot_b, np.broadcast_to(w[:, None], np.shape(rot_a)[:-1]))
     return root, rot
 
 
@@ -193,7 +177,7 @@ def interpolate_segments(clip, segments, end_mode: str = "hold"):
         q0 = np.broadcast_to(rot[s - 1], (e - s, 24, 4))
         q1 = np.broadcast_to(rot[e], (e - s, 24, 4))
         root[s:e] = r0 + a[:, None] * (r1 - r0)
-        rot[s:e] = slerp_np(q0, q1, np.broadcast_to(a[:, None], (e - s, 24)))
+        rot[s:e] = np_slerp(q0, q1, np.broadcast_to(a[:, None], (e - s, 24)))
     return clip.replace(root_pos=root, local_rot=rot, source=f"interpolate({clip.name})")
 
 
