@@ -8,6 +8,7 @@ import pytest
 
 from mjxrestore import metrics as M
 from mjxrestore.degrade import BURST_KINDS, DegradeConfig, degrade, planted, preset
+from mjxrestore.degrade.core import skate_slide
 from mjxrestore.degrade.noise import autocorrelation, correlated_noise, gaussian_kernel
 from mjxrestore.humanoid.skeleton import Skeleton
 from mjxrestore.motion.clip import Clip
@@ -156,6 +157,28 @@ def test_vertical_offset_and_foot_skate_move_only_the_root(still, walk):
     clean = M.to_host(M.foot_skate(*fk(walk)))
     skated = M.to_host(M.foot_skate(*fk(bad)))
     assert skated["fs"] > clean["fs"] + 1.0
+
+
+def test_skate_slide_is_bounded_and_moves_only_in_contact():
+    # 10 minutes always in contact at a constant 0.1 m/s: without decay the slide grows to 60 m;
+    # with time constant tau it settles at v * tau (geometric sum of steps v/fps, decay
+    # exp(-1/(tau fps))).
+    fps, T, v, tau = 30.0, 18000, 0.1, 3.0
+    step = jnp.tile(jnp.array([[v / fps, 0.0]]), (T, 1))
+    always = jnp.ones(T, bool)
+    walk_away = np.asarray(skate_slide(step, always, fps, 0.0))
+    assert walk_away[-1, 0] == pytest.approx(v * (T - 1) / fps, rel=1e-3)
+    held = np.asarray(skate_slide(step, always, fps, tau))
+    limit = (v / fps) / (1.0 - np.exp(-1.0 / (tau * fps)))
+    assert held[-1, 0] == pytest.approx(limit, rel=1e-3) and limit == pytest.approx(v * tau, rel=0.02)
+    assert np.all(np.diff(held[:, 0]) >= 0) and held[0, 0] == 0.0
+    # Contact every other second: the offset changes only at frames after a planted one.
+    contact = (jnp.arange(T) // 30) % 2 == 0
+    part = np.asarray(skate_slide(step, contact, fps, tau))
+    moved = np.abs(np.diff(part[:, 0])) > 0
+    c = np.asarray(contact[:-1])
+    assert not moved[~c].any() and moved[:300][c[:300]].all()  # (later: near the fixed point)
+    assert part[:, 0].max() < limit + 1e-6
 
 
 def test_keypoint_noise_and_dropout(still):

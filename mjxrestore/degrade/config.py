@@ -24,8 +24,10 @@ class DegradeConfig:
     drift_seconds: float = 1.0
 
     # Foot skating: while a foot is planted (clean clip), the root slides with a slowly varying
-    # horizontal velocity of this std (m/s).
+    # horizontal velocity of this std (m/s); the slide made so far decays (in contact) with time
+    # constant `skate_leak_seconds`, so it stays bounded on long clips (0: no decay, a random walk).
     skate_speed: float = 0.15
+    skate_leak_seconds: float = 3.0
     contact_height_m: float = 0.03  # sole point below this height = planted
 
     # Flawed-frame bursts: starts per second, lengths uniform in [min, max] frames, kind weights.

@@ -40,6 +40,23 @@ def planted(joint_pos, fps: float, height: float):
     return jnp.any((h < height) & (v < 1.0), axis=-1)
 
 
+def skate_slide(step, contact, fps: float, leak_seconds):
+    """Horizontal root offset [T, 2] of foot skating: while a foot is planted at frame t the offset
+    moves by step[t] (seen from frame t + 1 on), and the offset made so far decays with time
+    constant `leak_seconds` (0: no decay), so that it stays bounded on long clips (a plain sum of
+    slowly varying velocities is a random walk that drifts without bound). Outside contact the
+    offset is held: the root moves only while the clean clip has a planted foot."""
+    leak = jnp.asarray(leak_seconds, jnp.float32)
+    decay = jnp.where(leak > 0, jnp.exp(-1.0 / jnp.maximum(leak * fps, 1e-6)), 1.0)
+
+    def advance(offset, x):
+        s, c = x
+        return jnp.where(c, offset * decay + s, offset), offset
+
+    _, slide = jax.lax.scan(advance, jnp.zeros(step.shape[1:], step.dtype), (step, contact))
+    return slide
+
+
 @functools.partial(jax.jit, static_argnames=("fps", "static"))
 def degrade_arrays(root_pos, local_rot, rng, params, fps: float, static):
     """Array core of `degrade`, jitted: (root_pos [T,3], local_rot [T,24,4], info).
@@ -76,8 +93,7 @@ def degrade_arrays(root_pos, local_rot, rng, params, fps: float, static):
     root = root + vertical * jnp.array([0.0, 0.0, 1.0])
     contact = planted(pos, fps, cfg.contact_height_m)
     velocity = (a * cfg.skate_speed) * correlated_noise(keys["skate"], T, (2,), slow)
-    step = jnp.where(contact[:, None], velocity / fps, 0.0)
-    slide = jnp.concatenate([jnp.zeros((1, 2)), jnp.cumsum(step[:-1], axis=0)], 0)
+    slide = skate_slide(velocity / fps, contact, fps, cfg.skate_leak_seconds)
     root = root + jnp.concatenate([slide, jnp.zeros((T, 1))], -1)
 
     info = dict(flawed=schedule["kind"] != B.NO_BURST, burst_kind=schedule["kind"],
