@@ -337,6 +337,15 @@ def test_a_person_cut_by_the_image_border_is_not_flagged(cmu):
     assert np.nanmin(det.mask_share) < 0.7  # a third of the body points lie beyond the border
 
 
+def test_buckets_are_coarse_for_long_clips():
+    assert [bucket(n) for n in (1, 64, 65, 500, 512, 513, 1000, 1025, 18000)] == \
+        [64, 64, 128, 512, 512, 576, 1024, 1152, 18432]
+    lengths = range(1, 20001)
+    sizes = {bucket(n) for n in lengths}
+    assert all(bucket(n) >= n and bucket(n) <= max(1.125 * n, 64 * -(-n // 64)) for n in lengths)
+    assert len(sizes) < 60  # one per 64 frames would be 313
+
+
 def test_padding_does_not_change_scores_and_lengths_share_compiles(degraded):
     bad, info = degraded
     cam = camera_from_clip(bad)

@@ -30,8 +30,8 @@ from the frames the first one found consistent, over half the window truncated a
 two bursts close together no longer shift the clean frames between them, and fast drift near a
 clip end does not lag behind.
 
-Frames are bucket-padded to a multiple of `PAD` so that clips of different lengths share compiled
-kernels. Flags are dilated, merged across short clean gaps and turned into segments [start, end)
+Frames are bucket-padded (`bucket`: multiples of `PAD`, coarser for long clips) so that clips of
+different lengths share compiled kernels. Flags are dilated, merged across short clean gaps and turned into segments [start, end)
 (end exclusive) on the host; a segment may touch a clip end, which leaves it one-sided context.
 """
 
@@ -54,7 +54,7 @@ from mjxrestore.metrics import camera as M_camera
 from mjxrestore.metrics import keypoints as KP
 from mjxrestore.motion.kinematics import forward_kinematics
 
-PAD = 64  # frames are padded to a multiple of this: one compile per 64-frame bucket
+PAD = 64  # padding granularity of short clips (see `bucket`)
 MIN_ALIGN_KEYPOINTS = 4  # visible keypoints a frame needs to measure the 2D similarity
 BEHIND = 1e3  # error (m) of a detected keypoint that the clip puts behind the camera
 RENDER_SIZE = 32  # pixels across the silhouette rendered for the mask alignment
@@ -355,8 +355,12 @@ def mask_scores(root_pos, local_rot, masks, K, Rc, t, valid, cap, tolerance, sha
 
 
 def bucket(num_frames: int) -> int:
-    """Padded length: the next multiple of PAD (at least PAD)."""
-    return max(PAD, -(-int(num_frames) // PAD) * PAD)
+    """Padded length: the next multiple of PAD up to 8 PAD frames, then the next multiple of an
+    eighth of the power of two below the length (at most 12.5 % padding), so that long clips of
+    many lengths share a few compiles (8 per doubling) instead of one per 64 frames."""
+    n = max(int(num_frames), 1)
+    step = PAD if n <= 8 * PAD else max(PAD, (1 << (n.bit_length() - 1)) // 8)
+    return max(PAD, -(-n // step) * step)
 
 
 def _pad(x, n: int) -> np.ndarray:
