@@ -382,7 +382,24 @@ def put_model(mj_model: mujoco.MjModel, impl: str = "jax"):
             raise ImportError("put_model: impl='warp' needs the warp-lang and mujoco_warp packages "
                               "(pip install warp-lang mujoco-warp), which are not installed; "
                               "use impl='jax'")
-    return mjx.put_model(mj_model, impl=impl)
+    model = mjx.put_model(mj_model, impl=impl)
+    if impl == "warp":
+        model = _quiet_solver_warnings(model)
+    return model
+
+
+def _quiet_solver_warnings(model):
+    """MuJoCo Warp prints a line per world and step when the solver or its line search stops at
+    the iteration limit. Our humanoid runs few solver iterations on purpose (humanoid.iterations),
+    so at thousands of worlds that would flood the output and slow the kernels; buffer overflows
+    (contacts, constraint rows) still warn."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    impl_opt = getattr(model.opt, "_impl", None)
+    if impl_opt is None or not hasattr(impl_opt, "warn_overflow"):
+        return model
+    quiet = int(impl_opt.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return model.replace(opt=model.opt.replace(_impl=impl_opt.replace(warn_overflow=quiet)))
 
 
 def rest_qpos(skeleton: Skeleton | None = None) -> np.ndarray:
