@@ -1,0 +1,60 @@
+# GPU jobs for the lent machine, as shell functions; source after experiments/device_setup.sh:
+#
+#   source experiments/device_setup.sh; source experiments/gpu_jobs.sh; job_env_bench; job_pretrain 4.5
+#
+# Every job writes its log and results straight to $OUT (what a call cut off by its limit, or a
+# machine taken back, has written is still returned); warp's per-module load lines are dropped from
+# the logs. State that a later call on the same warm machine resumes from lives under /root.
+# A call returns at most 8 files: each job's comment says which it writes.
+
+_log() { grep --line-buffered -v -E "^Module |^Warp |^   (CUDA|Devices|Kernel cache|\"cuda|\"cpu)|^     /root/.cache"; }
+
+# bench_env.json, bench_env.log (~90 s): env vs raw mjx.step, warp, body-floor contacts.
+job_env_bench() {
+  local batches=${1:-8192} modes=${2:-floor} impl=${3:-warp}
+  timeout "${BENCH_ENV_TIMEOUT:-100}" python experiments/bench_env.py --impl "$impl" --modes "$modes" \
+    --batches "$batches" --steps 50 --out "$OUT/bench_env.json" 2>&1 | _log > "$OUT/bench_env.log"
+  tail -8 "$OUT/bench_env.log"
+}
+
+# policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
+# /root/pt when a previous call left a policy there, and leaves its own there for the next.
+job_pretrain() {
+  local minutes=${1:-4.5} limit=${2:-440}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
+  local resume=()
+  [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
+  timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" "${resume[@]}" --out "$OUT" \
+    env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log > "$OUT/pretrain.log"
+  grep -E "compiled|resumed|saved|eval:" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
+  if [ -f "$OUT/policy.msgpack" ]; then
+    mkdir -p /root/pt && cp "$OUT"/policy.msgpack "$OUT"/policy.msgpack.json "$OUT"/disc.msgpack /root/pt/
+    cat "$OUT/metrics.jsonl" >> /root/pt/metrics_all.jsonl 2>/dev/null
+  fi
+}
+
+# ib_model.tgz, ib.log: the in-betweener trained for `minutes` (model folder tarred: orbax writes
+# nested files); resumes from /root/ib's checkpoints on a warm machine.
+job_inbetween() {
+  local minutes=${1:-6} limit=${2:-480}
+  timeout "$limit" python -m mjxrestore train-inbetween out_dir=/root/ib inbetween.base_channels=96 \
+    inbetween.max_minutes="$minutes" 2>&1 | _log > "$OUT/ib.log"
+  tail -3 "$OUT/ib.log"
+  [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
+}
+
+# bench_correct.json (+ .md), bench_correct.log: needs /root/ib/model.
+job_correct_bench() {
+  local minutes=${1:-2.5} limit=${2:-300}
+  timeout "$limit" python experiments/bench_correct.py --model /root/ib/model --seeds 0,1 \
+    --minutes "$minutes" --out "$OUT" 2>&1 | _log > "$OUT/bench_correct.log"
+  tail -30 "$OUT/bench_correct.log"
+}
+
+# bench_adapt.json (+ .md), bench_adapt.log: needs /root/pt/policy.msgpack.
+job_adapt_bench() {
+  local minutes=${1:-4} limit=${2:-330}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
+  timeout "$limit" python experiments/bench_adapt.py --policy /root/pt/policy.msgpack \
+    --rows none,+tta,+rr --minutes "$minutes" --out "$OUT" env.impl=warp adapt.num_envs=1024 \
+    adapt.max_iters=100 "$@" 2>&1 | _log > "$OUT/bench_adapt.log"
+  tail -30 "$OUT/bench_adapt.log"
+}
