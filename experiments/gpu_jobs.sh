@@ -58,3 +58,13 @@ job_adapt_bench() {
     adapt.max_iters=100 "$@" 2>&1 | _log > "$OUT/bench_adapt.log"
   tail -30 "$OUT/bench_adapt.log"
 }
+
+# bench_train.json, bench_train.log: the full training iteration vs its rollout alone, with the
+# pre-training settings (nets, mirrored clips, body-floor contacts).
+job_train_bench() {
+  local batches=${1:-8192} limit=${2:-240}
+  timeout "$limit" python experiments/bench_train.py --batches "$batches" --impl warp \
+    --out "$OUT/bench_train.json" humanoid.contact_mode=floor "ppo.policy_sizes=[1024,512,256]" \
+    "ppo.value_sizes=[1024,512,256]" train.mirror=true 2>&1 | _log > "$OUT/bench_train.log"
+  tail -8 "$OUT/bench_train.log"
+}
