@@ -69,6 +69,7 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     summary = {
         "input": clip.name, "frames": clip.num_frames, "fps": clip.fps,
         "corrected": corrected, "success": res.success, "iterations": res.iterations,
+        "best_iteration": res.best_iteration,
         "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(clip, model),

@@ -50,7 +50,8 @@ class AdaptResult:
     (compile_time_s); history: per-iteration statistics (reward terms, episode length,
     residual force, ...); evaluations: (iteration, success, tracked fraction, mpjpe_g) of each
     evaluation; policy: the adapted parameters ({policy, value, obs_stats}), savable with
-    `save_policy`.
+    `save_policy`. Without success, clip, policy and tracked_fraction are those of the best
+    evaluation (success, then tracked share, then MPJPE_g), at `best_iteration`.
     """
 
     clip: Clip
@@ -64,6 +65,7 @@ class AdaptResult:
     policy: dict
     header: dict
     simulated: Clip | None = None
+    best_iteration: int | None = None
 
     def save_policy(self, path) -> str:
         return save_policy(path, self.policy, self.header)
@@ -260,6 +262,7 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     t1 = time.perf_counter()
     ev = evaluate(state)
     evals.append({"iteration": 0, **{k: ev[k] for k in ("success", "tracked", "mpjpe_g")}})
+    best, best_params, best_it = ev, _host_policy(state), 0
     it = 0
     while not ev["success"] and it < a.max_iters:
         state, m = step(state)
@@ -269,24 +272,41 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
             ev = evaluate(state)
             evals.append({"iteration": it, **{k: ev[k] for k in ("success", "tracked",
                                                                   "mpjpe_g")}})
+            if _better(ev, best):
+                best, best_params, best_it = ev, _host_policy(state), it
             if progress:
                 print(f"  iter {it:4d}/{a.max_iters}: tracked {ev['tracked'] * 100:5.1f}% of the "
                       f"clip, mpjpe_g {ev['mpjpe_g']:.0f} mm, reward "
                       f"{history[-1]['reward/total']:.3f}"
                       f"{', SUCCESS' if ev['success'] else ''}", file=sys.stdout, flush=True)
     wall = time.perf_counter() - t1
+    # PPO on one clip does not improve monotonically: without success, the best evaluated
+    # controller (and its rollout) is returned, never one worse than the controller we started from.
+    ev, policy_out = best, best_params
     out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps,
                         tracked_frames=ev["fail_frame"])
     sim = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps)
     if abs(src.fps - out.fps) > 1e-6:
         out, sim = _at_fps(out, src), _at_fps(sim, src)
-    policy_out = jax.tree_util.tree_map(np.asarray, {
-        "policy": state.params.policy, "value": state.params.value,
-        "obs_stats": state.obs_stats._asdict()})
     return AdaptResult(clip=out, success=bool(ev["success"]), iterations=it, wall_time_s=wall,
                        compile_time_s=compile_s, tracked_fraction=float(ev["tracked"]),
                        history=history, evaluations=evals, policy=policy_out,
-                       header=_header(trainer, cfg, it), simulated=sim)
+                       header=_header(trainer, cfg, it), simulated=sim,
+                       best_iteration=best_it)
+
+
+def _host_policy(state) -> dict:
+    """The controller of a training state as host copies ({policy, value, obs_stats}; copies,
+    since the next step may donate and reuse the state's buffers)."""
+    return jax.tree_util.tree_map(lambda x: np.array(x, copy=True), {
+        "policy": state.params.policy, "value": state.params.value,
+        "obs_stats": state.obs_stats._asdict()})
+
+
+def _better(ev: dict, best: dict) -> bool:
+    """Evaluation order: success, then the tracked share of the clip, then lower MPJPE_g."""
+    return (ev["success"], ev["tracked"], -ev["mpjpe_g"]) > (best["success"], best["tracked"],
+                                                             -best["mpjpe_g"])
 
 
 def _at_fps(clip: Clip, src: Clip) -> Clip:
