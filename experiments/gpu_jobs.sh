@@ -5,16 +5,18 @@
 # Every job writes its log and results straight to $OUT (what a call cut off by its limit, or a
 # machine taken back, has written is still returned); warp's per-module load lines are dropped from
 # the logs. State that a later call on the same warm machine resumes from lives under /root.
-# A call returns at most 8 files: each job's comment says which it writes.
+# A call returns at most 8 files: each job's comment says which it writes; set LOGS=/root/logs to
+# keep the logs there instead (their tails are printed, and the output's tail comes back).
 
+mkdir -p "${LOGS:-$OUT}"
 _log() { grep --line-buffered -v -E "^Module |^Warp |^   (CUDA|Devices|Kernel cache|\"cuda|\"cpu)|^     /root/.cache"; }
 
 # bench_env.json, bench_env.log (~90 s): env vs raw mjx.step, warp, body-floor contacts.
 job_env_bench() {
   local batches=${1:-8192} modes=${2:-floor} impl=${3:-warp}
   timeout "${BENCH_ENV_TIMEOUT:-100}" python experiments/bench_env.py --impl "$impl" --modes "$modes" \
-    --batches "$batches" --steps 50 --out "$OUT/bench_env.json" 2>&1 | _log > "$OUT/bench_env.log"
-  tail -8 "$OUT/bench_env.log"
+    --batches "$batches" --steps 50 --out "$OUT/bench_env.json" 2>&1 | _log > "${LOGS:-$OUT}/bench_env.log"
+  tail -8 "${LOGS:-$OUT}/bench_env.log"
 }
 
 # policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
@@ -37,8 +39,8 @@ job_pretrain() {
 job_inbetween() {
   local minutes=${1:-6} limit=${2:-480}
   timeout "$limit" python -m mjxrestore train-inbetween out_dir=/root/ib inbetween.base_channels=96 \
-    inbetween.max_minutes="$minutes" 2>&1 | _log > "$OUT/ib.log"
-  tail -3 "$OUT/ib.log"
+    inbetween.max_minutes="$minutes" 2>&1 | _log > "${LOGS:-$OUT}/ib.log"
+  tail -3 "${LOGS:-$OUT}/ib.log"
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
 
