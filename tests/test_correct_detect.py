@@ -359,7 +359,7 @@ def test_padding_does_not_change_scores_and_lengths_share_compiles(degraded):
               for a in args]
     for a, b in zip(*scores):
         np.testing.assert_allclose(np.asarray(a)[:T], np.asarray(b)[:T], rtol=1e-5, atol=1e-6)
-    # A shorter clip in the same 64-frame bucket reuses the compiled kernels.
+    # A shorter clip in the same padding bucket reuses the compiled kernels.
     det = detect(bad, keypoints=info["keypoints"], masks=info["masks"], camera=cam)
     sizes = (keypoint_scores._cache_size(), mask_scores._cache_size())
     short = bad.slice(0, T - 20)

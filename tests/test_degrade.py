@@ -170,7 +170,8 @@ def test_skate_slide_is_bounded_and_moves_only_in_contact():
     assert walk_away[-1, 0] == pytest.approx(v * (T - 1) / fps, rel=1e-3)
     held = np.asarray(skate_slide(step, always, fps, tau))
     limit = (v / fps) / (1.0 - np.exp(-1.0 / (tau * fps)))
-    assert held[-1, 0] == pytest.approx(limit, rel=1e-3) and limit == pytest.approx(v * tau, rel=0.02)
+    assert held[-1, 0] == pytest.approx(limit, rel=1e-3)
+    assert limit == pytest.approx(v * tau, rel=0.02)
     assert np.all(np.diff(held[:, 0]) >= 0) and held[0, 0] == 0.0
     # Contact every other second: the offset changes only at frames after a planted one.
     contact = (jnp.arange(T) // 30) % 2 == 0

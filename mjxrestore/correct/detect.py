@@ -31,8 +31,9 @@ two bursts close together no longer shift the clean frames between them, and fas
 clip end does not lag behind.
 
 Frames are bucket-padded (`bucket`: multiples of `PAD`, coarser for long clips) so that clips of
-different lengths share compiled kernels. Flags are dilated, merged across short clean gaps and turned into segments [start, end)
-(end exclusive) on the host; a segment may touch a clip end, which leaves it one-sided context.
+different lengths share compiled kernels. Flags are dilated, merged across short clean gaps and
+turned into segments [start, end) (end exclusive) on the host; a segment may touch a clip end,
+which leaves it one-sided context.
 """
 
 from __future__ import annotations
