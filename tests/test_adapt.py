@@ -126,8 +126,16 @@ def test_adapt_many_restores_each_clip(degraded_walk):
         assert res.iterations in (0, 1, 2) and 0.0 <= res.tracked_fraction <= 1.0
         np.testing.assert_allclose(np.asarray(res.clip.root_pos[0]), np.asarray(clip.root_pos[0]),
                                    atol=1e-3)
+        # Its best evaluated controller, as `adapt` returns (success, tracked share, MPJPE_g).
+        evs = res.evaluations
+        assert evs[0]["iteration"] == 0 and len(evs) >= 1
+        key = lambda e: (e["success"], e["tracked"], -e["mpjpe_g"])  # noqa: E731
+        top = max(evs, key=key)
+        assert res.best_iteration in [e["iteration"] for e in evs if key(e) == key(top)]
+        assert res.success == top["success"]
+        assert res.tracked_fraction == pytest.approx(top["tracked"])
     # Each clip trained its own parameters (a clip frozen at success keeps its own).
-    if results[0].iterations and results[1].iterations:
+    if results[0].best_iteration and results[1].best_iteration:
         a = results[0].policy["policy"]["params"]["mean"]["out"]["bias"]
         b = results[1].policy["policy"]["params"]["mean"]["out"]["bias"]
         assert np.abs(a - b).max() > 0.0

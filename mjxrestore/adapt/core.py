@@ -261,7 +261,7 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     history, evals = [], []
     t1 = time.perf_counter()
     ev = evaluate(state)
-    evals.append({"iteration": 0, **{k: ev[k] for k in ("success", "tracked", "mpjpe_g")}})
+    evals.append(_eval_row({"iteration": 0, **ev}))
     best, best_params, best_it = ev, _host_policy(state), 0
     it = 0
     while not ev["success"] and it < a.max_iters:
@@ -270,8 +270,7 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
         history.append(to_host(m))
         if it % a.eval_every == 0 or it == a.max_iters:
             ev = evaluate(state)
-            evals.append({"iteration": it, **{k: ev[k] for k in ("success", "tracked",
-                                                                  "mpjpe_g")}})
+            evals.append(_eval_row({"iteration": it, **ev}))
             if _better(ev, best):
                 best, best_params, best_it = ev, _host_policy(state), it
             if progress:
@@ -342,7 +341,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                ) -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over clips, each with its own
     parameters, optimiser state and `adapt.num_envs` envs. Clips are padded to one bucketed
-    length. Returns one AdaptResult per clip (wall and compile times are those of the batch)."""
+    length. Returns one AdaptResult per clip (wall and compile times are those of the batch);
+    as with `adapt`, a clip not tracked to its end gets its best evaluated controller."""
     from mjxrestore.config import load_config
     from mjxrestore.metrics.host import to_host
 
@@ -414,40 +414,72 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     if progress:
         print(f"adapt_many: {C} clips x {a.num_envs} envs, padded to {L} frames, compiled in "
               f"{compile_s:.1f} s", flush=True)
-    success = np.asarray(m_eval["success"]) > 0.5
+    # As in `adapt`, each clip keeps its best evaluated controller and rollout (a clip that
+    # succeeds is frozen, so its best is its success).
+    evals = _many_evaluations(m_eval, clips, 0)
+    best = [dict(ev, qpos=q) for ev, q in zip(evals, np.asarray(qpos))]
+    host = _host_policy(states)
+    best_params = [jax.tree_util.tree_map(lambda x, c=c: x[c], host) for c in range(C)]
+    evaluations = [[_eval_row(ev)] for ev in evals]
+    best_it = [0] * C
     iters = np.zeros(C, int)
     histories: list[list] = [[] for _ in range(C)]
+    success = np.array([b["success"] for b in best])
     t1 = time.perf_counter()
     it = 0
     while not success.all() and it < a.max_iters:
         states, m = step(env_params, stacked, states, jnp.asarray(success))
         it += 1
-        host = to_host(m)
+        host_m = to_host(m)
         for c in range(C):
             if not success[c]:
                 iters[c] = it
-                histories[c].append({k: v[c] for k, v in host.items()})
+                histories[c].append({k: v[c] for k, v in host_m.items()})
         if it % a.eval_every == 0 or it == a.max_iters:
             m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
-            success = success | (np.asarray(m_eval["success"]) > 0.5)
+            qpos = np.asarray(qpos)
+            improved = []
+            for c, ev in enumerate(_many_evaluations(m_eval, clips, it)):
+                if success[c]:
+                    continue  # frozen at its success
+                evaluations[c].append(_eval_row(ev))
+                if _better(ev, best[c]):
+                    best[c], best_it[c] = dict(ev, qpos=qpos[c]), it
+                    improved.append(c)
+            if improved:
+                host = _host_policy(states)
+                for c in improved:
+                    best_params[c] = jax.tree_util.tree_map(lambda x, c=c: x[c], host)
+            success = np.array([b["success"] for b in best])
             if progress:
                 print(f"  iter {it:4d}: {int(success.sum())}/{C} clips tracked to the end",
                       flush=True)
     wall = time.perf_counter() - t1
-    qpos = np.asarray(qpos)
-    fail = np.asarray(m_eval["fail_frame"])
     results = []
     for c, clip in enumerate(clips):
-        params_c = jax.tree_util.tree_map(lambda x: np.asarray(x[c]), {
-            "policy": states.params.policy, "value": states.params.value,
-            "obs_stats": states.obs_stats._asdict()})
+        b = best[c]
         results.append(AdaptResult(
-            clip=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps,
-                               tracked_frames=int(fail[c])),
-            success=bool(success[c]), iterations=int(iters[c]), wall_time_s=wall,
-            compile_time_s=compile_s,
-            tracked_fraction=min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
-            history=histories[c], evaluations=[], policy=params_c,
+            clip=restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
+                               tracked_frames=b["fail_frame"]),
+            success=b["success"], iterations=int(iters[c]), wall_time_s=wall,
+            compile_time_s=compile_s, tracked_fraction=b["tracked"],
+            history=histories[c], evaluations=evaluations[c], policy=best_params[c],
             header=_header(base, cfg, int(iters[c])),
-            simulated=restored_clip(qpos[c], clip.num_frames, clip, bool(success[c]), clip.fps)))
+            simulated=restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps),
+            best_iteration=best_it[c]))
     return results
+
+
+def _many_evaluations(m_eval, clips, iteration: int) -> list[dict]:
+    """Per-clip evaluation dicts (the keys `_better` orders by) from a vmapped evaluation."""
+    success = np.asarray(m_eval["success"]) > 0.5
+    fail = np.asarray(m_eval["fail_frame"])
+    mpjpe = np.asarray(m_eval["mpjpe_g"])
+    return [{"iteration": iteration, "success": bool(success[c]),
+             "tracked": min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
+             "fail_frame": int(fail[c]), "mpjpe_g": float(mpjpe[c])}
+            for c, clip in enumerate(clips)]
+
+
+def _eval_row(ev: dict) -> dict:
+    return {k: ev[k] for k in ("iteration", "success", "tracked", "mpjpe_g")}
