@@ -116,19 +116,22 @@ def test_bad_input_fails_before_compiling(degraded_walk):
 
 
 def test_adapt_many_restores_each_clip(degraded_walk):
-    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"])
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
+                                             "adapt.critic_warmup=1"])
     clips = [degraded_walk.slice(0, 16), degraded_walk.slice(4, 24)]
     results = adapt_many(clips, policy=offset_controller(cfg), config=cfg, progress=False)
     assert len(results) == 2
     for clip, res in zip(clips, results):
         assert res.clip.num_frames == clip.num_frames and res.clip.fps == clip.fps
         assert np.all(np.isfinite(np.asarray(res.clip.root_pos)))
-        assert res.iterations in (0, 1, 2) and 0.0 <= res.tracked_fraction <= 1.0
+        assert res.iterations in (0, 1, 2, 3) and 0.0 <= res.tracked_fraction <= 1.0
         np.testing.assert_allclose(np.asarray(res.clip.root_pos[0]), np.asarray(clip.root_pos[0]),
                                    atol=1e-3)
         # Its best evaluated controller, as `adapt` returns (success, tracked share, MPJPE_g).
         evs = res.evaluations
-        assert evs[0]["iteration"] == 0 and len(evs) >= 1
+        # Iteration 1 trained the critic only: its unchanged controller is not evaluated.
+        its = [e["iteration"] for e in evs]
+        assert its == [0] if evs[0]["success"] else its[:2] == [0, 2], its
         key = lambda e: (e["success"], e["tracked"], -e["mpjpe_g"])  # noqa: E731
         top = max(evs, key=key)
         assert res.best_iteration in [e["iteration"] for e in evs if key(e) == key(top)]
@@ -219,3 +222,14 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
                                   start[0]["policy"]["params"]["mean"]["out"]["bias"])
     assert not res.success and res.simulated.num_frames == degraded_walk.num_frames
     assert res.clip.meta["tracked_frames"] < degraded_walk.num_frames
+
+
+def test_critic_warmup_skips_evaluating_the_unchanged_controller(degraded_walk):
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
+                                             "adapt.critic_warmup=2"])
+    res = adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
+    assert [e["iteration"] for e in res.evaluations] == [0, 3]
+    assert res.iterations == 3 and len(res.history) == 3
+    assert res.best_iteration in (0, 3)
+    with pytest.raises(ValueError, match="adapt.critic_warmup"):
+        load_config(overrides=["adapt.critic_warmup=-1"])

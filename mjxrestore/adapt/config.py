@@ -23,6 +23,10 @@ class AdaptConfig:
     num_minibatches: int = 4
     num_epochs: int = 4
     learning_rate: float = 1e-4
+    critic_warmup: int = 0      # first iterations train the value function only (the policy and
+    #                             its observation normaliser are kept), then Adam restarts: the
+    #                             pretrained critic was fitted to another reward (AMP style, all
+    #                             clips), and a wrong critic's advantages first make PPO worse
     relative_reward: bool = True
     relative_termination: bool = True
     residual_forces: bool = True
@@ -37,6 +41,9 @@ class AdaptConfig:
         if not isinstance(self.max_iters, int) or self.max_iters < 0:
             raise ValueError(f"adapt.max_iters must be an int >= 0 (0: evaluate the starting "
                              f"controller only), got {self.max_iters!r}")
+        if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
+            raise ValueError(f"adapt.critic_warmup must be an int >= 0 (iterations that train "
+                             f"the value function only), got {self.critic_warmup!r}")
         for name in ("num_envs", "eval_every", "unroll_length", "num_minibatches",
                      "num_epochs", "bucket"):
             v = getattr(self, name)

@@ -254,9 +254,11 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     if a.max_iters > 0:  # max_iters=0: evaluate the starting controller only
         step = trainer.compile(state).lower(state).compile()
     compile_s = time.perf_counter() - t0
+    warmup = min(a.critic_warmup, a.max_iters)
     if progress:
         print(f"adapt {clip.name}: {clip.num_frames} frames, {a.num_envs} envs, compiled in "
-              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}",
+              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
+              f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
               flush=True)
     history, evals = [], []
     t1 = time.perf_counter()
@@ -265,9 +267,13 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     best, best_params, best_it = ev, _host_policy(state), 0
     it = 0
     while not ev["success"] and it < a.max_iters:
+        kept = _copy_controller(state) if it < warmup else None
         state, m = step(state)
         it += 1
         history.append(to_host(m))
+        if kept is not None:
+            state = _keep_controller(trainer, state, kept, restart_adam=it == warmup)
+            continue  # the controller is unchanged: nothing new to evaluate
         if it % a.eval_every == 0 or it == a.max_iters:
             ev = evaluate(state)
             evals.append(_eval_row({"iteration": it, **ev}))
@@ -300,6 +306,23 @@ def _host_policy(state) -> dict:
     return jax.tree_util.tree_map(lambda x: np.array(x, copy=True), {
         "policy": state.params.policy, "value": state.params.value,
         "obs_stats": state.obs_stats._asdict()})
+
+
+def _copy_controller(state):
+    """Device copies of what the policy's behaviour depends on (its parameters and observation
+    normaliser): the step donates the state's buffers."""
+    return jax.tree_util.tree_map(jnp.copy, (state.params.policy, state.obs_stats))
+
+
+def _keep_controller(trainer: Trainer, state, kept, restart_adam: bool):
+    """A critic warm-up step's state: the policy and normaliser put back (only the value function
+    learned); at the warm-up's end Adam restarts, dropping the policy moments it gathered."""
+    policy, obs_stats = kept
+    params = state.params._replace(policy=policy)
+    state = state._replace(params=params, obs_stats=obs_stats)
+    if restart_adam:
+        state = state._replace(opt_state=trainer.optimizer.init(params))
+    return trainer.place(state)
 
 
 def _better(ev: dict, best: dict) -> bool:
@@ -376,8 +399,13 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             opt_state=jax.tree_util.tree_map(pick, one.opt_state),
             obs_stats=jax.tree_util.tree_map(pick, one.obs_stats))
 
-    def step_one(ep, lib, state, frozen):
+    def step_one(ep, lib, state, frozen, warmup):
         new, m = base.iteration(state, ep.replace(lib=lib))
+        # Critic warm-up: the policy and its normaliser stay (only the value function learns).
+        new = new._replace(params=new.params._replace(policy=jax.tree_util.tree_map(
+            lambda o, n: jnp.where(warmup, o, n), state.params.policy, new.params.policy)),
+            obs_stats=jax.tree_util.tree_map(lambda o, n: jnp.where(warmup, o, n),
+                                             state.obs_stats, new.obs_stats))
         keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
         return jax.tree_util.tree_map(keep, state, new), m
 
@@ -398,8 +426,11 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         return m, out["qpos"][:, 0]
 
     t0 = time.perf_counter()
-    step = jax.jit(jax.vmap(step_one, in_axes=(None, 0, 0, 0)), donate_argnums=(2,)).lower(
-        env_params, stacked, states, jnp.zeros((C,), bool)).compile()
+    step = jax.jit(jax.vmap(step_one, in_axes=(None, 0, 0, 0, None)), donate_argnums=(2,)).lower(
+        env_params, stacked, states, jnp.zeros((C,), bool), jnp.zeros((), bool)).compile()
+    restart_adam = jax.jit(lambda st: st._replace(opt_state=jax.vmap(base.optimizer.init)(
+        st.params)), donate_argnums=(0,))
+    warmup = min(a.critic_warmup, a.max_iters)
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
     device = jax.devices()[0]
@@ -413,7 +444,9 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     compile_s = time.perf_counter() - t0
     if progress:
         print(f"adapt_many: {C} clips x {a.num_envs} envs, padded to {L} frames, compiled in "
-              f"{compile_s:.1f} s", flush=True)
+              f"{compile_s:.1f} s"
+              f"{f'; first {warmup} iterations train the critics only' if warmup else ''}",
+              flush=True)
     # As in `adapt`, each clip keeps its best evaluated controller and rollout (a clip that
     # succeeds is frozen, so its best is its success).
     evals = _many_evaluations(m_eval, clips, 0)
@@ -428,13 +461,18 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     t1 = time.perf_counter()
     it = 0
     while not success.all() and it < a.max_iters:
-        states, m = step(env_params, stacked, states, jnp.asarray(success))
+        states, m = step(env_params, stacked, states, jnp.asarray(success),
+                         jnp.asarray(it < warmup))
         it += 1
         host_m = to_host(m)
         for c in range(C):
             if not success[c]:
                 iters[c] = it
                 histories[c].append({k: v[c] for k, v in host_m.items()})
+        if it <= warmup:
+            if it == warmup:
+                states = restart_adam(states)
+            continue  # the controllers are unchanged: nothing new to evaluate
         if it % a.eval_every == 0 or it == a.max_iters:
             m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
             qpos = np.asarray(qpos)
