@@ -28,6 +28,7 @@ from mjxrestore.rl import normalization as N
 from mjxrestore.rl.checkpoint import load_policy_export
 from mjxrestore.rl.evaluate import evaluate
 from mjxrestore.rl.run import build, export_policy
+from mjxrestore.stopping import GracefulStop
 
 DEFAULTS = ["ppo.policy_sizes=[1024,512,256]", "ppo.value_sizes=[1024,512,256]",
             "train.mirror=true"]
@@ -81,8 +82,9 @@ def main():
         print(f"saved policy and discriminator at iteration {i}", flush=True)
 
     last_save = time.perf_counter()
-    with open(os.path.join(args.out, "metrics.jsonl"), "a") as log:
-        while time.perf_counter() - t_start < budget:
+    with open(os.path.join(args.out, "metrics.jsonl"), "a") as log, \
+            GracefulStop("pre-training") as stop:  # SIGTERM (timeout): save and evaluate
+        while time.perf_counter() - t_start < budget and not stop.requested:
             state, m = step(state)
             i += 1
             if args.save_every > 0 and time.perf_counter() - last_save > args.save_every * 60:

@@ -40,6 +40,7 @@ from mjxrestore.motion import rotations as R
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion.library import bucket_length
 from mjxrestore.motion.processing import resample
+from mjxrestore.stopping import GracefulStop
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -311,22 +312,23 @@ def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
     history = []
     t0 = time.time()
     budget_s = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
-    while int(state.step) < cfg.steps:
-        state, terms = train_step(cfg, state, data, mean_j, std_j, k_train)
-        step = int(state.step)
-        out_of_time = time.time() - t0 >= budget_s
-        if step % cfg.log_every == 0 or step == cfg.steps or step == 1 or out_of_time:
-            host = {k: float(v) for k, v in terms.items()}
-            host["seconds"] = time.time() - t0
-            history.append((step, host))
-            if log is not None:
-                log(step, host)
-        if manager is not None and (step % cfg.checkpoint_every == 0 or step == cfg.steps
-                                    or out_of_time):
-            manager.save(step, args=ocp.args.StandardSave(
-                {"state": state._asdict(), "mean": mean, "std": std}))
-        if out_of_time:
-            break
+    with GracefulStop("train-inbetween") as stop:  # Ctrl-C: checkpoint, save, stop
+        while int(state.step) < cfg.steps:
+            state, terms = train_step(cfg, state, data, mean_j, std_j, k_train)
+            step = int(state.step)
+            last = time.time() - t0 >= budget_s or stop.requested
+            if step % cfg.log_every == 0 or step == cfg.steps or step == 1 or last:
+                host = {k: float(v) for k, v in terms.items()}
+                host["seconds"] = time.time() - t0
+                history.append((step, host))
+                if log is not None:
+                    log(step, host)
+            if manager is not None and (step % cfg.checkpoint_every == 0 or step == cfg.steps
+                                        or last):
+                manager.save(step, args=ocp.args.StandardSave(
+                    {"state": state._asdict(), "mean": mean, "std": std}))
+            if last:
+                break
     if manager is not None:
         manager.wait_until_finished()
     model = InbetweenModel(cfg, jax.device_get(state.ema), mean, std)

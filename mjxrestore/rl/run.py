@@ -31,6 +31,7 @@ from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.rl.checkpoint import Checkpointer, save_policy
 from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
 from mjxrestore.rl.trainer import MemberHP, Trainer, TrainState, make_mesh
+from mjxrestore.stopping import GracefulStop
 
 SHIPPED_MOTIONS = pathlib.Path(__file__).resolve().parent.parent / "data" / "motions"
 SELECT = ("eval", "reward")
@@ -185,10 +186,10 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     writer = _tensorboard(run_dir / "tb") if cfg.train.tensorboard else None
     show = _Progress(cfg.train.iterations, trainer.num_envs * cfg.ppo.unroll_length)
     show.last_i = start
-    with open(run_dir / "metrics.jsonl", "a") as log:
+    with open(run_dir / "metrics.jsonl", "a") as log, GracefulStop("pre-training") as stop:
         for i in range(start + 1, cfg.train.iterations + 1):
             state, metrics = compiled(state)
-            if i % cfg.train.log_every == 0 or i == cfg.train.iterations:
+            if i % cfg.train.log_every == 0 or i == cfg.train.iterations or stop.requested:
                 m = to_host(metrics)
                 m["iteration"] = i
                 m["sps"] = show(i, m) if progress else float("nan")
@@ -199,6 +200,8 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
                         if isinstance(v, float) and math.isfinite(v):
                             writer.add_scalar(k, v, i)
             ckpt.save(i, state)
+            if stop.requested:
+                break
     if ckpt.latest_step() != int(state.iteration):  # Orbax refuses to write a step twice
         ckpt.save(int(state.iteration), state, force=True)
     ckpt.close()
@@ -468,9 +471,10 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
     show.last_i = start
     with contextlib.ExitStack() as stack:
         logs = [stack.enter_context(open(f / "metrics.jsonl", "a")) for f in folders]
+        stop = stack.enter_context(GracefulStop("pre-training"))
         for i in range(start + 1, tc.iterations + 1):
             states, metrics = compiled(states)
-            if i % tc.log_every == 0 or i == tc.iterations:
+            if i % tc.log_every == 0 or i == tc.iterations or stop.requested:
                 host = to_host(metrics)  # {key: [B]}
                 mean = {k: float(np.mean(v)) for k, v in host.items()}
                 spread = {k: float(np.std(v)) for k, v in host.items()}
@@ -491,6 +495,8 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
                         if math.isfinite(v):
                             writer.add_scalar(k, v, i)
             ckpt.save(i, states)
+            if stop.requested:
+                break
     it = int(np.asarray(states.iteration)[0])
     if ckpt.latest_step() != it:
         ckpt.save(it, states, force=True)
