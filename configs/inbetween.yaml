@@ -27,6 +27,7 @@ inbetween:
   fps: 30.0
   window: 96               # frames; a multiple of 2 ** (len(channel_mults) - 1)
   use_joint_pos: false     # also predict canonical joint positions (extra loss term)
+  residual: true           # generate the difference to the slerp fill of the known frames
   base_channels: 128
   channel_mults: [1, 2, 2]
   res_blocks: 2
@@ -44,7 +45,7 @@ inbetween:
   num_timesteps: 1000
   schedule: cosine         # cosine | linear
   prediction: x0           # x0 | eps
-  cond_dropout: 0.1        # classifier-free dropout of keyframes and masks
+  cond_dropout: 0.1        # classifier-free dropout of keyframes and masks (residual: masks only)
   mask_dropout: 0.1        # masks dropped alone (keyframes kept): no-mask input seen in training
   sampler: ddim            # ddim | ddpm
   ddim_steps: 20

@@ -167,6 +167,44 @@ def test_model_sampling_and_regenerated_clip(trained, clips):
                                                                1 / 3])
 
 
+def test_interpolation_fill_is_the_slerp_baseline(clips):
+    """The in-window fill equals `interpolate_segments` on a middle gap and holds at the ends."""
+    from mjxrestore.correct.inbetween import interpolate_segments
+
+    clip = clips[1].slice(0, 24)
+    known = np.ones(24, bool)
+    known[[0, 1]] = False      # a gap at the window start: held from frame 2
+    known[8:15] = False        # a middle gap: slerp between frames 7 and 15
+    known[21:] = False         # a gap at the end: held from frame 20
+    root, rot = F.interpolation_fill(clip.root_pos, clip.local_rot, jnp.asarray(known))
+    ref = interpolate_segments(clip, [(0, 2), (8, 15), (21, 24)])
+    np.testing.assert_allclose(root, ref.root_pos, atol=1e-5)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(rot) * np.asarray(ref.local_rot), -1)),
+                               1.0, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(rot)[known], np.asarray(clip.local_rot)[known])
+    assert not np.allclose(root[8:15], clip.root_pos[8:15], atol=1e-4)  # the gap really changed
+
+
+def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips):
+    """With `residual`, x0 = 0 everywhere (here: every parameter zero, so the denoiser's output
+    is 0) decodes to the slerp fill of the known frames, whatever the sampler's noise."""
+    model, *_ = trained
+    assert TINY.residual
+    zero = jax.tree_util.tree_map(jnp.zeros_like, model.params)
+    W = TINY.window
+    clip = clips[0]
+    root, local = jnp.asarray(clip.root_pos[None, :W]), jnp.asarray(clip.local_rot[None, :W])
+    known = jnp.ones((1, W), bool).at[0, 4:11].set(False)
+    crops = jnp.zeros((1, W, TINY.mask_size, TINY.mask_size))
+    view = jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1))
+    r2, q2 = sample_windows(TINY, zero, jnp.asarray(model.mean), jnp.asarray(model.std), root,
+                            local, known, crops, jnp.zeros((1, W), bool), view, jax.random.key(3))
+    fr, fq = F.interpolation_fill(root[0], local[0], known[0])
+    np.testing.assert_allclose(r2[0], fr, atol=1e-4)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(q2[0]) * np.asarray(fq), -1)), 1.0,
+                               atol=1e-4)
+
+
 def test_model_save_load_round_trip(trained, tmp_path):
     model, *_ = trained
     path = model.save(tmp_path / "model")
@@ -178,6 +216,14 @@ def test_model_save_load_round_trip(trained, tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(FileNotFoundError, match="not an in-betweener model folder"):
         InbetweenModel.load(tmp_path)
+    # A model folder written before `residual` existed generated the motion itself.
+    import json
+
+    cfg_file = path / "inbetween_config.json"
+    saved = json.loads(cfg_file.read_text())
+    del saved["residual"]
+    cfg_file.write_text(json.dumps(saved))
+    assert InbetweenModel.load(path).config.residual is False
 
 
 def test_configs_validate_and_yaml_loads():

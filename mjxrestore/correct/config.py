@@ -83,6 +83,8 @@ class InbetweenConfig:
     fps: float = 30.0
     window: int = 96  # frames per window, a multiple of 2 ** (len(channel_mults) - 1)
     use_joint_pos: bool = False  # add canonical joint positions (24 x 3) to the features
+    residual: bool = True  # generate the difference to the slerp fill of the known frames (zero
+    #                        where known), not the motion itself: an untrained net gives slerp
     # UNet over time.
     base_channels: int = 128
     channel_mults: Tuple[int, ...] = (1, 2, 2)  # per resolution; the window halves between them
@@ -103,7 +105,8 @@ class InbetweenConfig:
     num_timesteps: int = 1000
     schedule: str = "cosine"
     prediction: str = "x0"  # the network predicts the clean sample x0 (or the noise eps)
-    cond_dropout: float = 0.1  # share of samples trained with c and mask condition dropped (CFG)
+    cond_dropout: float = 0.1  # share of samples trained with c and mask condition dropped (CFG;
+    #                            with `residual` only the masks: the target needs the keyframes)
     mask_dropout: float = 0.1  # further share trained with the mask condition dropped alone
     sampler: str = "ddim"
     ddim_steps: int = 20

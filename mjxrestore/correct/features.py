@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from mjxrestore.humanoid.skeleton import NUM_JOINTS
@@ -71,3 +72,22 @@ def decode(feats, frame: Frame):
     joints = R.sixd_to_quat(feats[:, ROT].reshape(W, NUM_JOINTS - 1, 6))
     local = jnp.concatenate([root_rot[:, None], joints], axis=1)
     return root, R.quat_normalize(local)
+
+
+def interpolation_fill(root_pos, local_rot, known):
+    """The slerp baseline inside a window: every unknown frame filled from the nearest known frames
+    on each side (root linearly, joint rotations by slerp), held from the one known side at a
+    window end; known frames exactly as given (and every frame when none is known).
+    root_pos [W, 3], local_rot [W, 24, 4], known [W] bool."""
+    root_pos, local_rot = jnp.asarray(root_pos), jnp.asarray(local_rot)
+    W = known.shape[0]
+    t = jnp.arange(W)
+    prev = jax.lax.cummax(jnp.where(known, t, -1))
+    nxt = jax.lax.cummin(jnp.where(known, t, W), reverse=True)
+    p = jnp.where(prev >= 0, prev, jnp.where(nxt < W, nxt, t))
+    n = jnp.where(nxt < W, nxt, p)
+    a = jnp.where(n > p, (t - p) / jnp.maximum(n - p, 1), 0.0).astype(root_pos.dtype)
+    root = root_pos[p] + a[:, None] * (root_pos[n] - root_pos[p])
+    rot = R.slerp(local_rot[p], local_rot[n], jnp.broadcast_to(a[:, None], local_rot.shape[:2]))
+    return (jnp.where(known[:, None], root_pos, root),
+            jnp.where(known[:, None, None], local_rot, rot))

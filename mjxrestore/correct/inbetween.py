@@ -8,6 +8,10 @@ root) with weights rising linearly towards the segment, so the output is continu
 Segments longer than a window are generated piece by piece, each piece seeing the previous one as
 known context. Segments touching a clip end have context on one side only: the model extrapolates
 (`end_mode="generate"`) or the nearest clean frame is held (`end_mode="hold"`).
+
+With `residual` (the default) the network generates the difference between the motion and the slerp
+fill of the window's known frames (`features.interpolation_fill`, the baseline of
+`interpolate_segments`), so it starts from the baseline and learns what interpolation misses.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import functools
 import json
 import os
 import pathlib
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -66,7 +70,9 @@ class InbetweenModel:
         if not cfg_file.is_file() or not (path / "params").is_dir():
             raise FileNotFoundError(f"{path}: not an in-betweener model folder (expected "
                                     f"{MODEL_CONFIG} and params/)")
-        cfg = InbetweenConfig.from_dict(json.loads(cfg_file.read_text()), str(cfg_file))
+        saved = json.loads(cfg_file.read_text())
+        saved.setdefault("residual", False)  # models written before the option generate motion
+        cfg = InbetweenConfig.from_dict(saved, str(cfg_file))
         with ocp.StandardCheckpointer() as ck:
             tree = ck.restore(path / "params")
         model = cls(cfg, tree["params"], np.asarray(tree["mean"]), np.asarray(tree["std"]))
@@ -77,16 +83,35 @@ class InbetweenModel:
         return model
 
 
-def prepare_window(root_pos, local_rot, known, view, use_joint_pos: bool, mean, std):
-    """Normalised features x0 [W, D], known values [W, D] (zeros where unknown), canonical frame
-    and canonical viewing directions [W, 3] of one window; the reference is the first known
+class Window(NamedTuple):
+    """One window as the network sees it ([W, D], normalised by the feature statistics)."""
+
+    x0: jax.Array       # the generation target: the features, or (`residual`) their difference
+    #                     to the slerp fill of the known frames
+    cond_x: jax.Array   # the keyframe input: the known frames (zeros elsewhere), or the fill
+    fixed_x: jax.Array  # what the sampler keeps at the known frames (x0 there, zeros elsewhere)
+    offset: jax.Array   # features = x * std + offset (the mean, or the fill's features)
+    frame: F.Frame      # the canonical frame
+    view_c: jax.Array   # [W, 3] canonical viewing directions
+
+
+def prepare_window(root_pos, local_rot, known, view, cfg: InbetweenConfig, mean, std) -> Window:
+    """A window's network inputs and target; the canonical frame's reference is the first known
     frame (frame 0 when none is)."""
     ref = jnp.argmax(known)
     frame = F.canonical_frame(root_pos, local_rot[:, 0], ref)
-    x0 = (F.encode(root_pos, local_rot, frame, use_joint_pos) - mean) / std
+    feats = F.encode(root_pos, local_rot, frame, cfg.use_joint_pos)
+    if cfg.residual:
+        fill = F.encode(*F.interpolation_fill(root_pos, local_rot, known), frame,
+                        cfg.use_joint_pos)
+        x0, offset, cond_x = (feats - fill) / std, fill, (fill - mean) / std
+    else:
+        x0, offset = (feats - mean) / std, jnp.broadcast_to(mean, feats.shape)
+        cond_x = jnp.where(known[:, None], x0, 0.0)
+    fixed_x = jnp.where(known[:, None], x0, 0.0)
     view_c = R.quat_rotate(jnp.broadcast_to(R.quat_conj(frame.heading), view.shape[:-1] + (4,)),
                            view)
-    return x0, jnp.where(known[:, None], x0, 0.0), frame, view_c
+    return Window(x0, cond_x, fixed_x, offset, frame, view_c)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
@@ -103,25 +128,25 @@ def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot,
     """
     net = Denoiser(cfg)
     sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
-    _, known_x, frames, view_c = jax.vmap(
-        lambda r, q, k, v: prepare_window(r, q, k, v, cfg.use_joint_pos, mean, std))(
-            root_pos, local_rot, known, view)
-    cond = net.apply(params, crops, view_c, mask_valid, method=Denoiser.encode)
-    null = net.apply(params, crops, view_c, jnp.zeros_like(mask_valid), method=Denoiser.encode)
-    zeros_c = jnp.zeros_like(known)
+    win = jax.vmap(lambda r, q, k, v: prepare_window(r, q, k, v, cfg, mean, std))(
+        root_pos, local_rot, known, view)
+    cond = net.apply(params, crops, win.view_c, mask_valid, method=Denoiser.encode)
+    null = net.apply(params, crops, win.view_c, jnp.zeros_like(mask_valid), method=Denoiser.encode)
+    # The unconditional branch of guidance: no masks, and no keyframes unless the target needs them.
+    known_u, cond_u = ((known, win.cond_x) if cfg.residual else
+                       (jnp.zeros_like(known), jnp.zeros_like(win.cond_x)))
 
     def predict_x0(x, t):
-        out = net.apply(params, x, known, known_x, t, cond, method=Denoiser.denoise)
+        out = net.apply(params, x, known, win.cond_x, t, cond, method=Denoiser.denoise)
         x0 = D.x0_from_output(sched, out, x, t, cfg.prediction)
         if cfg.guidance_scale != 1.0:
-            out_u = net.apply(params, x, zeros_c, jnp.zeros_like(known_x), t, null,
-                              method=Denoiser.denoise)
+            out_u = net.apply(params, x, known_u, cond_u, t, null, method=Denoiser.denoise)
             x0_u = D.x0_from_output(sched, out_u, x, t, cfg.prediction)
             x0 = x0_u + cfg.guidance_scale * (x0 - x0_u)
         return x0
 
-    x = D.sample(predict_x0, sched, known_x, known, rng, cfg.sampler, cfg.ddim_steps)
-    root, local = jax.vmap(F.decode)(x * std + mean, frames)
+    x = D.sample(predict_x0, sched, win.fixed_x, known, rng, cfg.sampler, cfg.ddim_steps)
+    root, local = jax.vmap(F.decode)(x * std + win.offset, win.frame)
     keep = known[..., None]
     return jnp.where(keep, root_pos, root), jnp.where(keep[..., None], local_rot, local)
 

@@ -5,7 +5,8 @@ Each sample is a window of `window` frames of a library clip (30 fps) with one r
 at a clip end do). Its masks are the capsule body's silhouettes (`degrade.video`) seen by a random
 camera (distance, height, field of view, azimuth, orbit), cropped like video masks
 (`masks.render_crops`). For `cond_dropout` of the samples the keyframes and masks are dropped to
-the null condition (classifier-free guidance). AdamW with warmup + cosine decay, gradient clipping,
+the null condition (classifier-free guidance; with `residual`, where the target is the difference
+to the keyframes' slerp fill, only the masks are). AdamW with warmup + cosine decay, gradient clipping,
 an EMA of the weights; orbax checkpoints under `<out_dir>/checkpoints` (resumed when present) and
 the EMA model under `<out_dir>/model` (`InbetweenModel.load`).
 
@@ -149,8 +150,8 @@ def random_camera(root_pos, root_rot, fps: float, cfg: InbetweenConfig, rng):
 
 
 def batch_inputs(win: dict, cfg: InbetweenConfig, mean, std, rng):
-    """Network inputs of sampled windows: x0, known_x [B, W, D], crops [B, W, S, S], view_c
-    [B, W, 3] (canonical)."""
+    """Network inputs of sampled windows: x0, cond_x [B, W, D] (`Window`), crops [B, W, S, S],
+    view_c [B, W, 3] (canonical)."""
     B = win["root_pos"].shape[0]
     keys = jax.random.split(rng, B)
 
@@ -159,9 +160,9 @@ def batch_inputs(win: dict, cfg: InbetweenConfig, mean, std, rng):
         crops = (render_crops(w["joint_pos"], w["joint_rot"], K, Rc, t, cfg.mask_size,
                               cfg.mask_margin) if cfg.use_masks else
                  jnp.zeros((cfg.window, cfg.mask_size, cfg.mask_size)))
-        x0, known_x, _, view_c = prepare_window(w["root_pos"], w["local_rot"], w["known"],
-                                                view_directions(Rc), cfg.use_joint_pos, mean, std)
-        return x0, known_x, crops, view_c
+        win = prepare_window(w["root_pos"], w["local_rot"], w["known"], view_directions(Rc), cfg,
+                             mean, std)
+        return win.x0, win.cond_x, crops, win.view_c
 
     fields = ("root_pos", "local_rot", "joint_pos", "joint_rot", "known")
     return jax.lax.map(lambda a: one(dict(zip(fields, a[:-1])), a[-1]),
@@ -230,7 +231,7 @@ def load_mask_encoder(params, path: str):
 
 def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     """Diffusion loss of one batch (x0 or eps target, masked terms; see `diffusion_loss`)."""
-    x0, known_x, crops, view_c = inputs
+    x0, cond_x, crops, view_c = inputs
     B = x0.shape[0]
     sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
     k_t, k_n, k_d, k_m = jax.random.split(rng, 4)
@@ -241,8 +242,11 @@ def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     # Masks are also dropped on their own, so that "keyframes without masks" (a video with no
     # segmentation, and the no-mask ablation) is an input the model has seen.
     drop_mask = drop | (jax.random.uniform(k_m, (B,)) < cfg.mask_dropout)
-    c = win["known"] & ~drop[:, None]
-    kx = jnp.where(drop[:, None, None], 0.0, known_x)
+    if cfg.residual:  # the target is defined by the keyframes: only the masks are dropped
+        c, kx = win["known"], cond_x
+    else:
+        c = win["known"] & ~drop[:, None]
+        kx = jnp.where(drop[:, None, None], 0.0, cond_x)
     mask_valid = win["valid"] & ~drop_mask[:, None]
     out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid)
     target = x0 if cfg.prediction == "x0" else noise
