@@ -2,6 +2,8 @@
 video crops, a tiny training run whose loss falls, sampling that keeps known frames exactly, the
 regenerated clip valid and continuous, model files, configs."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -203,6 +205,24 @@ def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips
     np.testing.assert_allclose(r2[0], fr, atol=1e-4)
     np.testing.assert_allclose(np.abs(np.sum(np.asarray(q2[0]) * np.asarray(fq), -1)), 1.0,
                                atol=1e-4)
+
+
+def test_residual_model_that_predicts_zero_regenerates_the_slerp_baseline(trained, clips):
+    """`regenerate` with a residual model that generates no difference is exactly
+    `interpolate_segments` (segments are not widened; the other segment is not context)."""
+    from mjxrestore.correct.inbetween import interpolate_segments
+
+    model, *_ = trained
+    zero = dataclasses.replace(model, params=jax.tree_util.tree_map(jnp.zeros_like,
+                                                                    model.params))
+    clip = clips[1]
+    segs = [(5, 9), (11, 14), (clip.num_frames - 3, clip.num_frames)]
+    for end_mode in ("generate", "hold"):
+        out = regenerate(clip, segs, zero, config=CorrectConfig(end_mode=end_mode))
+        ref = interpolate_segments(clip, segs)
+        np.testing.assert_allclose(out.root_pos, ref.root_pos, atol=1e-4)
+        np.testing.assert_allclose(np.abs(np.sum(np.asarray(out.local_rot)
+                                                 * np.asarray(ref.local_rot), -1)), 1.0, atol=1e-4)
 
 
 def test_model_save_load_round_trip(trained, tmp_path):

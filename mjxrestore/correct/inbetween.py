@@ -233,12 +233,22 @@ def regenerate(clip, segments, model: InbetweenModel, crops=None, has_mask=None,
     crops = np.zeros((T, S, S), np.float32) if crops is None else np.asarray(crops, np.float32)
     has_mask = np.zeros(T, bool) if has_mask is None else np.asarray(has_mask, bool)
     view = np.tile([1.0, 0.0, 0.0], (T, 1)) if view is None else np.asarray(view, np.float32)
-    b = cfg.blend_frames
+    # A residual model's output is continuous by construction (the slerp fill of the neighbours
+    # plus a generated difference that vanishes at known frames), so its segments are not widened
+    # into the clean frames around them: a model that generates no difference gives exactly the
+    # `interpolate_segments` baseline.
+    b = 0 if mc.residual else cfg.blend_frames
     piece = max(1, W - 2 * max(2, min(cfg.context_frames, W // 4)) - 2 * b)
     count = 0
+    # Frames of segments not yet regenerated are never context: a long segment's later pieces
+    # and a neighbouring segment inside the same window are unknown to the model, not "known".
+    pending = np.zeros(T, bool)
+    for s, e in segments:
+        pending[s:e] = True
     for s, e in segments:
         if (s == 0 or e == T) and cfg.end_mode == "hold":
             hold_segment(root, rot, s, e)
+            pending[s:e] = False
             continue
         for ps in range(s, e, piece):
             pe = min(ps + piece, e)
@@ -249,7 +259,7 @@ def regenerate(clip, segments, model: InbetweenModel, crops=None, has_mask=None,
             ws = _window_start(lo, hi, T, W)
             idx = np.minimum(np.arange(ws, ws + W), T - 1)
             valid = np.arange(ws, ws + W) < T
-            known = valid & ~((idx >= lo) & (idx < hi))
+            known = valid & ~((idx >= lo) & (idx < hi)) & ~pending[idx]
             gen_root, gen_rot = sample_windows(
                 mc, model.params, jnp.asarray(model.mean), jnp.asarray(model.std),
                 jnp.asarray(root[idx][None]), jnp.asarray(rot[idx][None]),
@@ -263,4 +273,5 @@ def regenerate(clip, segments, model: InbetweenModel, crops=None, has_mask=None,
                                       np.asarray(gen_rot)[0, sel], w)
             root[lo:hi] = new_root
             rot[lo:hi] = _normalize(new_rot)
+            pending[lo:hi] = False
     return clip.replace(root_pos=root, local_rot=rot, source=f"inbetween({clip.name})")
