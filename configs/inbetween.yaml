@@ -49,6 +49,7 @@ inbetween:
   mask_dropout: 0.1        # masks dropped alone (keyframes kept): no-mask input seen in training
   sampler: ddim            # ddim | ddpm
   ddim_steps: 20
+  num_samples: 1           # samples per window, averaged (posterior mean; K x the sampling cost)
   guidance_scale: 1.0
   w_root: 1.0
   w_rot: 1.0

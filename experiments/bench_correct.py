@@ -91,7 +91,7 @@ SIGNALS = ("oks", "mask", "both")
 SOURCES = ("detected", "oracle")
 METHODS = ("none", "interpolate", "diffusion", "diffusion_nomask", "burst_free")
 # In-betweener fields that only change sampling, so they may be overridden on a trained model.
-SAMPLING_FIELDS = ("sampler", "ddim_steps", "guidance_scale")
+SAMPLING_FIELDS = ("sampler", "ddim_steps", "guidance_scale", "num_samples")
 ALL, END, CLIP = "all", "clip_end", "whole_clip"
 PAD = 64  # clips are padded to a multiple of this many frames for the metrics (shared compiles)
 

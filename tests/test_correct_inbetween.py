@@ -225,6 +225,31 @@ def test_residual_model_that_predicts_zero_regenerates_the_slerp_baseline(traine
                                                  * np.asarray(ref.local_rot), -1)), 1.0, atol=1e-4)
 
 
+def test_averaged_samples_keep_known_frames_and_lie_between_single_samples(trained, clips):
+    """num_samples=K draws K samples of each window in one batch and averages them: known frames
+    stay exact, and the average is closer to the mean of single draws than a single draw is."""
+    model, *_ = trained
+    W = TINY.window
+    clip = clips[0]
+    root, local = jnp.asarray(clip.root_pos[None, :W]), jnp.asarray(clip.local_rot[None, :W])
+    known = jnp.ones((1, W), bool).at[0, 4:11].set(False)
+    args = (jnp.asarray(model.mean), jnp.asarray(model.std), root, local, known,
+            jnp.zeros((1, W, TINY.mask_size, TINY.mask_size)), jnp.zeros((1, W), bool),
+            jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1)))
+    singles = np.stack([np.asarray(sample_windows(TINY, model.params, *args,
+                                                  jax.random.key(s))[0][0]) for s in range(8)])
+    avg_cfg = dataclasses.replace(TINY, num_samples=8)
+    r8, q8 = sample_windows(avg_cfg, model.params, *args, jax.random.key(100))
+    k = np.asarray(known[0])
+    np.testing.assert_array_equal(np.asarray(r8[0])[k], np.asarray(root[0])[k])
+    np.testing.assert_array_equal(np.asarray(q8[0])[k], np.asarray(local[0])[k])
+    centre = singles.mean(0)[~k]
+    spread_one = np.abs(singles[:, ~k] - centre).mean()
+    assert np.abs(np.asarray(r8[0])[~k] - centre).mean() < 0.75 * spread_one
+    with pytest.raises(ConfigError, match="num_samples"):
+        load_config(overrides=["inbetween.num_samples=0"], schema=TR.InbetweenRunConfig)
+
+
 def test_model_save_load_round_trip(trained, tmp_path):
     model, *_ = trained
     path = model.save(tmp_path / "model")

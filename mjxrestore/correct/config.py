@@ -110,6 +110,8 @@ class InbetweenConfig:
     mask_dropout: float = 0.1  # further share trained with the mask condition dropped alone
     sampler: str = "ddim"
     ddim_steps: int = 20
+    num_samples: int = 1  # samples drawn per window and averaged (the posterior mean: a lower
+    #                       joint error than one sample, at num_samples x the sampling cost)
     guidance_scale: float = 1.0  # 1 = conditional only; > 1 extrapolates away from unconditional
     # Loss weights (per term; terms are averaged over valid frames and feature channels).
     w_root: float = 1.0
@@ -154,7 +156,7 @@ class InbetweenConfig:
                f"{self.window}")
         for f in ("base_channels", "res_blocks", "groups", "time_dim", "mask_size", "patch",
                   "vit_dim", "vit_depth", "vit_heads", "mask_dim", "num_timesteps", "ddim_steps",
-                  "batch_size", "steps", "segment_min", "segment_max", "log_every",
+                  "num_samples", "batch_size", "steps", "segment_min", "segment_max", "log_every",
                   "checkpoint_every", "keep_checkpoints"):
             v = getattr(self, f)
             _check(n, isinstance(v, int) and not isinstance(v, bool) and v >= 1, f,

@@ -135,9 +135,14 @@ def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot,
     # The unconditional branch of guidance: no masks, and no keyframes unless the target needs them.
     known_u, cond_u = ((known, win.cond_x) if cfg.residual else
                        (jnp.zeros_like(known), jnp.zeros_like(win.cond_x)))
+    # num_samples > 1: every window K times in one batch; the samples are averaged below.
+    K = cfg.num_samples
+    tile = (lambda a: a) if K == 1 else (lambda a: jnp.repeat(a, K, axis=0))
+    known_k, cond_x, fixed_x = tile(known), tile(win.cond_x), tile(win.fixed_x)
+    cond, null, known_u, cond_u = tile(cond), tile(null), tile(known_u), tile(cond_u)
 
     def predict_x0(x, t):
-        out = net.apply(params, x, known, win.cond_x, t, cond, method=Denoiser.denoise)
+        out = net.apply(params, x, known_k, cond_x, t, cond, method=Denoiser.denoise)
         x0 = D.x0_from_output(sched, out, x, t, cfg.prediction)
         if cfg.guidance_scale != 1.0:
             out_u = net.apply(params, x, known_u, cond_u, t, null, method=Denoiser.denoise)
@@ -145,7 +150,8 @@ def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot,
             x0 = x0_u + cfg.guidance_scale * (x0 - x0_u)
         return x0
 
-    x = D.sample(predict_x0, sched, win.fixed_x, known, rng, cfg.sampler, cfg.ddim_steps)
+    x = D.sample(predict_x0, sched, fixed_x, known_k, rng, cfg.sampler, cfg.ddim_steps)
+    x = x.reshape((-1, K) + x.shape[1:]).mean(axis=1)  # feature-space mean of the K samples
     root, local = jax.vmap(F.decode)(x * std + win.offset, win.frame)
     keep = known[..., None]
     return jnp.where(keep, root_pos, root), jnp.where(keep[..., None], local_rot, local)
