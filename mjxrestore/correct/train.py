@@ -6,9 +6,10 @@ at a clip end do). Its masks are the capsule body's silhouettes (`degrade.video`
 camera (distance, height, field of view, azimuth, orbit), cropped like video masks
 (`masks.render_crops`). For `cond_dropout` of the samples the keyframes and masks are dropped to
 the null condition (classifier-free guidance; with `residual`, where the target is the difference
-to the keyframes' slerp fill, only the masks are). AdamW with warmup + cosine decay, gradient clipping,
-an EMA of the weights; orbax checkpoints under `<out_dir>/checkpoints` (resumed when present) and
-the EMA model under `<out_dir>/model` (`InbetweenModel.load`).
+to the keyframes' slerp fill, only the masks are). AdamW with warmup + cosine decay, gradient
+clipping, an EMA of the weights; orbax checkpoints under `<out_dir>/checkpoints` (resumed when
+present) and the EMA model under `<out_dir>/model` (`InbetweenModel.load`). Ctrl-C or SIGTERM
+stops after the running step with a checkpoint and the model written.
 
 Command line (the lead wires it as `mjxrestore train-inbetween`):
   python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
