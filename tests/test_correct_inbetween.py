@@ -117,6 +117,16 @@ def test_rendered_crops_match_cropped_video_masks(clips):
     assert np.all(rendered.mean((1, 2)) > 0.1)  # the body fills a good part of its square
 
 
+def test_ema_decay_warms_up_to_its_cap():
+    steps = jnp.array([0, 1, 10, 1000, 100000])
+    np.testing.assert_allclose(TR.ema_decay_at(steps, 0.999),
+                               [0.1, 2 / 11, 11 / 20, 1001 / 1010, 0.999], rtol=1e-6)
+    np.testing.assert_allclose(TR.ema_decay_at(steps, 0.0), 0.0)
+    # After 2,000 steps the initial weights keep a negligible share (a fixed 0.999: 13.5 %).
+    share = np.prod(np.asarray(TR.ema_decay_at(jnp.arange(2000), 0.999), np.float64))
+    assert share < 1e-3 < 0.999 ** 2000 / 100
+
+
 def test_tiny_training_run_lowers_the_loss(trained):
     model, history, before, after = trained
     assert history[-1][0] == TINY.steps

@@ -255,6 +255,13 @@ def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     return D.diffusion_loss(out, target, win["valid"], win["generate"], weights, cfg.use_joint_pos)
 
 
+def ema_decay_at(step, decay: float):
+    """The EMA's decay at optimiser step `step` (0-based): (1 + step) / (10 + step), capped at
+    `decay`. Warming it up keeps a short run's EMA from holding on to the random initial weights
+    (a fixed 0.999 still weighs them 13 % after 2,000 steps)."""
+    return jnp.minimum(decay, (1.0 + step) / (10.0 + step))
+
+
 @functools.partial(jax.jit, static_argnames=("cfg",), donate_argnames=("state",))
 def train_step(cfg: InbetweenConfig, state: TrainState, data: TrainData, mean, std, rng):
     """One optimiser step on a fresh batch: (new state, loss terms)."""
@@ -265,7 +272,8 @@ def train_step(cfg: InbetweenConfig, state: TrainState, data: TrainData, mean, s
         state.params, cfg, win, inputs, mean, std, k_loss)
     updates, opt_state = make_optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    ema = optax.incremental_update(params, state.ema, 1.0 - cfg.ema_decay)
+    ema = optax.incremental_update(params, state.ema, 1.0 - ema_decay_at(state.step,
+                                                                          cfg.ema_decay))
     terms = dict(terms, grad_norm=optax.tree.norm(grads))
     return TrainState(state.step + 1, params, ema, opt_state), terms
 
