@@ -180,21 +180,33 @@ def test_model_sampling_and_regenerated_clip(trained, clips):
 
 
 def test_interpolation_fill_is_the_slerp_baseline(clips):
-    """The in-window fill equals `interpolate_segments` on a middle gap and holds at the ends."""
+    """Inside a window: linear root and slerp between the neighbours of a middle gap, the one
+    known side held at the window ends, known frames untouched (`interpolate_segments` is this
+    fill over a whole clip)."""
     from mjxrestore.correct.inbetween import interpolate_segments
+    from mjxrestore.motion.processing import np_slerp
 
     clip = clips[1].slice(0, 24)
+    root0 = np.asarray(clip.root_pos, np.float32)
+    rot0 = np.asarray(clip.local_rot, np.float32)
     known = np.ones(24, bool)
     known[[0, 1]] = False      # a gap at the window start: held from frame 2
     known[8:15] = False        # a middle gap: slerp between frames 7 and 15
     known[21:] = False         # a gap at the end: held from frame 20
-    root, rot = F.interpolation_fill(clip.root_pos, clip.local_rot, jnp.asarray(known))
+    root, rot = F.interpolation_fill(root0, rot0, jnp.asarray(known))
+    root, rot = np.asarray(root), np.asarray(rot)
+    a = (np.arange(8, 15) - 7) / 8.0
+    np.testing.assert_allclose(root[8:15], root0[7] + a[:, None] * (root0[15] - root0[7]),
+                               atol=1e-5)
+    expect = np_slerp(np.broadcast_to(rot0[7], (7, 24, 4)), np.broadcast_to(rot0[15], (7, 24, 4)),
+                      np.broadcast_to(a[:, None], (7, 24)))
+    np.testing.assert_allclose(np.abs(np.sum(rot[8:15] * expect, -1)), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(rot[:2], np.repeat(rot0[2:3], 2, 0))
+    np.testing.assert_array_equal(root[21:], np.repeat(root0[20:21], 3, 0))
+    np.testing.assert_array_equal(rot[known], rot0[known])
+    assert not np.allclose(root[8:15], root0[8:15], atol=1e-4)  # the gap really changed
     ref = interpolate_segments(clip, [(0, 2), (8, 15), (21, 24)])
-    np.testing.assert_allclose(root, ref.root_pos, atol=1e-5)
-    np.testing.assert_allclose(np.abs(np.sum(np.asarray(rot) * np.asarray(ref.local_rot), -1)),
-                               1.0, atol=1e-5)
-    np.testing.assert_array_equal(np.asarray(rot)[known], np.asarray(clip.local_rot)[known])
-    assert not np.allclose(root[8:15], clip.root_pos[8:15], atol=1e-4)  # the gap really changed
+    np.testing.assert_array_equal(ref.local_rot, rot)
 
 
 def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips):

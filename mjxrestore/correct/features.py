@@ -89,5 +89,6 @@ def interpolation_fill(root_pos, local_rot, known):
     a = jnp.where(n > p, (t - p) / jnp.maximum(n - p, 1), 0.0).astype(root_pos.dtype)
     root = root_pos[p] + a[:, None] * (root_pos[n] - root_pos[p])
     rot = R.slerp(local_rot[p], local_rot[n], jnp.broadcast_to(a[:, None], local_rot.shape[:2]))
+    rot = jnp.where((n == p)[:, None, None], local_rot[p], rot)  # held frames exactly
     return (jnp.where(known[:, None], root_pos, root),
             jnp.where(known[:, None, None], local_rot, rot))

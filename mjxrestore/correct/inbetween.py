@@ -195,21 +195,15 @@ def hold_segment(root, rot, start: int, end: int):
 
 def interpolate_segments(clip, segments, end_mode: str = "hold"):
     """The baseline: slerp (rotations) and linear (root) interpolation across each segment between
-    its clean neighbours; one-sided segments are held at the clean neighbour."""
-    root = np.array(clip.root_pos, np.float32)
-    rot = np.array(clip.local_rot, np.float32)
-    T = clip.num_frames
+    its clean neighbours; one-sided segments are held at the clean neighbour (`end_mode` is only
+    for the signature shared with `regenerate`'s config). Adjacent segments count as one gap."""
+    known = np.ones(clip.num_frames, bool)
     for s, e in segments:
-        if s == 0 or e == T:
-            hold_segment(root, rot, s, e)
-            continue
-        a = (np.arange(s, e) - (s - 1)) / (e - s + 1)
-        r0, r1 = np.broadcast_to(root[s - 1], (e - s, 3)), np.broadcast_to(root[e], (e - s, 3))
-        q0 = np.broadcast_to(rot[s - 1], (e - s, 24, 4))
-        q1 = np.broadcast_to(rot[e], (e - s, 24, 4))
-        root[s:e] = r0 + a[:, None] * (r1 - r0)
-        rot[s:e] = np_slerp(q0, q1, np.broadcast_to(a[:, None], (e - s, 24)))
-    return clip.replace(root_pos=root, local_rot=rot, source=f"interpolate({clip.name})")
+        known[s:e] = False
+    root, rot = F.interpolation_fill(np.asarray(clip.root_pos, np.float32),
+                                     np.asarray(clip.local_rot, np.float32), jnp.asarray(known))
+    return clip.replace(root_pos=np.asarray(root), local_rot=np.asarray(rot),
+                        source=f"interpolate({clip.name})")
 
 
 def _window_start(lo: int, hi: int, T: int, W: int) -> int:
