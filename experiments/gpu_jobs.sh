@@ -8,11 +8,11 @@
 # A call returns at most 8 files: each job's comment says which it writes; set LOGS=/root/logs to
 # keep the logs there instead (their tails are printed, and the output's tail comes back).
 
-mkdir -p "${LOGS:-$OUT}"
 _log() { grep --line-buffered -v -E "^Module |^Warp |^   (CUDA|Devices|Kernel cache|\"cuda|\"cpu)|^     /root/.cache"; }
 
 # bench_env.json, bench_env.log (~90 s): env vs raw mjx.step, warp, body-floor contacts.
 job_env_bench() {
+  mkdir -p "${LOGS:-$OUT}"
   local batches=${1:-8192} modes=${2:-floor} impl=${3:-warp}
   timeout "${BENCH_ENV_TIMEOUT:-100}" python experiments/bench_env.py --impl "$impl" --modes "$modes" \
     --batches "$batches" --steps 50 --out "$OUT/bench_env.json" 2>&1 | _log > "${LOGS:-$OUT}/bench_env.log"
@@ -37,6 +37,7 @@ job_pretrain() {
 # ib_model.tgz, ib.log: the in-betweener trained for `minutes` (model folder tarred: orbax writes
 # nested files); resumes from /root/ib's checkpoints on a warm machine.
 job_inbetween() {
+  mkdir -p "${LOGS:-$OUT}"
   local minutes=${1:-6} limit=${2:-480}
   timeout "$limit" python -m mjxrestore train-inbetween out_dir=/root/ib inbetween.base_channels=96 \
     inbetween.max_minutes="$minutes" 2>&1 | _log > "${LOGS:-$OUT}/ib.log"
