@@ -13,7 +13,7 @@ from mjxrestore.motion import processing as P
 from mjxrestore.motion import retarget as RT
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import ClipError
-from mjxrestore.motion.formats.bvh import load_bvh, parse_bvh, save_bvh
+from mjxrestore.motion.formats.bvh import calibration_frame, load_bvh, parse_bvh, save_bvh
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
 from mjxrestore.motion.kinematics import joint_positions
 
@@ -127,8 +127,9 @@ def test_cmu_loads_as_cmu_rig(cmu):
     for name, frames in (("01_01", 2752), ("01_03", 4511)):
         c = cmu[name]
         assert c.meta["rig"] == "cmu" and c.meta["source_fps"] == 120.0 and c.fps == 30.0
-        # 120 fps -> 30 fps over (frames - 1) / 120 s.
-        assert c.num_frames == (frames - 1) // 4 + 1
+        # The calibration T-pose in frame 0 is dropped; 120 fps -> 30 fps over (frames - 2) / 120 s.
+        assert c.meta["dropped_first_frame"]
+        assert c.num_frames == (frames - 2) // 4 + 1
         assert np.all(np.isfinite(c.local_rot)) and np.all(np.isfinite(c.root_pos))
 
 
@@ -172,8 +173,11 @@ def test_cmu_body_upright_and_moving_forward(cmu, cmu_pos):
     assert np.linalg.norm(r[-1, :2] - r[0, :2]) > 2.5
 
 
-def test_cmu_first_frame_is_a_t_pose_then_arms_come_down(cmu_pos):
-    for pos in cmu_pos.values():
+def test_cmu_first_frame_is_a_t_pose_then_arms_come_down(motions_dir):
+    for name in ("01_01", "01_03"):
+        kept = load_bvh(motions_dir / "cmu" / f"{name}.bvh", first_frame="keep")
+        assert not kept.meta["dropped_first_frame"]
+        pos = np.asarray(joint_positions(kept))
         arm = (np.linalg.norm(S.REST_OFFSETS[J["L_Elbow"]])
                + np.linalg.norm(S.REST_OFFSETS[J["L_Wrist"]]))
         for side, sign in (("L_", 1.0), ("R_", -1.0)):
@@ -184,6 +188,29 @@ def test_cmu_first_frame_is_a_t_pose_then_arms_come_down(cmu_pos):
             # wrists below the shoulders in most frames.
             below = pos[1:, J[side + "Wrist"], 2] < pos[1:, J[side + "Shoulder"], 2]
             assert below.mean() > 0.7
+
+
+def test_calibration_frame_detection(cmu):
+    # The default load drops the T-pose: the clip now starts in motion (no jump at frame 0).
+    for c in cmu.values():
+        rot = np.asarray(c.local_rot)
+        assert not calibration_frame(rot)
+        # Put a T-pose (identity rotations) back in front: detected.
+        tpose = np.tile([1.0, 0.0, 0.0, 0.0], (1, rot.shape[1], 1)).astype(rot.dtype)
+        assert calibration_frame(np.concatenate([tpose, rot]))
+    # A frame-0 change no larger than the clip's own changes is motion, not calibration.
+    rot = np.asarray(cmu["01_01"].local_rot)
+    assert not calibration_frame(np.concatenate([rot[:1], rot]))
+
+
+def test_first_frame_modes(cmu_short):
+    auto, kept = load_bvh(cmu_short), load_bvh(cmu_short, first_frame="keep")
+    dropped = load_bvh(cmu_short, first_frame="drop")
+    assert auto.meta["dropped_first_frame"] and not kept.meta["dropped_first_frame"]
+    assert kept.num_frames == auto.num_frames + 1 == dropped.num_frames + 1
+    np.testing.assert_allclose(np.asarray(auto.local_rot), np.asarray(kept.local_rot)[1:], atol=1e-6)
+    with pytest.raises(ValueError, match="first_frame"):
+        load_bvh(cmu_short, first_frame="skip")
 
 
 # --- rig detection, user maps -------------------------------------------------------------------------

@@ -249,8 +249,26 @@ def _header_value(path, lines, n, key):
                         f"'{text[len(key):].strip()[:40]}'") from None
 
 
+def calibration_frame(rot: np.ndarray, min_deg: float = 5.0, factor: float = 2.0) -> bool:
+    """Whether frame 0 of local rotations [T, J, 4] is a calibration pose, not motion.
+
+    Mocap conversions (the CMU BVH files among them) often put the rig's T-pose in frame 0: the
+    motion then jumps from it to frame 1, which a simulated humanoid started at frame 0 cannot
+    follow. Frame 0 counts as such when its joint rotation change to frame 1 (in degrees, averaged
+    over the joints: single noisy joints such as the CMU thumbs flip by 180 degrees mid-clip)
+    exceeds both `min_deg` and `factor` times the largest such change between later frames
+    (CMU 01_01: 17.0 vs 1.6; 01_03: 19.4 vs 6.9).
+    """
+    if rot.shape[0] < 3:
+        return False
+    dot = np.abs(np.sum(rot[1:] * rot[:-1], axis=-1)).clip(0.0, 1.0)
+    step_deg = np.rad2deg(2.0 * np.arccos(dot)).mean(axis=-1)  # [T-1] mean joint change
+    return bool(step_deg[0] > min_deg and step_deg[0] > factor * step_deg[1:].max())
+
+
 def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up=None, left=None,
-             ground: bool | None = None, scale: float | None = None) -> Clip:
+             ground: bool | None = None, scale: float | None = None,
+             first_frame: str = "auto") -> Clip:
     """A BVH file of any humanoid rig as a SMPL-24 clip.
 
     Args:
@@ -262,8 +280,10 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
       ground: put the soles on the floor; default True except for the SMPL-24 rig (our own exports
         keep their heights, e.g. a floating video capture).
       scale: file units -> metres; default SMPL leg length / the rig's leg length.
+      first_frame: 'auto' drops frame 0 when it is a calibration pose (`calibration_frame`: a
+        T-pose the motion jumps away from, as in the CMU conversions); 'keep' or 'drop' force it.
     Returns:
-      the clip; meta has name, rig (the map used), source_fps.
+      the clip; meta has name, rig (the map used), source_fps, dropped_first_frame.
 
     Example:
       >>> clip = load_bvh("01_01.bvh", fps=30)
@@ -275,6 +295,13 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
         raise ClipError(f"{path}: field 'Frames': a clip needs at least 2 frames, got "
                         f"{bvh.motion.shape[0]}")
     rot, trans = bvh.local_motion()
+    if first_frame not in ("auto", "keep", "drop"):
+        raise ValueError(f"{path}: first_frame must be 'auto', 'keep' or 'drop', got {first_frame!r}")
+    drop = first_frame == "drop" or (first_frame == "auto" and calibration_frame(rot))
+    if drop:
+        if rot.shape[0] < 3:
+            raise ClipError(f"{path}: field 'Frames': dropping the first frame leaves fewer than 2")
+        rot, trans = rot[1:], trans[1:]
     root_pos = trans[:, 0]
     has_pos = [any(c in _POS for c in ch) for ch in bvh.channels]
     local_pos = trans if any(has_pos[1:]) else None
@@ -285,7 +312,8 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
     if ground is None:
         ground = map_name != "smpl"
     meta = {"name": os.path.splitext(os.path.basename(path))[0], "rig": map_name,
-            "source_fps": bvh.fps}
+            "source_fps": bvh.fps,
+            "dropped_first_frame": drop}
     return RT.finish_clip(root, local, path, meta, fps=bvh.fps, out_fps=fps, ground=ground)
 
 
