@@ -12,7 +12,8 @@ import pytest
 
 from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, detect,
                                 interpolate_segments, load_camera, load_keypoints, load_masks)
-from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median, bucket, dilate,
+from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median, _smooth_similarity,
+                                       _window_trend_at_ends, bucket, dilate,
                                        keypoint_scores, mask_scores, outside_distance,
                                        running_median, segments_from_flags, signal_flags)
 from mjxrestore.correct.inbetween import blend
@@ -246,6 +247,20 @@ def test_outside_distance_running_median_and_score_filter_by_hand():
     valid = np.arange(8) < 6
     med = np.asarray(_running_median(x, valid, window=3))[:6, 0]
     np.testing.assert_array_equal(med, [1, 1, 2, 3, 4, 4])
+    # Where the window is cut by an end, a line through it: a drift speeding up at the clip end
+    # (slope 1, then 3 per frame) is followed, not trailed; the interior is left to the median.
+    ramp = np.concatenate([np.arange(6.0), 5.0 + 3.0 * np.arange(1, 5)])[:, None].astype(np.float32)
+    ramp[7] = np.nan  # a frame the first pass found inconsistent
+    v10 = np.ones(10, bool)
+    trend = np.asarray(_window_trend_at_ends(ramp, v10, 5))[:, 0]
+    assert np.all(np.isnan(trend[2:8]))
+    np.testing.assert_allclose(trend[:2], [0.0, 1.0], atol=1e-5)
+    # Frame 9 from frames 8 and 9 only (7 is NaN, 10 and 11 are outside): a line through 3 values
+    # at least is needed; frame 8 from 6, 8, 9: on the steep part, far ahead of a median.
+    assert np.isnan(trend[9]) and trend[8] > 13.0
+    smooth = np.asarray(_smooth_similarity(np.repeat(ramp, 3, 1), np.ones(10, bool), v10, 11,
+                                           fallback=np.zeros((10, 3), np.float32)))[:, 0]
+    assert smooth[8] > 13.0
     # A one-frame spike is detector noise, a two-frame run a burst (majority of 3 frames;
     # frames without evidence do not vote, and at frames 0 and 6 one of two is no majority).
     err = np.array([0.0, 0.5, 0.0, 0.0, 0.5, 0.5, 0.0, np.nan, np.nan])

@@ -119,6 +119,28 @@ def _window_median(x, valid, window: int, shift: bool = True):
     return jnp.nanmedian(vals, axis=1)
 
 
+def _window_trend_at_ends(x, valid, window: int):
+    """[T, D]: where the centred `window` is cut by an end of the valid frames, the value at the
+    frame of a least-squares line through the window's non-NaN values (one-sided windows then
+    follow a trend instead of lagging half a window behind it); NaN elsewhere and where fewer than
+    three values or a degenerate spread remain."""
+    T = x.shape[0]
+    n = jnp.sum(valid.astype(jnp.int32))
+    offs = jnp.arange(window) - window // 2
+    idx = jnp.arange(T)[:, None] + offs[None, :]  # [T, window]
+    inside = (idx >= 0) & (idx < n)
+    vals = x[jnp.clip(idx, 0, T - 1)]  # [T, window, D]
+    w = (inside[..., None] & ~jnp.isnan(vals)).astype(x.dtype)
+    y = jnp.where(w > 0, vals, 0.0)
+    d = offs.astype(x.dtype)[None, :, None]
+    s0, s1, s2 = jnp.sum(w, 1), jnp.sum(w * d, 1), jnp.sum(w * d * d, 1)
+    sy, sdy = jnp.sum(w * y, 1), jnp.sum(w * d * y, 1)
+    det = s0 * s2 - s1 * s1
+    value = (s2 * sy - s1 * sdy) / jnp.where(det > 1e-6, det, 1.0)
+    cut = ~jnp.all(inside, axis=1)[:, None]
+    return jnp.where(cut & (s0 >= 3) & (det > 1e-6), value, jnp.nan)
+
+
 def running_median_jax(x, valid, window: int):
     """Running median [T, D] of x [T, D] over `window` frames, ignoring NaN entries and the frames
     where valid [T] is False (bucket padding, a suffix); 0 where a window holds no value. The
@@ -165,12 +187,16 @@ def _smooth_similarity(meas, ok, valid, window: int, fallback=None):
     """Running median [T, 3] of the measurements where ok [T]; where a window has none, the
     fallback (or the identity). With a fallback (the second pass, bursts already left out) the
     window is half as long and truncated at the ends, so that it follows faster drift and does not
-    lag at the clip ends; where that short window has no frame left, the full one is used."""
+    lag at the clip ends (there, where the short window is cut, a line through it instead of its
+    median: drift that speeds up at a clip end is followed, not trailed by half a window); where
+    that short window has no frame left, the full one is used."""
     m = jnp.where((ok & valid)[:, None], meas, jnp.nan)
     full = _window_median(m, valid, window)
     if fallback is None:
         return jnp.nan_to_num(full, nan=0.0)
-    short = _window_median(m, valid, max(window // 2, 1) | 1, shift=False)
+    half = max(window // 2, 1) | 1
+    trend = _window_trend_at_ends(m, valid, half)
+    short = jnp.where(jnp.isnan(trend), _window_median(m, valid, half, shift=False), trend)
     return jnp.where(jnp.isnan(short), jnp.where(jnp.isnan(full), fallback, full), short)
 
 
