@@ -10,11 +10,12 @@
 
 _log() { grep --line-buffered -v -E "^Module |^Warp |^   (CUDA|Devices|Kernel cache|\"cuda|\"cpu)|^     /root/.cache"; }
 
-# bench_env.json, bench_env.log (~90 s): env vs raw mjx.step, warp, body-floor contacts.
+# bench_env.json, bench_env.log: env vs raw mjx.step, warp, body-floor contacts. Give it 200 s on a
+# fresh machine: on 2026-12-15 (H100, cold cache) 80 s did not reach the first row (two compiles).
 job_env_bench() {
   mkdir -p "${LOGS:-$OUT}"
   local batches=${1:-8192} modes=${2:-floor} impl=${3:-warp}
-  timeout "${BENCH_ENV_TIMEOUT:-100}" python experiments/bench_env.py --impl "$impl" --modes "$modes" \
+  timeout "${BENCH_ENV_TIMEOUT:-200}" python experiments/bench_env.py --impl "$impl" --modes "$modes" \
     --batches "$batches" --steps 50 --out "$OUT/bench_env.json" 2>&1 | _log > "${LOGS:-$OUT}/bench_env.log"
   tail -8 "${LOGS:-$OUT}/bench_env.log"
 }
