@@ -362,3 +362,44 @@ def test_a_stop_signal_checkpoints_saves_and_resumes(clips, tmp_path):
     _, history = TR.train(dataclasses.replace(cfg, steps=3), clips, jax.random.key(0),
                           str(tmp_path))
     assert [s for s, _ in history] == [3]
+
+
+def test_shipped_model_repairs_a_tipped_pelvis(clips):
+    """The in-betweener shipped in the package (trained on the real clips) loads by default, stays
+    under the 16 MiB budget and repairs a 6-frame burst better than leaving it: the regenerated
+    frames are close to the clean clip, the others untouched."""
+    import pathlib
+
+    from mjxrestore.correct import correct_with_report
+    from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR
+    from mjxrestore.correct.inputs import Camera
+    from mjxrestore.motion.kinematics import joint_positions
+
+    files = [p for p in pathlib.Path(DEFAULT_MODEL_DIR).rglob("*") if p.is_file()]
+    assert sum(p.stat().st_size for p in files) < 16 * 2**20
+    clip = clips[1]  # the run: 25 frames
+    T = clip.num_frames
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    eye = jnp.tile(jnp.array([[4.0, 0.5, 1.2]]), (T, 1))
+    Rc, t = camera.look_at(eye, jnp.tile(pos[T // 2, 0][None], (T, 1)))
+    K = camera.intrinsics(128, 96, 60.0)
+    masks = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), 96, 128))
+    tip = R.quat_from_axis(0, jnp.float32(np.pi / 2))
+    local = np.array(clip.local_rot)
+    local[9:15, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (6, 4)), local[9:15, 0]))
+    bad = clip.replace(local_rot=local)
+    cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), 128, 96)
+    out, report = correct_with_report(bad, masks=masks, camera=cam,
+                                      config=CorrectConfig(align_window=0, blend_frames=2))
+    assert report.method == "diffusion" and report.detection.flags[9:15].all()
+    ref, before, after = (np.asarray(joint_positions(c)) for c in (clip, bad, out))
+    err = lambda p: np.linalg.norm(p[9:15] - ref[9:15], axis=-1).mean()  # noqa: E731
+    slerp, _ = correct_with_report(bad, masks=masks, camera=cam, config=CorrectConfig(
+        align_window=0, blend_frames=2, method="interpolate"))
+    # The tipped pelvis puts the joints 0.53 m off; the repair brings them to 69 mm, on par with
+    # slerp across the gap (71 mm: this 25-frame run cycle is fast).
+    assert err(before) > 0.3 and err(after) < 0.2 * err(before)
+    assert err(after) < 1.2 * err(np.asarray(joint_positions(slerp)))
+    flags = report.detection.flags
+    far = ~np.convolve(flags, np.ones(5), "same").astype(bool)
+    np.testing.assert_array_equal(np.asarray(out.local_rot)[far], local[far])
