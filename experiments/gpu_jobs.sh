@@ -46,11 +46,12 @@ job_inbetween() {
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
 
-# bench_correct.json (+ .md), bench_correct.log: needs /root/ib/model; extra args are overrides
-# (e.g. inbetween.num_samples=8).
+# bench_correct.json (+ .md), bench_correct.log: the model trained on this machine (/root/ib/model)
+# or else the shipped one; extra args are overrides (e.g. inbetween.num_samples=8).
 job_correct_bench() {
   local minutes=${1:-2.5} limit=${2:-300}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
-  timeout "$limit" python experiments/bench_correct.py --model /root/ib/model --seeds 0,1 \
+  local model=mjxrestore/data/models/inbetween; [ -d /root/ib/model ] && model=/root/ib/model
+  timeout "$limit" python experiments/bench_correct.py --model "$model" --seeds 0,1 \
     --minutes "$minutes" --out "$OUT" "$@" 2>&1 | _log > "$OUT/bench_correct.log"
   tail -30 "$OUT/bench_correct.log"
 }

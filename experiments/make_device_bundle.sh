@@ -4,7 +4,9 @@
 # ../shared/tools/device-warp.sh (in .w1 ... .wN/). Unpacks them (cp312 x86-64 wheels unpack as
 # plain folders), drops what the GPU run never loads (warp's CPU compiler, examples, tests, MuJoCo's
 # studio, MJX's test data), compresses with xz (the deflate wheels come to 176 MiB, this to ~86 MiB)
-# and splits into two parts small enough to travel beside the working tree (64 MiB a call).
+# and splits into PARTS parts (default 3) small enough to travel beside the working tree (64 MiB a
+# call, the tree included: with the shipped in-betweener the tree is ~23 MiB, so halves of the
+# ~86 MiB bundle no longer fit). Part i of N is .d<i+1>/dpart<i>of<N>.
 set -euo pipefail
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
@@ -15,9 +17,11 @@ rm -rf "$tmp/site/warp/bin/warp-clang.so" "$tmp/site/warp/examples" "$tmp/site/w
   "$tmp/site/mujoco/experimental" "$tmp/site/mujoco/mjx/test_data" "$tmp/site/mujoco/mjx/integration_test"
 find "$tmp/site" -name "*_test.py" -delete
 tar cf - -C "$tmp/site" . | xz -T0 -6 > "$tmp/site.tar.xz"
-split -n 2 -d -a 1 "$tmp/site.tar.xz" "$tmp/dpart"
-for i in 1 2; do
+parts=${PARTS:-3}
+split -n "$parts" -d -a 1 "$tmp/site.tar.xz" "$tmp/dpart"
+rm -rf .d[0-9]
+for i in $(seq 1 "$parts"); do
   d=".d$i"; grep -qx "/$d/" .git/info/exclude 2>/dev/null || echo "/$d/" >> .git/info/exclude
-  rm -rf "$d"; mkdir "$d"; mv "$tmp/dpart$((i - 1))" "$d/"
+  mkdir "$d"; mv "$tmp/dpart$((i - 1))" "$d/dpart$((i - 1))of$parts"
 done
-du -sh .d1 .d2
+du -sh .d[0-9]
