@@ -21,9 +21,14 @@ job_env_bench() {
 }
 
 # policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
-# /root/pt when a previous call left a policy there, and leaves its own there for the next.
+# /root/pt when a previous call left a policy there, and leaves its own there for the next. On a
+# fresh machine /root/pt is seeded from a carried .pt/ (git-excluded: the last session's
+# policy.msgpack(+.json) and disc.msgpack, ~16 MiB), so training goes on across sessions.
 job_pretrain() {
   local minutes=${1:-4.5} limit=${2:-440}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
+  if [ ! -f /root/pt/policy.msgpack ] && [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
+    mkdir -p /root/pt && cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
+  fi
   local resume=()
   [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
   timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" "${resume[@]}" --out "$OUT" \

@@ -4,9 +4,10 @@
 # ../shared/tools/device-warp.sh (in .w1 ... .wN/). Unpacks them (cp312 x86-64 wheels unpack as
 # plain folders), drops what the GPU run never loads (warp's CPU compiler, examples, tests, MuJoCo's
 # studio, MJX's test data), compresses with xz (the deflate wheels come to 176 MiB, this to ~86 MiB)
-# and splits into PARTS parts (default 3) small enough to travel beside the working tree (64 MiB a
+# and splits into PARTS parts (default 4) small enough to travel beside the working tree (64 MiB a
 # call, the tree included: with the shipped in-betweener the tree is ~23 MiB, so halves of the
-# ~86 MiB bundle no longer fit). Part i of N is .d<i+1>/dpart<i>of<N>.
+# ~86 MiB bundle no longer fit, and a quarter leaves room for a carried pre-training state, .pt/,
+# of ~16 MiB). Part i of N is .d<i+1>/dpart<i>of<N>.
 set -euo pipefail
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
@@ -17,7 +18,7 @@ rm -rf "$tmp/site/warp/bin/warp-clang.so" "$tmp/site/warp/examples" "$tmp/site/w
   "$tmp/site/mujoco/experimental" "$tmp/site/mujoco/mjx/test_data" "$tmp/site/mujoco/mjx/integration_test"
 find "$tmp/site" -name "*_test.py" -delete
 tar cf - -C "$tmp/site" . | xz -T0 -6 > "$tmp/site.tar.xz"
-parts=${PARTS:-3}
+parts=${PARTS:-4}
 split -n "$parts" -d -a 1 "$tmp/site.tar.xz" "$tmp/dpart"
 rm -rf .d[0-9]
 for i in $(seq 1 "$parts"); do
