@@ -208,7 +208,8 @@ def test_first_frame_modes(cmu_short):
     dropped = load_bvh(cmu_short, first_frame="drop")
     assert auto.meta["dropped_first_frame"] and not kept.meta["dropped_first_frame"]
     assert kept.num_frames == auto.num_frames + 1 == dropped.num_frames + 1
-    np.testing.assert_allclose(np.asarray(auto.local_rot), np.asarray(kept.local_rot)[1:], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(auto.local_rot), np.asarray(kept.local_rot)[1:],
+                               atol=1e-6)
     with pytest.raises(ValueError, match="first_frame"):
         load_bvh(cmu_short, first_frame="skip")
 

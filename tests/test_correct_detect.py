@@ -12,8 +12,8 @@ import pytest
 
 from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, detect,
                                 interpolate_segments, load_camera, load_keypoints, load_masks)
-from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median, _smooth_similarity,
-                                       _window_trend_at_ends, bucket, dilate,
+from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median,
+                                       _smooth_similarity, _window_trend_at_ends, bucket, dilate,
                                        keypoint_scores, mask_scores, outside_distance,
                                        running_median, segments_from_flags, signal_flags)
 from mjxrestore.correct.inbetween import blend

@@ -11,13 +11,12 @@ mask-conditioned diffusion in-betweener.
 from __future__ import annotations
 
 import os
-import sys
-import types
 import warnings
 from typing import NamedTuple
 
 import numpy as np
 
+from mjxrestore._callable import make_callable
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.detect import Detection, detect, segments_from_flags
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
@@ -122,13 +121,5 @@ def benchmark_stage(clip, info):
                    config=cfg.correct if cfg is not None else None)
 
 
-class _CallableModule(types.ModuleType):
-    """`mjxrestore.correct(clip, ...)` is the public entry point (DESIGN.md) while
-    `mjxrestore.correct` stays the package of the correction module: calling the package calls
-    `correct`."""
-
-    def __call__(self, *args, **kwargs):
-        return correct(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
+# `mjxrestore.correct(clip, ...)` calls `correct` (the package stays importable as such).
+make_callable(__name__, "correct")

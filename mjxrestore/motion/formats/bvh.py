@@ -296,7 +296,8 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
                         f"{bvh.motion.shape[0]}")
     rot, trans = bvh.local_motion()
     if first_frame not in ("auto", "keep", "drop"):
-        raise ValueError(f"{path}: first_frame must be 'auto', 'keep' or 'drop', got {first_frame!r}")
+        raise ValueError(f"{path}: first_frame must be 'auto', 'keep' or 'drop', "
+                         f"got {first_frame!r}")
     drop = first_frame == "drop" or (first_frame == "auto" and calibration_frame(rot))
     if drop:
         if rot.shape[0] < 3:
