@@ -233,3 +233,32 @@ def test_critic_warmup_skips_evaluating_the_unchanged_controller(degraded_walk):
     assert res.best_iteration in (0, 3)
     with pytest.raises(ValueError, match="adapt.critic_warmup"):
         load_config(overrides=["adapt.critic_warmup=-1"])
+
+
+def test_pretrained_policy_gains_residual_outputs_that_start_at_zero():
+    """A policy pre-trained without residual forces, fitted to the adaptation network (6 more
+    outputs): its joint actions are unchanged and its residual forces are exactly zero for any
+    observation, so adaptation starts from the pretrained controller itself."""
+    from mjxrestore.adapt.core import expand_to
+    from mjxrestore.env.observation import obs_size
+    from mjxrestore.rl.networks import ppo_networks_from_config
+
+    cfg = load_config(overrides=OVERRIDES)
+    _, ppo, _ = adaptation_settings(cfg, cfg.adapt, None)
+    small = ppo_networks_from_config(ppo, obs_size(1), 69)
+    big = ppo_networks_from_config(ppo, obs_size(1), 75)
+    pre = jax.tree_util.tree_map(np.asarray, small.init(jax.random.PRNGKey(1)).policy)
+    out = pre["params"]["mean"]["out"]
+    out["bias"] = out["bias"] + 0.3  # a trained-looking, nonzero output layer
+    target = jax.tree_util.tree_map(np.asarray, big.init(jax.random.PRNGKey(2)).policy)
+    fitted = expand_to(pre, target)
+    obs = np.random.default_rng(0).normal(size=(5, obs_size(1))).astype(np.float32) * 3.0
+    mean_pre, _ = small.policy.apply(pre, obs)
+    mean_fit, log_std = big.policy.apply(fitted, obs)
+    np.testing.assert_allclose(np.asarray(mean_fit[:, :69]), np.asarray(mean_pre), atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(mean_fit[:, 69:]), 0.0)
+    np.testing.assert_allclose(np.asarray(log_std[:, 69:]), ppo.log_std_init)
+    # The other way round (residual outputs, adapted with them off): the first actions are kept.
+    back = expand_to(fitted, pre)
+    np.testing.assert_allclose(np.asarray(small.policy.apply(back, obs)[0]), np.asarray(mean_pre),
+                               atol=1e-6)

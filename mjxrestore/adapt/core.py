@@ -144,25 +144,29 @@ def resolve_policy(policy) -> tuple[Any, dict] | None:
 
 
 def expand_to(loaded, target):
-    """Loaded parameters in the shapes of `target`: equal shapes are copied; an output layer
-    with fewer actions (a pretrained policy without residual-force outputs) is padded with the
-    target's initial values for the new actions (near-zero means, the initial log-std); one with
-    more (residual outputs, adapted with residual forces off) keeps its first actions."""
+    """Loaded parameters in the shapes of `target`: equal shapes are copied; an output layer with
+    fewer actions (a pretrained policy without residual-force outputs) gets zero weights and bias
+    for the new actions, so the adapted controller starts as exactly the pretrained one (no
+    residual force: a freshly initialised output, however small, becomes a pelvis force of ~100 N
+    at a 1000-N scale and knocked a pretrained walk off its clip), and the new log-std entries
+    take the target's initial value; one with more (residual outputs, adapted with residual
+    forces off) keeps its first actions."""
 
-    def fit(src, dst):
+    def fit(path, src, dst):
         src, dst = np.asarray(src), np.asarray(dst)
         if src.shape == dst.shape:
             return src.astype(dst.dtype)
         if src.ndim == dst.ndim and src.shape[:-1] == dst.shape[:-1]:
             if src.shape[-1] < dst.shape[-1]:
-                out = dst.copy()
+                name = str(getattr(path[-1], "key", path[-1])) if path else ""
+                out = np.zeros_like(dst) if name in ("kernel", "bias") else dst.copy()
                 out[..., : src.shape[-1]] = src
                 return out
             return src[..., : dst.shape[-1]].astype(dst.dtype)  # residual outputs dropped
         raise ValueError(f"adapt: pretrained parameter of shape {src.shape} does not fit the "
                          f"adaptation network's {dst.shape}")
 
-    return jax.tree_util.tree_map(fit, loaded, target)
+    return jax.tree_util.tree_map_with_path(fit, loaded, target)
 
 
 def _header(trainer: Trainer, cfg, iterations: int) -> dict:
