@@ -26,6 +26,9 @@ def _add_format_args(p):
                    help="input format (clip, amass, gvhmr, tram, bvh, deepmimic); detected if omitted")
     p.add_argument("--rig-map", default=None,
                    help="BVH: YAML file mapping SMPL joint names to the rig's joint names")
+    p.add_argument("--first-frame", default=None, choices=["auto", "keep", "drop"],
+                   help="BVH: frame 0 as a calibration T-pose: 'auto' (default) drops it when "
+                   "the motion jumps away from it, 'keep' or 'drop' force it")
     p.add_argument("--which", default=None, choices=["global", "incam"],
                    help="GVHMR: which parameter set to read (default global)")
 
@@ -34,6 +37,8 @@ def _format_kwargs(args) -> dict:
     kw = {}
     if args.rig_map:
         kw["rig_map"] = args.rig_map
+    if args.first_frame:
+        kw["first_frame"] = args.first_frame
     if args.which:
         kw["which"] = args.which
     return kw

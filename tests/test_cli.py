@@ -32,6 +32,23 @@ def test_convert_and_info_on_every_shipped_clip(motions_dir, tmp_path, capsys):
         assert -0.03 < info["min_foot_height_m"] < 0.05, (src.name, info["min_foot_height_m"])
 
 
+def test_bvh_first_frame_option(motions_dir, tmp_path):
+    src = str(motions_dir / "cmu" / "01_01.bvh")
+    clips = {}
+    for mode in ("auto", "keep"):
+        out = tmp_path / f"{mode}.npz"
+        assert main(["convert", src, str(out), "--first-frame", mode]) == 0
+        clips[mode] = Clip.load(out)
+    # Kept, frame 0 is the calibration T-pose: the largest joint rotation change to frame 1 is
+    # far beyond the motion's; dropped, the clip starts in motion.
+    def first_step_deg(c):
+        q = np.asarray(c.local_rot)
+        return np.rad2deg(2 * np.arccos(np.abs(np.sum(q[1] * q[0], -1)).clip(0, 1))).max()
+
+    assert first_step_deg(clips["keep"]) > 45.0 > 15.0 > first_step_deg(clips["auto"])
+    assert clips["auto"].meta["dropped_first_frame"] and not clips["keep"].meta["dropped_first_frame"]
+
+
 def test_info_prints_a_readable_table(motions_dir, capsys):
     assert main(["info", str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")]) == 0
     out = capsys.readouterr().out
