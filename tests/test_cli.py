@@ -46,7 +46,8 @@ def test_bvh_first_frame_option(motions_dir, tmp_path):
         return np.rad2deg(2 * np.arccos(np.abs(np.sum(q[1] * q[0], -1)).clip(0, 1))).max()
 
     assert first_step_deg(clips["keep"]) > 45.0 > 15.0 > first_step_deg(clips["auto"])
-    assert clips["auto"].meta["dropped_first_frame"] and not clips["keep"].meta["dropped_first_frame"]
+    assert clips["auto"].meta["dropped_first_frame"]
+    assert not clips["keep"].meta["dropped_first_frame"]
 
 
 def test_info_prints_a_readable_table(motions_dir, capsys):
