@@ -308,25 +308,35 @@ def test_configs_validate_and_yaml_loads():
         load_config("inbetween", overrides=["inbetween.wndow=8"], schema=TR.InbetweenRunConfig)
 
 
-def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
-    """A clip whose pelvis tips over for 6 frames, seen through masks of the clean clip: `correct`
-    flags those frames, regenerates them with the model and leaves the rest alone."""
-    from mjxrestore.correct import correct_with_report
+def tipped_pelvis(clip, start: int, stop: int, width: int, height: int):
+    """(clip with its pelvis tipped over by 90 degrees on frames [start, stop), masks of the clean
+    clip seen by a fixed camera, that Camera): a burst that the masks contradict."""
     from mjxrestore.correct.inputs import Camera
 
-    model, *_ = trained
-    clip = clips[0]
     T = clip.num_frames
     pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
     eye = jnp.tile(jnp.array([[4.0, 0.5, 1.2]]), (T, 1))
     Rc, t = camera.look_at(eye, jnp.tile(pos[T // 2, 0][None], (T, 1)))
-    K = camera.intrinsics(64, 48, 60.0)
-    masks = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), 48, 64))
+    K = camera.intrinsics(width, height, 60.0)
+    masks = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), height, width))
     tip = R.quat_from_axis(0, jnp.float32(np.pi / 2))
     local = np.array(clip.local_rot)
-    local[15:21, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (6, 4)), local[15:21, 0]))
-    bad = clip.replace(local_rot=local)
-    cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), 64, 48)
+    n = stop - start
+    local[start:stop, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (n, 4)),
+                                                 local[start:stop, 0]))
+    cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), width, height)
+    return clip.replace(local_rot=local), masks, cam
+
+
+def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
+    """A clip whose pelvis tips over for 6 frames, seen through masks of the clean clip: `correct`
+    flags those frames, regenerates them with the model and leaves the rest alone."""
+    from mjxrestore.correct import correct_with_report
+
+    model, *_ = trained
+    bad, masks, cam = tipped_pelvis(clips[0], 15, 21, 64, 48)
+    local = np.asarray(bad.local_rot)
+    T = bad.num_frames
     cfg = CorrectConfig(align_window=0, blend_frames=2)
     out, report = correct_with_report(bad, masks=masks, camera=cam, model=model, config=cfg)
     flags = report.detection.flags
@@ -372,23 +382,13 @@ def test_shipped_model_repairs_a_tipped_pelvis(clips):
 
     from mjxrestore.correct import correct_with_report
     from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR
-    from mjxrestore.correct.inputs import Camera
     from mjxrestore.motion.kinematics import joint_positions
 
     files = [p for p in pathlib.Path(DEFAULT_MODEL_DIR).rglob("*") if p.is_file()]
     assert sum(p.stat().st_size for p in files) < 16 * 2**20
     clip = clips[1]  # the run: 25 frames
-    T = clip.num_frames
-    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
-    eye = jnp.tile(jnp.array([[4.0, 0.5, 1.2]]), (T, 1))
-    Rc, t = camera.look_at(eye, jnp.tile(pos[T // 2, 0][None], (T, 1)))
-    K = camera.intrinsics(128, 96, 60.0)
-    masks = np.asarray(video.render_masks(pos, rot, dict(K=K, R=Rc, t=t), 96, 128))
-    tip = R.quat_from_axis(0, jnp.float32(np.pi / 2))
-    local = np.array(clip.local_rot)
-    local[9:15, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (6, 4)), local[9:15, 0]))
-    bad = clip.replace(local_rot=local)
-    cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), 128, 96)
+    bad, masks, cam = tipped_pelvis(clip, 9, 15, 128, 96)
+    local = np.asarray(bad.local_rot)
     out, report = correct_with_report(bad, masks=masks, camera=cam,
                                       config=CorrectConfig(align_window=0, blend_frames=2))
     assert report.method == "diffusion" and report.detection.flags[9:15].all()
