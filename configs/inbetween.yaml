@@ -67,6 +67,7 @@ inbetween:
   segment_max: 30
   end_segment_prob: 0.15
   mirror: true
+  speeds: [0.8, 1.0, 1.25]   # each clip also at these playback speeds (time-warp augmentation)
   camera_distance: [2.5, 5.0]
   camera_height: [0.6, 2.0]
   camera_fov_deg: [40.0, 70.0]

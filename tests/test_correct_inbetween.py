@@ -300,12 +300,29 @@ def test_configs_validate_and_yaml_loads():
         InbetweenConfig(sampler="euler")
     with pytest.raises(ValueError, match="field 'end_mode'"):
         CorrectConfig(end_mode="extrapolate")
+    with pytest.raises(ValueError, match="field 'speeds'"):
+        InbetweenConfig(speeds=(1.0, 0.0))
     run = load_config("inbetween", overrides=["inbetween.ddim_steps=8", "correct.dilate=1"],
                       schema=TR.InbetweenRunConfig)
     assert run.inbetween.ddim_steps == 8 and run.correct.dilate == 1
     assert run.inbetween == InbetweenConfig(ddim_steps=8)  # the YAML writes out the defaults
     with pytest.raises(ConfigError, match="inbetween.wndow"):
         load_config("inbetween", overrides=["inbetween.wndow=8"], schema=TR.InbetweenRunConfig)
+
+
+def test_training_clips_at_several_playback_speeds(clips):
+    walk = clips[0]  # 39 frames at 30 fps
+    same, fast, slow = TR.at_speeds([walk], 30.0, (1.0, 1.25, 0.8))
+    assert same is walk and fast.name == "humanoid3d_walk_x1.25" and slow.num_frames > 39
+    # 1.25x as fast: 38 / 1.25 s of motion at 30 fps; frame 4 of it is frame 5 of the clip.
+    assert fast.fps == 30.0 and fast.num_frames == int(38 / 1.25) + 1
+    np.testing.assert_allclose(np.asarray(fast.local_rot[4]), np.asarray(walk.local_rot[5]),
+                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(fast.root_pos[8]), np.asarray(walk.root_pos[10]),
+                               atol=1e-5)
+    # 0.8x: frame 5 of it is frame 4 of the clip.
+    np.testing.assert_allclose(np.asarray(slow.local_rot[5]), np.asarray(walk.local_rot[4]),
+                               atol=1e-5)
 
 
 def tipped_pelvis(clip, start: int, stop: int, width: int, height: int):

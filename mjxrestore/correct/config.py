@@ -131,6 +131,7 @@ class InbetweenConfig:
     segment_max: int = 30
     end_segment_prob: float = 0.15  # share of targets that touch a window end (no context there)
     mirror: bool = True  # add mirrored clips to the training set
+    speeds: Tuple[float, ...] = (0.8, 1.0, 1.25)  # playback speeds of training clips (time warp)
     camera_distance: Tuple[float, float] = (2.5, 5.0)  # random training cameras (m), uniform ranges
     camera_height: Tuple[float, float] = (0.6, 2.0)
     camera_fov_deg: Tuple[float, float] = (40.0, 70.0)
@@ -143,10 +144,12 @@ class InbetweenConfig:
     def __post_init__(self):
         n = "InbetweenConfig"
         # Hashable (the config is a static jit argument): sequences become tuples.
-        for f, kind in (("channel_mults", int), ("camera_distance", float),
+        for f, kind in (("channel_mults", int), ("speeds", float), ("camera_distance", float),
                         ("camera_height", float), ("camera_fov_deg", float), ("clips", str)):
             object.__setattr__(self, f, tuple(kind(v) for v in getattr(self, f)))
         _check(n, self.fps > 0, "fps", f"must be > 0, got {self.fps}")
+        _check(n, len(self.speeds) >= 1 and all(v > 0 for v in self.speeds), "speeds",
+               f"must be a non-empty list of playback speeds > 0, got {list(self.speeds)}")
         _check(n, len(self.channel_mults) >= 1 and all(m >= 1 for m in self.channel_mults),
                "channel_mults",
                f"must be a non-empty list of integers >= 1, got {self.channel_mults}")

@@ -76,12 +76,34 @@ def find_clips(patterns: Sequence[str]) -> list[str]:
     return files
 
 
-def load_training_clips(patterns: Sequence[str], fps: float, mirror: bool):
-    """Clips at `fps`, on the floor, plus their mirror images when `mirror`."""
+def at_speeds(clips, fps: float, speeds: Sequence[float]):
+    """Each clip once per playback speed s (time-warp augmentation): resampled to `fps` so that
+    it plays s times as fast (s = 1: the clip itself). With 17 clips a net can learn their
+    timing by heart; on the same clips played at 0.7x and 1.4x speed a model trained without
+    this lost its lead over slerp (BENCHMARKS.md)."""
+    from mjxrestore.motion.processing import resample
+
+    out = []
+    for s in speeds:
+        for c in clips:
+            if abs(s - 1.0) < 1e-9:
+                out.append(c)
+                continue
+            warped = resample(c.replace(fps=c.fps * s), fps)
+            if warped.num_frames >= 2:
+                out.append(warped.replace(meta={**dict(c.meta), "name": f"{c.name}_x{s:g}"}))
+    return out
+
+
+def load_training_clips(patterns: Sequence[str], fps: float, mirror: bool,
+                        speeds: Sequence[float] = (1.0,)):
+    """Clips at `fps`, on the floor, at each playback speed of `speeds` (`at_speeds`), plus their
+    mirror images when `mirror`."""
     from mjxrestore.motion.io import load_clip
     from mjxrestore.motion.processing import mirror as mirror_clip
 
-    clips = [load_clip(f, fps=fps, ground_align=True) for f in find_clips(patterns)]
+    clips = at_speeds([load_clip(f, fps=fps, ground_align=True) for f in find_clips(patterns)],
+                      fps, speeds)
     return clips + ([mirror_clip(c) for c in clips] if mirror else [])
 
 
@@ -370,7 +392,7 @@ def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[s
     cfg = run.inbetween
     os.makedirs(run.out_dir, exist_ok=True)
     save_config(run, run.out_dir)
-    clips = load_training_clips(cfg.clips, cfg.fps, cfg.mirror)
+    clips = load_training_clips(cfg.clips, cfg.fps, cfg.mirror, cfg.speeds)
     frames = sum(c.num_frames for c in clips)
     print(f"train-inbetween: {len(clips)} clips, {frames} frames at {cfg.fps:g} fps, "
           f"{cfg.steps} steps of {cfg.batch_size} windows x {cfg.window} frames on "
