@@ -41,12 +41,12 @@ job_pretrain() {
 }
 
 # ib_model.tgz, ib.log: the in-betweener trained for `minutes` (model folder tarred: orbax writes
-# nested files); resumes from /root/ib's checkpoints on a warm machine.
+# nested files); resumes from /root/ib's checkpoints on a warm machine; extra args are overrides.
 job_inbetween() {
   mkdir -p "${LOGS:-$OUT}"
-  local minutes=${1:-6} limit=${2:-480}
+  local minutes=${1:-6} limit=${2:-480}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
   timeout "$limit" python -m mjxrestore train-inbetween out_dir=/root/ib inbetween.base_channels=96 \
-    inbetween.max_minutes="$minutes" 2>&1 | _log > "${LOGS:-$OUT}/ib.log"
+    inbetween.max_minutes="$minutes" "$@" 2>&1 | _log > "${LOGS:-$OUT}/ib.log"
   tail -3 "${LOGS:-$OUT}/ib.log"
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
