@@ -31,7 +31,9 @@ job_pretrain() {
   fi
   local resume=()
   [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
+  # --deadline: training stops in time for the final export and eval (imports take ~15 s more).
   timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" "${resume[@]}" --out "$OUT" \
+    --deadline $((limit - 20)) \
     env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log > "$OUT/pretrain.log"
   grep -E "compiled|resumed|saved|eval:" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
   if [ -f "$OUT/policy.msgpack" ]; then

@@ -35,12 +35,19 @@ DEFAULTS = ["ppo.policy_sizes=[1024,512,256]", "ppo.value_sizes=[1024,512,256]",
 
 
 def main():
+    t_main = time.perf_counter()  # --deadline counts from here (building and compiling included)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--minutes", type=float, default=8.0)
     ap.add_argument("--resume", default=None, help="folder with policy.msgpack and disc.msgpack")
     ap.add_argument("--save-every", type=float, default=2.0,
                     help="minutes between exports of policy/disc to --out (a call cut off by its "
                     "limit still returns the last one); 0: only at the end")
+    ap.add_argument("--deadline", type=float, default=0.0,
+                    help="seconds from the start of main() (after imports) by which everything, "
+                    "the final export and eval included, should be done (a call's time limit); "
+                    "training stops --eval-reserve seconds before it; 0: only --minutes")
+    ap.add_argument("--eval-reserve", type=float, default=90.0,
+                    help="seconds kept for the final export and the eval (compile included)")
     ap.add_argument("--out", default=os.environ.get("OUT", "runs/pretrain_gpu"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
@@ -69,6 +76,10 @@ def main():
           f"{len(clips)} clips, impl {trainer.env_params.static.impl}", flush=True)
     budget = args.minutes * 60.0
     t_start = time.perf_counter()
+    if args.deadline > 0:  # a limit cut into the eval before: stop training in time for it
+        budget = min(budget, args.deadline - args.eval_reserve - (t_start - t_main))
+        print(f"training for {max(budget, 0.0):.0f} s (deadline {args.deadline:.0f} s from start, "
+              f"{args.eval_reserve:.0f} s kept for export and eval)", flush=True)
     i = start_iter
     per_iter = trainer.num_envs * cfg.ppo.unroll_length
     def save(state, i):
