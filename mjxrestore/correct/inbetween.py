@@ -193,10 +193,10 @@ def hold_segment(root, rot, start: int, end: int):
     return root, rot
 
 
-def interpolate_segments(clip, segments, end_mode: str = "hold"):
+def interpolate_segments(clip, segments):
     """The baseline: slerp (rotations) and linear (root) interpolation across each segment between
-    its clean neighbours; one-sided segments are held at the clean neighbour (`end_mode` is only
-    for the signature shared with `regenerate`'s config). Adjacent segments count as one gap."""
+    its clean neighbours; one-sided segments are held at the clean neighbour. Adjacent segments
+    count as one gap."""
     known = np.ones(clip.num_frames, bool)
     for s, e in segments:
         known[s:e] = False
