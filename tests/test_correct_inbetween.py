@@ -206,7 +206,13 @@ def test_interpolation_fill_is_the_slerp_baseline(clips):
     np.testing.assert_array_equal(rot[known], rot0[known])
     assert not np.allclose(root[8:15], root0[8:15], atol=1e-4)  # the gap really changed
     ref = interpolate_segments(clip, [(0, 2), (8, 15), (21, 24)])
-    np.testing.assert_array_equal(ref.local_rot, rot)
+    # The whole-clip baseline is the same fill, computed on the host (numpy: nothing to compile
+    # per clip length); numpy and jax agree to float rounding.
+    host_root, host_rot = F.interpolation_fill(root0, rot0, known, xp=np)
+    np.testing.assert_array_equal(ref.local_rot, host_rot)
+    np.testing.assert_array_equal(ref.root_pos, host_root)
+    np.testing.assert_allclose(host_rot, rot, atol=1e-6)
+    np.testing.assert_allclose(host_root, root, atol=1e-6)
 
 
 def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips):

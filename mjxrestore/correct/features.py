@@ -15,12 +15,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjxrestore.humanoid.skeleton import NUM_JOINTS
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.kinematics import forward_kinematics
+from mjxrestore.motion.processing import np_slerp
 
 ROOT = slice(0, 3)
 ROOT_ROT = slice(3, 9)
@@ -74,21 +75,23 @@ def decode(feats, frame: Frame):
     return root, R.quat_normalize(local)
 
 
-def interpolation_fill(root_pos, local_rot, known):
+def interpolation_fill(root_pos, local_rot, known, xp=jnp):
     """The slerp baseline inside a window: every unknown frame filled from the nearest known frames
     on each side (root linearly, joint rotations by slerp), held from the one known side at a
     window end; known frames exactly as given (and every frame when none is known).
-    root_pos [W, 3], local_rot [W, 24, 4], known [W] bool."""
-    root_pos, local_rot = jnp.asarray(root_pos), jnp.asarray(local_rot)
+    root_pos [W, 3], local_rot [W, 24, 4], known [W] bool. xp: jax.numpy (jit-able, for sampling)
+    or numpy (`interpolate_segments` on the host: no compile per clip length)."""
+    slerp = np_slerp if xp is np else R.slerp
+    root_pos, local_rot, known = xp.asarray(root_pos), xp.asarray(local_rot), xp.asarray(known)
     W = known.shape[0]
-    t = jnp.arange(W)
-    prev = jax.lax.cummax(jnp.where(known, t, -1))
-    nxt = jax.lax.cummin(jnp.where(known, t, W), reverse=True)
-    p = jnp.where(prev >= 0, prev, jnp.where(nxt < W, nxt, t))
-    n = jnp.where(nxt < W, nxt, p)
-    a = jnp.where(n > p, (t - p) / jnp.maximum(n - p, 1), 0.0).astype(root_pos.dtype)
+    t = xp.arange(W)
+    prev = xp.maximum.accumulate(xp.where(known, t, -1))
+    nxt = xp.minimum.accumulate(xp.where(known, t, W)[::-1])[::-1]
+    p = xp.where(prev >= 0, prev, xp.where(nxt < W, nxt, t))
+    n = xp.where(nxt < W, nxt, p)
+    a = xp.where(n > p, (t - p) / xp.maximum(n - p, 1), 0.0).astype(root_pos.dtype)
     root = root_pos[p] + a[:, None] * (root_pos[n] - root_pos[p])
-    rot = R.slerp(local_rot[p], local_rot[n], jnp.broadcast_to(a[:, None], local_rot.shape[:2]))
-    rot = jnp.where((n == p)[:, None, None], local_rot[p], rot)  # held frames exactly
-    return (jnp.where(known[:, None], root_pos, root),
-            jnp.where(known[:, None, None], local_rot, rot))
+    rot = slerp(local_rot[p], local_rot[n], xp.broadcast_to(a[:, None], local_rot.shape[:2]))
+    rot = xp.where((n == p)[:, None, None], local_rot[p], rot)  # held frames exactly
+    return (xp.where(known[:, None], root_pos, root),
+            xp.where(known[:, None, None], local_rot, rot))

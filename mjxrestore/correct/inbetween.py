@@ -201,8 +201,8 @@ def interpolate_segments(clip, segments):
     for s, e in segments:
         known[s:e] = False
     root, rot = F.interpolation_fill(np.asarray(clip.root_pos, np.float32),
-                                     np.asarray(clip.local_rot, np.float32), jnp.asarray(known))
-    return clip.replace(root_pos=np.asarray(root), local_rot=np.asarray(rot),
+                                     np.asarray(clip.local_rot, np.float32), known, xp=np)
+    return clip.replace(root_pos=root.astype(np.float32), local_rot=rot.astype(np.float32),
                         source=f"interpolate({clip.name})")
 
 
