@@ -42,11 +42,18 @@ inbetween:
   vit_heads: 4
   mask_dim: 64
   mask_encoder_weights: "" # optional pretrained ViT (flax msgpack of params['params']['mask_encoder'])
+  use_keypoints: true      # COCO-17 keypoint condition (normalised to the person's box, MLP)
+  kp_hidden: 128
+  kp_dim: 64
+  kp_vis_threshold: 0.3    # a detection is visible above this confidence
+  kp_noise_px: 3.0         # training: keypoint noise std drawn from [0, this] px (256 px image)
+  kp_miss: 0.05            # training: probability that a keypoint is missed
   num_timesteps: 1000
   schedule: cosine         # cosine | linear
   prediction: x0           # x0 | eps
-  cond_dropout: 0.1        # classifier-free dropout of keyframes and masks (residual: masks only)
-  mask_dropout: 0.1        # masks dropped alone (keyframes kept): no-mask input seen in training
+  cond_dropout: 0.1        # classifier-free dropout of keyframes and video (residual: video only)
+  mask_dropout: 0.25       # masks dropped alone (keyframes kept): no-mask input seen in training
+  kp_dropout: 0.25         # keypoints dropped alone, independently of the masks
   sampler: ddim            # ddim | ddpm
   ddim_steps: 20
   num_samples: 1           # samples per window, averaged (posterior mean; K x the sampling cost)

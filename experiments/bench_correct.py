@@ -1,5 +1,6 @@
 """Motion correction (MCM) benchmark: flawed-frame detection, correction quality against the slerp
-baseline and without the mask condition, and DDIM step count against time and quality.
+baseline and under the condition ablation (masks, keypoints, neither), and DDIM step count against
+time and quality.
 
 Every clip is loaded at the in-betweener's fps (30) on the floor and degraded with a preset
 (`mjxrestore.degrade`) under the key of the benchmark harness, fold_in(key(seed), crc32(name)), so a
@@ -17,11 +18,11 @@ kinds) is used only for scoring. Per clip and seed:
  2. Correction, on two sets of segments: `detected` (both signals, what the `mcm` benchmark stage
     runs: `correct_with_report`) and `oracle` (the ground-truth bursts: the in-betweener alone).
     Rows: none (the degraded clip), interpolate (the slerp baseline, `method=interpolate`),
-    diffusion (the in-betweener with the mask condition), diffusion_nomask (the ablation: the
-    same segments, keyframes and noise, but no mask for any frame, so every frame gets the learned
-    null mask feature that training's mask dropout (inbetween.mask_dropout, masks dropped with
-    the keyframes kept) teaches; models trained before that option existed never saw the
-    pairing), and
+    diffusion (the in-betweener with every video signal it takes: masks and keypoints), the
+    condition ablation on the same segments, keyframes and noise — diffusion_masks (masks only),
+    diffusion_keypoints (keypoints only), diffusion_nocond (neither: every frame gets the
+    learned null features that training's inbetween.mask_dropout / kp_dropout teach; earlier
+    runs called this row diffusion_nomask) — of which a model has the rows it can take, and
     burst_free (the degraded clip without its bursts: what a perfect repair of the bursts alone
     would score, jitter and drift left in). Scored on the frames of the segments against the clean
     clip: MPJPE (pelvis-aligned, mm), MPJPE_g (no alignment, mm; sees root jumps), OKS against the
@@ -75,6 +76,7 @@ from mjxrestore.correct import (CorrectConfig, camera_from_clip, correct_with_re
                                 segments_from_flags)
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # noqa: E402
                                           InbetweenModel, sample_windows)
+from mjxrestore.correct.keypoints2d import FEATURE_DIM  # noqa: E402
 from mjxrestore.correct.masks import view_directions  # noqa: E402
 from mjxrestore.degrade import BURST_KINDS, degrade, preset  # noqa: E402
 from mjxrestore.bench.harness import json_ready  # noqa: E402
@@ -89,7 +91,10 @@ DEFAULT_CLIPS = ("mjxrestore/data/motions/deepmimic/humanoid3d_*.txt",
                  "mjxrestore/data/motions/cmu/*.bvh")
 SIGNALS = ("oks", "mask", "both")
 SOURCES = ("detected", "oracle")
-METHODS = ("none", "interpolate", "diffusion", "diffusion_nomask", "burst_free")
+# diffusion: every video signal the model takes; then the condition ablation on the same segments,
+# keyframes and noise: masks only, keypoints only, neither (rows a model cannot take are absent).
+ABLATIONS = ("diffusion_masks", "diffusion_keypoints", "diffusion_nocond")
+METHODS = ("none", "interpolate", "diffusion") + ABLATIONS + ("burst_free",)
 # In-betweener fields that only change sampling, so they may be overridden on a trained model.
 SAMPLING_FIELDS = ("sampler", "ddim_steps", "guidance_scale", "num_samples")
 ALL, END, CLIP = "all", "clip_end", "whole_clip"
@@ -390,6 +395,8 @@ def warm_sampler(model: InbetweenModel, repeats: int = 3) -> dict:
             jnp.asarray(np.zeros((1, W, 3), np.float32)), jnp.asarray(rot), jnp.asarray(known),
             jnp.asarray(np.zeros((1, W, S, S), np.float32)), jnp.asarray(np.ones((1, W), bool)),
             jnp.asarray(np.tile(np.float32([1, 0, 0]), (1, W, 1))),
+            jnp.asarray(np.zeros((1, W, FEATURE_DIM), np.float32)),
+            jnp.asarray(np.ones((1, W), bool)),
             jax.random.fold_in(jax.random.key(0), 0))
     t0 = time.perf_counter()
     jax.block_until_ready(sample_windows(*args))
@@ -402,13 +409,14 @@ def warm_sampler(model: InbetweenModel, repeats: int = 3) -> dict:
     return dict(compile_s=max(first - best, 0.0), first_call_s=first, sampler_s_per_window=best)
 
 
-def regenerate_each(clip, segments, model, crops, has, view, ccfg, rng):
+def regenerate_each(clip, segments, model, crops, has, view, ccfg, rng, keypoints=None):
     """`regenerate` called once per segment (each seeing the segments before it already
     regenerated, as one call does), with key fold_in(rng, i): (clip, seconds per segment)."""
     seconds = []
     for i, seg in enumerate(segments):
         t0 = time.perf_counter()
-        clip = regenerate(clip, [seg], model, crops, has, view, ccfg, jax.random.fold_in(rng, i))
+        clip = regenerate(clip, [seg], model, crops, has, view, ccfg, jax.random.fold_in(rng, i),
+                          keypoints=keypoints)
         jax.block_until_ready(clip.local_rot)
         seconds.append(time.perf_counter() - t0)
     return clip, seconds
@@ -471,25 +479,40 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
     if detected == [(0, T)]:  # `correct` leaves such a clip unchanged: no clean context
         detected = []
     oracle = segments_from_flags(flawed)
-    crops = has = None
+    crops = has = kp = None
     if net is not None and net.config.use_masks:
         crops, has = crop_masks(video["masks"], net.config.mask_size, net.config.mask_margin)
+    if net is not None and net.config.use_keypoints:
+        kp = video["keypoints"]
     view = np.asarray(view_directions(cam.R))
+    # The condition ablation: (crops, has, keypoints) of each row the model can take.
+    ablations = {}
+    if net is not None:
+        if net.config.use_keypoints and net.config.use_masks:
+            ablations["diffusion_masks"] = (crops, has, None)
+        if net.config.use_keypoints:
+            ablations["diffusion_keypoints"] = (None, None, kp)
+        ablations["diffusion_nocond"] = (None, None, None)
     for source, segs in (("detected", detected), ("oracle", oracle)):
         outputs = {"none": m_bad, "burst_free": m_free,
                    "interpolate": frame_metrics(interpolate_segments(bad, segs), clean, video)}
         if net is not None and segs:
             if source == "detected":
                 diff = out_detected
-                nomask = regenerate(bad, segs, net, None, None, view, ccfg, k_sample)
+                for row, (c_a, h_a, k_a) in ablations.items():
+                    outputs[row] = frame_metrics(regenerate(bad, segs, net, c_a, h_a, view, ccfg,
+                                                            k_sample, keypoints=k_a), clean, video)
             else:
                 # The ablation first: untimed, it also compiles the eager (un-jitted) blending ops
                 # for these segment lengths, which would otherwise land in the first timed count.
-                nomask, _ = regenerate_each(bad, segs, net, None, None, view, ccfg, k_sample)
+                for row, (c_a, h_a, k_a) in ablations.items():
+                    out_a, _ = regenerate_each(bad, segs, net, c_a, h_a, view, ccfg, k_sample,
+                                               keypoints=k_a)
+                    outputs[row] = frame_metrics(out_a, clean, video)
                 sel = flawed  # the oracle segments are the burst frames
                 for n, model_n in sweep.items():
                     out_n, secs = regenerate_each(bad, segs, model_n, crops, has, view, ccfg,
-                                                  k_sample)
+                                                  k_sample, keypoints=kp)
                     m_n = frame_metrics(out_n, clean, video)
                     rec["ddim"][str(n)] = dict(segments=len(segs), frames=int(sel.sum()),
                                                seconds=float(sum(secs)), segment_seconds=secs,
@@ -499,9 +522,9 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
                         diff, m_diff = out_n, m_n
             outputs["diffusion"] = (frame_metrics(diff, clean, video) if source == "detected"
                                     else m_diff)
-            outputs["diffusion_nomask"] = frame_metrics(nomask, clean, video)
         elif net is not None:  # nothing to correct: every row is the degraded clip
-            outputs["diffusion"] = outputs["diffusion_nomask"] = m_bad
+            for row in ("diffusion",) + tuple(ablations):
+                outputs[row] = m_bad
         rec["correction"][source] = {meth: segment_scores(m, segs, T, buckets)
                                      for meth, m in outputs.items()}
     rec["seconds"] = time.perf_counter() - start
@@ -677,9 +700,11 @@ def main(argv=None) -> int:
     if net is not None:
         result["config"]["model"] = str(args.model or ccfg.model_path or DEFAULT_MODEL_DIR)
         result["model"] = dict(config=net.config.to_dict(), parameters=param_count(net.params))
-        if not net.config.use_masks:
-            result["notes"] = ["the model has no mask encoder (use_masks false): the "
-                               "diffusion_nomask rows equal the diffusion rows"]
+        takes = [n for n, on in (("masks", net.config.use_masks),
+                                 ("keypoints", net.config.use_keypoints)) if on]
+        result["notes"] = [f"the model takes {' and '.join(takes) or 'no video signal'}: the "
+                           "diffusion rows use " + (" and ".join(takes) or "none") + "; the "
+                           "ablation rows it cannot take are absent"]
         print(f"model: {param_count(net.params):,} parameters, window {net.config.window}, "
               f"{net.config.sampler} {net.config.ddim_steps} steps", flush=True)
         for n, model_n in sweep.items():
@@ -700,7 +725,7 @@ def main(argv=None) -> int:
     print(f"{device}, jax {jax.__version__}: {len(clips)} clip(s) x {len(seeds)} seed(s), "
           f"preset {args.degrade}", flush=True)
     print(f"{'clip':28} {'seed':>4} {'T':>5} {'flawed':>6} {'P':>5} {'R':>5} "
-          f"{'none':>7} {'interp':>7} {'diff':>7} {'nomask':>7} {'s':>6}   (MPJPE mm, detected)",
+          f"{'none':>7} {'interp':>7} {'diff':>7} {'nocond':>7} {'s':>6}   (MPJPE mm, detected)",
           flush=True)
     budget = args.minutes * 60.0 if args.minutes > 0 else float("inf")
     stopped = None
@@ -721,7 +746,7 @@ def main(argv=None) -> int:
             print(f"{name[:28]:28} {seed:>4} {rec['frames']:>5} {rec['flawed_frames']:>6} "
                   f"{_f(d['precision'], '{:.2f}'):>5} {_f(d['recall'], '{:.2f}'):>5} "
                   + " ".join(f"{_f(row.get(m)):>7}" for m in
-                             ("none", "interpolate", "diffusion", "diffusion_nomask"))
+                             ("none", "interpolate", "diffusion", "diffusion_nocond"))
                   + f" {rec['seconds']:>6.1f}", flush=True)
         if stopped:
             break

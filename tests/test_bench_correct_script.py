@@ -14,6 +14,7 @@ import pytest
 from mjxrestore.correct.config import InbetweenConfig
 from mjxrestore.correct.detect import Detection
 from mjxrestore.correct.features import feature_dim
+from mjxrestore.correct.keypoints2d import FEATURE_DIM
 from mjxrestore.correct.inbetween import InbetweenModel
 from mjxrestore.correct.model import Denoiser
 
@@ -112,15 +113,16 @@ def test_overrides_and_missing_model(bc, tmp_path):
 def test_end_to_end_on_a_cmu_clip(bc, tmp_path, motions_dir):
     cfg = InbetweenConfig(window=32, base_channels=8, channel_mults=(1, 2), res_blocks=1,
                           groups=4, time_dim=8, mask_size=16, patch=8, vit_dim=8, vit_depth=1,
-                          vit_heads=2, mask_dim=8, num_timesteps=20, ddim_steps=3,
-                          segment_max=12)
+                          vit_heads=2, mask_dim=8, kp_hidden=8, kp_dim=8, num_timesteps=20,
+                          ddim_steps=3, segment_max=12)
     dim, W, S = feature_dim(False), cfg.window, cfg.mask_size
     # An untrained network with random weights (shapes from eval_shape: no compile of the flax
     # initialiser): the benchmark's plumbing does not depend on the model's quality.
     shapes = jax.eval_shape(Denoiser(cfg).init, jax.random.key(0), jnp.zeros((1, W, dim)),
                             jnp.zeros((1, W), bool), jnp.zeros((1, W, dim)),
                             jnp.zeros((1,), jnp.int32), jnp.zeros((1, W, S, S)),
-                            jnp.zeros((1, W, 3)), jnp.zeros((1, W), bool))
+                            jnp.zeros((1, W, 3)), jnp.zeros((1, W), bool),
+                            jnp.zeros((1, W, FEATURE_DIM)), jnp.zeros((1, W), bool))
     gen = np.random.default_rng(0)
     params = jax.tree_util.tree_map(
         lambda a: (0.1 * gen.standard_normal(a.shape)).astype(a.dtype), shapes)
@@ -157,3 +159,8 @@ def test_end_to_end_on_a_cmu_clip(bc, tmp_path, motions_dir):
     assert det["tp"] <= min(det["flagged"], det["flawed"]) and det["flawed"] == u["flawed_frames"]
     assert sum(det[f"kind_{k}"] for k in bc.BURST_KINDS) == u["flawed_frames"]
     assert np.isfinite(s["correction"]["oracle"]["burst_free"]["all"]["mpjpe"])
+    # The condition ablation of a model taking masks and keypoints: all three rows, each a
+    # different regeneration of the same segments (the random network reads both signals).
+    abl = [oracle[m]["all"]["mpjpe"] for m in ("diffusion", "diffusion_masks",
+                                               "diffusion_keypoints", "diffusion_nocond")]
+    assert len({round(v, 3) for v in abl}) == 4, abl

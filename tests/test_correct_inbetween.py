@@ -17,16 +17,18 @@ from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.inbetween import InbetweenModel, blend_weights, regenerate, sample_windows
 from mjxrestore.correct.masks import crop_masks, render_crops
 from mjxrestore.degrade import video
-from mjxrestore.metrics import camera
+from mjxrestore.correct.keypoints2d import MIN_VISIBLE, keypoint_features
+from mjxrestore.metrics import camera, keypoints
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
 from mjxrestore.motion.kinematics import forward_kinematics
 
 TINY = InbetweenConfig(window=16, base_channels=16, channel_mults=(1, 2), res_blocks=1, groups=4,
                        time_dim=16, mask_size=16, patch=8, vit_dim=16, vit_depth=1, vit_heads=2,
-                       mask_dim=16, num_timesteps=50, ddim_steps=5, batch_size=8, steps=60,
-                       learning_rate=3e-3, warmup_steps=5, ema_decay=0.0, segment_min=2,
-                       segment_max=8, log_every=20)
+                       mask_dim=16, kp_hidden=16, kp_dim=16, num_timesteps=50, ddim_steps=5,
+                       batch_size=8, steps=60, learning_rate=3e-3, warmup_steps=5, ema_decay=0.0,
+                       segment_min=2, segment_max=8, log_every=20)
+NO_KP = (jnp.zeros((1, TINY.window, 51)), jnp.zeros((1, TINY.window), bool))  # no keypoints
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +119,66 @@ def test_rendered_crops_match_cropped_video_masks(clips):
     assert np.all(rendered.mean((1, 2)) > 0.1)  # the body fills a good part of its square
 
 
+def test_keypoint_features_keep_the_2d_pose_and_drop_place_and_size(clips):
+    """The keypoint condition: the same pose anywhere in the image at any size gives the same
+    features (numpy and jax alike); another pose does not; invisible keypoints are zeros and do
+    not widen the box; a frame with too few visible keypoints has no feature."""
+    clip = clips[0]
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    T = clip.num_frames
+    Rc, t = camera.look_at(jnp.tile(jnp.array([[3.0, 1.0, 1.3]]), (T, 1)), pos[:, 0])
+    uv, _ = keypoints.project_coco(pos, rot, camera.intrinsics(640, 480, 55.0), Rc, t)
+    kp = np.concatenate([np.asarray(uv), np.full((T, 17, 1), 0.9)], -1).astype(np.float32)
+    f, valid = keypoint_features(kp, 0.3, xp=np)
+    assert f.shape == (T, 51) and valid.all()
+    moved = kp.copy()
+    moved[..., :2] = 1.7 * kp[..., :2] + np.float32([37.0, -12.0])
+    np.testing.assert_allclose(keypoint_features(moved, 0.3, xp=np)[0], f, atol=1e-5)
+    fj, vj = keypoint_features(jnp.asarray(kp), 0.3)
+    np.testing.assert_allclose(np.asarray(fj), f, atol=1e-6)
+    assert np.asarray(vj).all()
+    # Offsets lie in [-1/2, 1/2] with the box's longer side exactly spanned; half a walk cycle
+    # later (left and right legs exchanged) the features differ.
+    off = f[:, :34].reshape(T, 17, 2)
+    assert np.allclose(np.abs(off).max(axis=(1, 2)), 0.5, atol=1e-5)
+    assert np.abs(f[0] - f[T // 2]).max() > 0.05
+    # Hidden keypoints: zeros, visibility 0, the box from the others (ankles hidden: smaller box).
+    hidden = kp.copy()
+    hidden[:, 15:, 2] = 0.1
+    fh, vh = keypoint_features(hidden, 0.3, xp=np)
+    assert vh.all() and np.all(fh[:, 30:34] == 0) and np.all(fh[:, 34 + 15:] == 0)
+    assert np.all(fh[:, 34:34 + 15] == 1)
+    vis = hidden[0, :15, :2]
+    side = (vis.max(0) - vis.min(0)).max()
+    centre = 0.5 * (vis.max(0) + vis.min(0))
+    np.testing.assert_allclose(fh[0, :2], (vis[0] - centre) / side, atol=1e-5)
+    few = kp.copy()
+    few[:, MIN_VISIBLE - 1:, 2] = 0.0
+    ff, vf = keypoint_features(few, 0.3, xp=np)
+    assert not vf.any() and np.all(ff == 0)
+
+
+def test_keypoint_condition_reaches_the_samples_only_when_valid(trained, clips):
+    """With the keypoint condition on, other keypoints give other samples; marked invalid, the
+    keypoints given do not matter (the learned null feature is used)."""
+    model, *_ = trained
+    clip = clips[0]
+    W = TINY.window
+    root, local = jnp.asarray(clip.root_pos[None, :W]), jnp.asarray(clip.local_rot[None, :W])
+    known = jnp.ones((1, W), bool).at[0, 5:11].set(False)
+    base = (jnp.asarray(model.mean), jnp.asarray(model.std), root, local, known,
+            jnp.zeros((1, W, TINY.mask_size, TINY.mask_size)), jnp.zeros((1, W), bool),
+            jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1)))
+    kp_a = jax.random.uniform(jax.random.key(1), (1, W, 51), minval=-0.5, maxval=0.5)
+    kp_b = jax.random.uniform(jax.random.key(2), (1, W, 51), minval=-0.5, maxval=0.5)
+    on, off = jnp.ones((1, W), bool), jnp.zeros((1, W), bool)
+    key = jax.random.key(7)
+    run = lambda kp, v: np.asarray(sample_windows(TINY, model.params, *base, kp, v, key)[0])  # noqa: E731
+    a, b = run(kp_a, on), run(kp_b, on)
+    assert np.abs(a - b)[0, 5:11].max() > 1e-4
+    np.testing.assert_array_equal(run(kp_a, off), run(kp_b, off))
+
+
 def test_ema_decay_warms_up_to_its_cap():
     steps = jnp.array([0, 1, 10, 1000, 100000])
     np.testing.assert_allclose(TR.ema_decay_at(steps, 0.999),
@@ -157,7 +219,7 @@ def test_model_sampling_and_regenerated_clip(trained, clips):
     view = jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1))
     r2, q2 = sample_windows(TINY, model.params, jnp.asarray(model.mean), jnp.asarray(model.std),
                             root, local, known, crops, jnp.zeros((1, W), bool), view,
-                            jax.random.key(0))
+                            *NO_KP, jax.random.key(0))
     k = np.asarray(known[0])
     np.testing.assert_array_equal(np.asarray(r2[0])[k], np.asarray(root[0])[k])
     np.testing.assert_array_equal(np.asarray(q2[0])[k], np.asarray(local[0])[k])
@@ -228,7 +290,8 @@ def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips
     crops = jnp.zeros((1, W, TINY.mask_size, TINY.mask_size))
     view = jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1))
     r2, q2 = sample_windows(TINY, zero, jnp.asarray(model.mean), jnp.asarray(model.std), root,
-                            local, known, crops, jnp.zeros((1, W), bool), view, jax.random.key(3))
+                            local, known, crops, jnp.zeros((1, W), bool), view, *NO_KP,
+                            jax.random.key(3))
     fr, fq = F.interpolation_fill(root[0], local[0], known[0])
     np.testing.assert_allclose(r2[0], fr, atol=1e-4)
     np.testing.assert_allclose(np.abs(np.sum(np.asarray(q2[0]) * np.asarray(fq), -1)), 1.0,
@@ -263,7 +326,7 @@ def test_averaged_samples_keep_known_frames_and_lie_between_single_samples(train
     known = jnp.ones((1, W), bool).at[0, 4:11].set(False)
     args = (jnp.asarray(model.mean), jnp.asarray(model.std), root, local, known,
             jnp.zeros((1, W, TINY.mask_size, TINY.mask_size)), jnp.zeros((1, W), bool),
-            jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1)))
+            jnp.tile(jnp.array([1.0, 0.0, 0.0]), (1, W, 1)), *NO_KP)
     singles = np.stack([np.asarray(sample_windows(TINY, model.params, *args,
                                                   jax.random.key(s))[0][0]) for s in range(8)])
     avg_cfg = dataclasses.replace(TINY, num_samples=8)
@@ -333,7 +396,8 @@ def test_training_clips_at_several_playback_speeds(clips):
 
 def tipped_pelvis(clip, start: int, stop: int, width: int, height: int):
     """(clip with its pelvis tipped over by 90 degrees on frames [start, stop), masks of the clean
-    clip seen by a fixed camera, that Camera): a burst that the masks contradict."""
+    clip seen by a fixed camera, that Camera, the clean clip's COCO-17 keypoints [T, 17, 3]
+    through it): a burst that the masks and keypoints contradict."""
     from mjxrestore.correct.inputs import Camera
 
     T = clip.num_frames
@@ -348,20 +412,25 @@ def tipped_pelvis(clip, start: int, stop: int, width: int, height: int):
     local[start:stop, 0] = np.asarray(R.quat_mul(jnp.broadcast_to(tip, (n, 4)),
                                                  local[start:stop, 0]))
     cam = Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), width, height)
-    return clip.replace(local_rot=local), masks, cam
+    uv, _ = keypoints.project_coco(pos, rot, K, Rc, t)
+    kp = np.concatenate([np.asarray(uv), np.ones((T, 17, 1))], -1)
+    return clip.replace(local_rot=local), masks, cam, kp
 
 
 def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
-    """A clip whose pelvis tips over for 6 frames, seen through masks of the clean clip: `correct`
-    flags those frames, regenerates them with the model and leaves the rest alone."""
+    """A clip whose pelvis tips over for 6 frames, seen through masks and keypoints of the clean
+    clip: `correct` flags those frames, regenerates them with the model (both conditions) and
+    leaves the rest alone."""
     from mjxrestore.correct import correct_with_report
 
     model, *_ = trained
-    bad, masks, cam = tipped_pelvis(clips[0], 15, 21, 64, 48)
+    assert model.config.use_masks and model.config.use_keypoints
+    bad, masks, cam, kp = tipped_pelvis(clips[0], 15, 21, 64, 48)
     local = np.asarray(bad.local_rot)
     T = bad.num_frames
     cfg = CorrectConfig(align_window=0, blend_frames=2)
-    out, report = correct_with_report(bad, masks=masks, camera=cam, model=model, config=cfg)
+    out, report = correct_with_report(bad, masks=masks, keypoints=kp, camera=cam, model=model,
+                                      config=cfg)
     flags = report.detection.flags
     assert report.method == "diffusion" and flags[15:21].all() and flags.sum() <= 6 + 2 * 2 + 2
     q = np.asarray(out.local_rot)
@@ -409,8 +478,10 @@ def test_shipped_model_repairs_a_tipped_pelvis(clips):
 
     files = [p for p in pathlib.Path(DEFAULT_MODEL_DIR).rglob("*") if p.is_file()]
     assert sum(p.stat().st_size for p in files) < 16 * 2**20
+    # Written before the keypoint condition existed: it loads as a masks-only model.
+    assert not InbetweenModel.load(DEFAULT_MODEL_DIR).config.use_keypoints
     clip = clips[1]  # the run: 25 frames
-    bad, masks, cam = tipped_pelvis(clip, 9, 15, 128, 96)
+    bad, masks, cam, _ = tipped_pelvis(clip, 9, 15, 128, 96)
     local = np.asarray(bad.local_rot)
     out, report = correct_with_report(bad, masks=masks, camera=cam,
                                       config=CorrectConfig(align_window=0, blend_frames=2))

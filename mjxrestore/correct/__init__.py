@@ -78,7 +78,7 @@ def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=Non
         if mask_arr is not None and net.config.use_masks:
             crops, has = crop_masks(mask_arr, net.config.mask_size, net.config.mask_margin)
         out = regenerate(clip, det.segments, net, crops, has, np.asarray(view_directions(cam.R)),
-                         cfg, rng)
+                         cfg, rng, keypoints=kp_arr)
     segs = ",".join(f"{s}-{e}" for s, e in det.segments)
     out = out.replace(meta={"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
                             "correct_method": cfg.method}, source=f"correct({clip.name})")

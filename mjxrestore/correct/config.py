@@ -101,13 +101,23 @@ class InbetweenConfig:
     vit_heads: int = 4
     mask_dim: int = 64  # per-frame mask feature width entering the UNet
     mask_encoder_weights: str = ""  # optional pretrained encoder params (flax msgpack file)
+    # Keypoint condition: COCO-17 detections normalised to the person's box (`keypoints2d`), an
+    # MLP per frame. Training projects the window's joints through its random camera, with noise.
+    use_keypoints: bool = True
+    kp_hidden: int = 128  # MLP width
+    kp_dim: int = 64  # per-frame keypoint feature width entering the UNet
+    kp_vis_threshold: float = 0.3  # a detection counts as visible above this confidence
+    kp_noise_px: float = 3.0  # training: per-window noise std drawn from [0, this] (256 px image)
+    kp_miss: float = 0.05  # training: probability that a keypoint is missed
     # Diffusion.
     num_timesteps: int = 1000
     schedule: str = "cosine"
     prediction: str = "x0"  # the network predicts the clean sample x0 (or the noise eps)
-    cond_dropout: float = 0.1  # share of samples trained with c and mask condition dropped (CFG;
+    cond_dropout: float = 0.1  # share of samples trained with c and video conditions dropped (CFG;
     #                            with `residual` only the masks: the target needs the keyframes)
-    mask_dropout: float = 0.1  # further share trained with the mask condition dropped alone
+    mask_dropout: float = 0.25  # further share trained with the mask condition dropped alone
+    kp_dropout: float = 0.25  # and with the keypoint condition dropped alone (independently), so
+    #                          that masks only, keypoints only and neither are inputs it has seen
     sampler: str = "ddim"
     ddim_steps: int = 20
     num_samples: int = 1  # samples drawn per window and averaged (the posterior mean: a lower
@@ -158,7 +168,8 @@ class InbetweenConfig:
                f"must be >= 4 and a multiple of {div} (2 ** (len(channel_mults) - 1)), got "
                f"{self.window}")
         for f in ("base_channels", "res_blocks", "groups", "time_dim", "mask_size", "patch",
-                  "vit_dim", "vit_depth", "vit_heads", "mask_dim", "num_timesteps", "ddim_steps",
+                  "vit_dim", "vit_depth", "vit_heads", "mask_dim", "kp_hidden", "kp_dim",
+                  "num_timesteps", "ddim_steps",
                   "num_samples", "batch_size", "steps", "segment_min", "segment_max", "log_every",
                   "checkpoint_every", "keep_checkpoints"):
             v = getattr(self, f)
@@ -180,13 +191,14 @@ class InbetweenConfig:
                f"expected one of {SAMPLERS}, got {self.sampler!r}")
         _check(n, self.ddim_steps <= self.num_timesteps, "ddim_steps",
                f"must be <= num_timesteps {self.num_timesteps}, got {self.ddim_steps}")
-        for f in ("cond_dropout", "mask_dropout", "end_segment_prob", "mask_margin"):
+        for f in ("cond_dropout", "mask_dropout", "kp_dropout", "end_segment_prob", "mask_margin",
+                  "kp_vis_threshold", "kp_miss"):
             v = getattr(self, f)
             _check(n, 0.0 <= v <= 1.0, f, f"must be in [0, 1], got {v}")
         _check(n, 0.0 <= self.ema_decay < 1.0, "ema_decay",
                f"must be in [0, 1), got {self.ema_decay}")
-        for f in ("guidance_scale", "w_root", "w_rot", "w_pos", "w_target", "learning_rate",
-                  "weight_decay", "grad_clip", "warmup_steps"):
+        for f in ("kp_noise_px", "guidance_scale", "w_root", "w_rot", "w_pos", "w_target",
+                  "learning_rate", "weight_decay", "grad_clip", "warmup_steps"):
             v = getattr(self, f)
             _check(n, v >= 0, f, f"must be >= 0, got {v}")
         _check(n, self.segment_min <= self.segment_max <= self.window - 1, "segment_max",

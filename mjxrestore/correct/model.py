@@ -2,10 +2,12 @@
 
 GMD / CondMDI style input: the noisy sample x_t [B, W, D], the keyframe signal c [B, W, 1] (1 where
 a frame is known) and the known frames (zeros where unknown) are concatenated as channels. The
-timestep (sinusoidal embedding + MLP) and the per-frame mask feature (ViT over the cropped human
-mask, plus the camera's viewing direction in the canonical frame) modulate every residual block
-by FiLM (scale and shift). Frames without a mask, and samples whose condition is dropped for
-classifier-free guidance, use a learned null mask feature.
+timestep (sinusoidal embedding + MLP) and the per-frame video condition modulate every residual
+block by FiLM (scale and shift). The video condition is the sum of a mask feature (ViT over the
+cropped human mask, plus the camera's viewing direction in the canonical frame) and a keypoint
+feature (MLP over the normalised COCO-17 detections, `keypoints2d`, plus the viewing direction).
+Frames without a mask or without keypoints, and samples whose condition is dropped (classifier-free
+guidance, the ablations), use a learned null feature for that signal.
 """
 
 from __future__ import annotations
@@ -73,6 +75,19 @@ class MaskEncoder(nn.Module):
         return nn.Dense(self.out_dim)(x)
 
 
+class KeypointEncoder(nn.Module):
+    """MLP over normalised keypoint features [..., 51] -> [..., out_dim]."""
+
+    hidden: int
+    out_dim: int
+
+    @nn.compact
+    def __call__(self, feats):
+        h = nn.silu(nn.Dense(self.hidden)(feats))
+        h = nn.silu(nn.Dense(self.hidden)(h))
+        return nn.Dense(self.out_dim)(h)
+
+
 class ResBlock(nn.Module):
     """GroupNorm-SiLU-Conv twice; the per-frame condition [B, W, E] gives FiLM scale and shift."""
 
@@ -130,8 +145,8 @@ class UNet1D(nn.Module):
 
 
 class Denoiser(nn.Module):
-    """The in-betweener network. `encode` turns masks into per-frame conditions once per window;
-    `denoise` is called at every diffusion step; `__call__` does both (used by init)."""
+    """The in-betweener network. `encode` turns the video signals into per-frame conditions once
+    per window; `denoise` is called at every diffusion step; `__call__` does both (used by init)."""
 
     cfg: InbetweenConfig
 
@@ -145,27 +160,37 @@ class Denoiser(nn.Module):
             self.view_proj = nn.Dense(c.mask_dim)
             self.null_mask = self.param("null_mask", nn.initializers.normal(0.02), (c.mask_dim,))
             self.mask_proj = nn.Dense(c.time_dim)
+        if c.use_keypoints:
+            self.kp_encoder = KeypointEncoder(c.kp_hidden, c.kp_dim)
+            self.kp_view_proj = nn.Dense(c.kp_dim)
+            self.null_kp = self.param("null_kp", nn.initializers.normal(0.02), (c.kp_dim,))
+            self.kp_proj = nn.Dense(c.time_dim)
         self.unet = UNet1D(c.base_channels, tuple(c.channel_mults), c.groups, self.dim,
                            c.res_blocks)
 
-    def encode(self, masks, view, mask_valid):
-        """Per-frame mask conditions [B, W, mask_dim] from crops masks [B, W, S, S], viewing
-        directions view [B, W, 3] and mask_valid [B, W] (False: use the null feature)."""
+    def encode(self, masks, view, mask_valid, kp, kp_valid):
+        """Per-frame video conditions [B, W, time_dim] from crops masks [B, W, S, S], viewing
+        directions view [B, W, 3], mask_valid [B, W], keypoint features kp [B, W, 51]
+        (`keypoints2d.keypoint_features`) and kp_valid [B, W] (False: the signal's null
+        feature)."""
         B, W = masks.shape[:2]
-        if not self.cfg.use_masks:
-            return jnp.zeros((B, W, 0), jnp.float32)
-        f = self.mask_encoder(masks.reshape((B * W,) + masks.shape[2:])).reshape(B, W, -1)
-        f = f + self.view_proj(view)
-        return jnp.where(mask_valid[..., None], f, self.null_mask)
-
-    def denoise(self, x_t, c, known, t, mask_cond):
-        """Network output [B, W, D] (x0 or eps by `cfg.prediction`) for x_t [B, W, D], c [B, W],
-        known [B, W, D] (zeros where c = 0), t [B] int and mask_cond [B, W, mask_dim]."""
-        cond = jnp.broadcast_to(self.time(t)[:, None, :], x_t.shape[:2] + (self.cfg.time_dim,))
+        cond = jnp.zeros((B, W, self.cfg.time_dim), jnp.float32)
         if self.cfg.use_masks:
-            cond = cond + self.mask_proj(mask_cond)
+            f = self.mask_encoder(masks.reshape((B * W,) + masks.shape[2:])).reshape(B, W, -1)
+            f = f + self.view_proj(view)
+            cond = cond + self.mask_proj(jnp.where(mask_valid[..., None], f, self.null_mask))
+        if self.cfg.use_keypoints:
+            f = self.kp_encoder(kp) + self.kp_view_proj(view)
+            cond = cond + self.kp_proj(jnp.where(kp_valid[..., None], f, self.null_kp))
+        return cond
+
+    def denoise(self, x_t, c, known, t, video_cond):
+        """Network output [B, W, D] (x0 or eps by `cfg.prediction`) for x_t [B, W, D], c [B, W],
+        known [B, W, D] (zeros where c = 0), t [B] int and video_cond [B, W, time_dim]
+        (`encode`)."""
+        cond = self.time(t)[:, None, :] + video_cond
         x = jnp.concatenate([x_t, c[..., None].astype(x_t.dtype), known], axis=-1)
         return self.unet(x, cond)
 
-    def __call__(self, x_t, c, known, t, masks, view, mask_valid):
-        return self.denoise(x_t, c, known, t, self.encode(masks, view, mask_valid))
+    def __call__(self, x_t, c, known, t, masks, view, mask_valid, kp, kp_valid):
+        return self.denoise(x_t, c, known, t, self.encode(masks, view, mask_valid, kp, kp_valid))

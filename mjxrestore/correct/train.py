@@ -4,12 +4,15 @@ Each sample is a window of `window` frames of a library clip (30 fps) with one r
 `segment_min..segment_max` frames as the generation target (some touch a window end, as segments
 at a clip end do). Its masks are the capsule body's silhouettes (`degrade.video`) seen by a random
 camera (distance, height, field of view, azimuth, orbit), cropped like video masks
-(`masks.render_crops`). For `cond_dropout` of the samples the keyframes and masks are dropped to
-the null condition (classifier-free guidance; with `residual`, where the target is the difference
-to the keyframes' slerp fill, only the masks are). AdamW with warmup + cosine decay, gradient
-clipping, an EMA of the weights; orbax checkpoints under `<out_dir>/checkpoints` (resumed when
-present) and the EMA model under `<out_dir>/model` (`InbetweenModel.load`). Ctrl-C or SIGTERM
-stops after the running step with a checkpoint and the model written.
+(`masks.render_crops`), and its 2D keypoints are the COCO-17 projections through the same camera
+with detection noise and misses (`training_keypoints`). For `cond_dropout` of the samples the
+keyframes and both video signals are dropped to the null condition (classifier-free guidance;
+with `residual`, where the target is the difference to the keyframes' slerp fill, only the video
+signals are); masks and keypoints are also dropped alone (`mask_dropout`, `kp_dropout`). AdamW
+with warmup + cosine decay, gradient clipping, an EMA of the weights; orbax checkpoints under
+`<out_dir>/checkpoints` (resumed when present) and the EMA model under `<out_dir>/model`
+(`InbetweenModel.load`). Ctrl-C or SIGTERM stops after the running step with a checkpoint and
+the model written.
 
 Command line (the lead wires it as `mjxrestore train-inbetween`):
   python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
@@ -35,6 +38,7 @@ from mjxrestore.correct import diffusion as D
 from mjxrestore.correct import features as F
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.inbetween import InbetweenModel, prepare_window
+from mjxrestore.correct.keypoints2d import FEATURE_DIM, keypoint_features
 from mjxrestore.correct.masks import render_crops, view_directions
 from mjxrestore.correct.model import Denoiser
 from mjxrestore.degrade import video
@@ -45,6 +49,7 @@ from mjxrestore.motion.processing import resample
 from mjxrestore.stopping import GracefulStop
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
+TRAIN_IMAGE_PX = 256  # side of the training cameras' image (masks are rendered into crops)
 
 
 class TrainData(NamedTuple):
@@ -165,27 +170,43 @@ def random_camera(root_pos, root_rot, fps: float, cfg: InbetweenConfig, rng):
     ns = types.SimpleNamespace(camera_follow_seconds=1.0,
                                camera_distance_m=u(k_d, cfg.camera_distance),
                                camera_height_m=u(k_h, cfg.camera_height),
-                               camera_orbit_deg=u(k_o, (0.0, 60.0)), image_width=256,
-                               image_height=256, fov_deg=u(k_f, cfg.camera_fov_deg))
+                               camera_orbit_deg=u(k_o, (0.0, 60.0)), image_width=TRAIN_IMAGE_PX,
+                               image_height=TRAIN_IMAGE_PX, fov_deg=u(k_f, cfg.camera_fov_deg))
     yaw = R.quat_from_axis(2, jax.random.uniform(k_az, (), minval=-jnp.pi, maxval=jnp.pi))
     cam = video.camera_path(root_pos, R.quat_mul(yaw, root_rot), fps, ns, k_path)
     return cam["K"], cam["R"], cam["t"]
 
 
+def training_keypoints(joint_pos, joint_rot, K, Rc, t, cfg: InbetweenConfig, rng):
+    """Keypoint features [W, 51] and valid [W] of a window seen by its training camera: the
+    COCO-17 projections with detection noise (std uniform in [0, kp_noise_px] pixels of the
+    256 x 256 training image) and misses (`degrade.video.detect_keypoints`)."""
+    k_s, k_d = jax.random.split(rng)
+    noise = jax.random.uniform(k_s, (), maxval=cfg.kp_noise_px)
+    kp = video.detect_keypoints(joint_pos, joint_rot, dict(K=K, R=Rc, t=t), TRAIN_IMAGE_PX,
+                                TRAIN_IMAGE_PX, noise, cfg.kp_miss, k_d)
+    return keypoint_features(kp, cfg.kp_vis_threshold)
+
+
 def batch_inputs(win: dict, cfg: InbetweenConfig, mean, std, rng):
     """Network inputs of sampled windows: x0, cond_x [B, W, D] (`Window`), crops [B, W, S, S],
-    view_c [B, W, 3] (canonical)."""
+    view_c [B, W, 3] (canonical), keypoint features kp [B, W, 51] and kp_valid [B, W]."""
     B = win["root_pos"].shape[0]
     keys = jax.random.split(rng, B)
 
     def one(w, key):
-        K, Rc, t = random_camera(w["root_pos"], w["local_rot"][:, 0], cfg.fps, cfg, key)
+        k_cam, k_kp = jax.random.split(key)
+        K, Rc, t = random_camera(w["root_pos"], w["local_rot"][:, 0], cfg.fps, cfg, k_cam)
         crops = (render_crops(w["joint_pos"], w["joint_rot"], K, Rc, t, cfg.mask_size,
                               cfg.mask_margin) if cfg.use_masks else
                  jnp.zeros((cfg.window, cfg.mask_size, cfg.mask_size)))
+        if cfg.use_keypoints:
+            kp, kp_valid = training_keypoints(w["joint_pos"], w["joint_rot"], K, Rc, t, cfg, k_kp)
+        else:
+            kp, kp_valid = jnp.zeros((cfg.window, FEATURE_DIM)), jnp.zeros(cfg.window, bool)
         win = prepare_window(w["root_pos"], w["local_rot"], w["known"], view_directions(Rc), cfg,
                              mean, std)
-        return win.x0, win.cond_x, crops, win.view_c
+        return win.x0, win.cond_x, crops, win.view_c, kp, kp_valid
 
     fields = ("root_pos", "local_rot", "joint_pos", "joint_rot", "known")
     return jax.lax.map(lambda a: one(dict(zip(fields, a[:-1])), a[-1]),
@@ -225,6 +246,7 @@ def init_params(cfg: InbetweenConfig, rng):
     params = jax.jit(Denoiser(cfg).init)(rng, jnp.zeros((1, W, dim)), jnp.zeros((1, W), bool),
                                 jnp.zeros((1, W, dim)), jnp.zeros((1,), jnp.int32),
                                 jnp.zeros((1, W, S, S)), jnp.zeros((1, W, 3)),
+                                jnp.zeros((1, W), bool), jnp.zeros((1, W, FEATURE_DIM)),
                                 jnp.zeros((1, W), bool))
     if cfg.mask_encoder_weights and cfg.use_masks:
         params = load_mask_encoder(params, cfg.mask_encoder_weights)
@@ -254,24 +276,27 @@ def load_mask_encoder(params, path: str):
 
 def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     """Diffusion loss of one batch (x0 or eps target, masked terms; see `diffusion_loss`)."""
-    x0, cond_x, crops, view_c = inputs
+    x0, cond_x, crops, view_c, kp, kp_frames = inputs
     B = x0.shape[0]
     sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
-    k_t, k_n, k_d, k_m = jax.random.split(rng, 4)
+    k_t, k_n, k_d, k_m, k_k = jax.random.split(rng, 5)
     t = jax.random.randint(k_t, (B,), 0, cfg.num_timesteps)
     noise = jax.random.normal(k_n, x0.shape)
     x_t = D.q_sample(sched, x0, t, noise)
     drop = jax.random.uniform(k_d, (B,)) < cfg.cond_dropout
-    # Masks are also dropped on their own, so that "keyframes without masks" (a video with no
-    # segmentation, and the no-mask ablation) is an input the model has seen.
+    # Masks and keypoints are also dropped on their own (independently), so that keyframes with
+    # masks only, keypoints only or neither (a video without segmentation or without a keypoint
+    # detector, and the ablations) are inputs the model has seen.
     drop_mask = drop | (jax.random.uniform(k_m, (B,)) < cfg.mask_dropout)
+    drop_kp = drop | (jax.random.uniform(k_k, (B,)) < cfg.kp_dropout)
     if cfg.residual:  # the target is defined by the keyframes: only the masks are dropped
         c, kx = win["known"], cond_x
     else:
         c = win["known"] & ~drop[:, None]
         kx = jnp.where(drop[:, None, None], 0.0, cond_x)
     mask_valid = win["valid"] & ~drop_mask[:, None]
-    out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid)
+    kp_valid = win["valid"] & kp_frames & ~drop_kp[:, None]
+    out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid, kp, kp_valid)
     target = x0 if cfg.prediction == "x0" else noise
     weights = dict(w_root=cfg.w_root, w_rot=cfg.w_rot, w_pos=cfg.w_pos, w_target=cfg.w_target)
     return D.diffusion_loss(out, target, win["valid"], win["generate"], weights, cfg.use_joint_pos)
