@@ -114,7 +114,7 @@ class InbetweenConfig:
     schedule: str = "cosine"
     prediction: str = "x0"  # the network predicts the clean sample x0 (or the noise eps)
     cond_dropout: float = 0.1  # share of samples trained with c and video conditions dropped (CFG;
-    #                            with `residual` only the masks: the target needs the keyframes)
+    #                            with `residual` only the video: the target needs the keyframes)
     mask_dropout: float = 0.25  # further share trained with the mask condition dropped alone
     kp_dropout: float = 0.25  # and with the keypoint condition dropped alone (independently), so
     #                          that masks only, keypoints only and neither are inputs it has seen

@@ -37,9 +37,8 @@ def keypoint_features(keypoints, vis_threshold: float = 0.3, xp=jnp):
     lo = xp.min(xp.where(vis[..., None], uv, far), axis=-2)
     hi = xp.max(xp.where(vis[..., None], uv, -far), axis=-2)
     valid = xp.sum(vis, axis=-1) >= MIN_VISIBLE
-    centre = xp.where(valid[..., None], 0.5 * (lo + hi), 0.0)
-    side = xp.where(valid, xp.max(hi - lo, axis=-1), 1.0)
-    side = xp.maximum(side, 1.0)  # never below one pixel
+    centre = 0.5 * (lo + hi)
+    side = xp.maximum(xp.max(hi - lo, axis=-1), 1.0)  # >= one pixel (and 1 with none visible)
     rel = (uv - centre[..., None, :]) / side[..., None, None]
     keep = vis & valid[..., None]
     rel = xp.where(keep[..., None], rel, 0.0)

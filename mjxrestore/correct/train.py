@@ -86,8 +86,6 @@ def at_speeds(clips, fps: float, speeds: Sequence[float]):
     it plays s times as fast (s = 1: the clip itself). With 17 clips a net can learn their
     timing by heart; on the same clips played at 0.7x and 1.4x speed a model trained without
     this lost its lead over slerp (BENCHMARKS.md)."""
-    from mjxrestore.motion.processing import resample
-
     out = []
     for s in speeds:
         for c in clips:
