@@ -20,7 +20,7 @@ OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
              "ppo.log_std_init=-1.5", "humanoid.contact_mode=feet"]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def degraded_walk(motions_dir):
     walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30).slice(0, 24)
     clip, _ = degrade(walk, preset("mild"), jax.random.PRNGKey(0))
@@ -47,7 +47,7 @@ def offset_controller(cfg):
             "obs_stats": stats}, header
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def result(degraded_walk):
     cfg = load_config(overrides=OVERRIDES)
     return adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)

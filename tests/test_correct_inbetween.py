@@ -442,28 +442,29 @@ def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
                                                       report.detection.segments)
 
 
-def test_a_stop_signal_checkpoints_saves_and_resumes(clips, tmp_path):
+def test_a_stop_signal_checkpoints_saves_and_resumes(trained, clips, tmp_path):
     """Ctrl-C (or SIGTERM) during train-inbetween: the step finishes, a checkpoint and the model
-    are written, the signal handlers are put back, and a second run resumes from that step."""
-    import dataclasses
+    are written, the signal handlers are put back, and a second run resumes from that step.
+    (TINY itself, so the step `trained` compiled is reused: the config is a static argument.)"""
     import os
     import signal
 
-    cfg = dataclasses.replace(TINY, steps=500, log_every=1000, checkpoint_every=1000)
+    assert TINY.checkpoint_every > TINY.steps and TINY.log_every > 2
     handler = signal.getsignal(signal.SIGINT)
 
     def interrupt_at_first_step(step, terms):
         if step == 1:
             os.kill(os.getpid(), signal.SIGINT)
 
-    _, history = TR.train(cfg, clips, jax.random.key(0), str(tmp_path), interrupt_at_first_step)
+    _, history = TR.train(TINY, clips, jax.random.key(0), str(tmp_path), interrupt_at_first_step)
     assert history[-1][0] == 2  # step 2 ran (the signal arrived during step 1's log)
     assert signal.getsignal(signal.SIGINT) is handler
     assert (tmp_path / "model").is_dir()
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
-    _, history = TR.train(dataclasses.replace(cfg, steps=3), clips, jax.random.key(0),
-                          str(tmp_path))
-    assert [s for s, _ in history] == [3]
+    _, history = TR.train(TINY, clips, jax.random.key(0), str(tmp_path))
+    # Resumed at step 3: a fresh run would also log step 1.
+    steps = [s for s, _ in history]
+    assert steps == list(range(TINY.log_every, TINY.steps + 1, TINY.log_every)), steps
 
 
 def test_shipped_model_repairs_a_tipped_pelvis(clips):

@@ -1,7 +1,7 @@
 """The imitation env: tracking under reference replay, residual forces, termination conditions,
 relative reward, observation invariance, determinism and NaN isolation.
 
-Two env configs are compiled once per session (MJX compiles take minutes on this CPU): a plain
+Two env configs are compiled once per module (MJX compiles take minutes on this CPU): a plain
 pre-training env and an adaptation env (relative reward and termination, residual forces).
 """
 
@@ -26,12 +26,12 @@ from mjxrestore.motion.library import build_library
 N = 2
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def walk(motions_dir):
     return load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def walk_kin(walk):
     return {k: np.asarray(v) for k, v in clip_kinematics(walk).items()}
 
@@ -42,14 +42,14 @@ def _compiled(params):
     return reset, step
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def plain_env(walk):
     cfg = EnvConfig(num_envs=N, start="zero", action_mode="reference_offset")
     params = E.make_params(cfg, build_library([walk], fps=30), HumanoidConfig(contact_mode="feet"))
     return params, *_compiled(params)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def adapt_env(walk):
     # The walk lifted 1 m into the air: gravity pulls the humanoid down unless a wrench holds it.
     lifted = walk.replace(root_pos=np.asarray(walk.root_pos) + np.array([0.0, 0.0, 1.0]))

@@ -1,8 +1,8 @@
 """The jitted PPO+AMP iteration: runs, learns, resumes exactly, and shards without changing results.
 
-One tiny config is compiled once per session and shared (an MJX env inside a training iteration
-takes minutes to compile on this CPU). The sharded-vs-single check runs in a subprocess with two
-forced host devices.
+The tiny config of tests/tiny_training.py is compiled once per session and shared with the vmap
+tests (an MJX env inside a training iteration takes minutes to compile on this CPU). The
+sharded-vs-single check runs in a subprocess with two forced host devices.
 """
 
 import os
@@ -15,38 +15,20 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.env import imitation as E
-from mjxrestore.env.config import EnvConfig
-from mjxrestore.humanoid.mjcf import HumanoidConfig
-from mjxrestore.motion.formats.deepmimic import load_deepmimic
-from mjxrestore.motion.library import build_library
 from mjxrestore.rl.checkpoint import Checkpointer
-from mjxrestore.rl.config import AMPConfig, PPOConfig
 from mjxrestore.rl.optim import set_learning_rate
-from mjxrestore.rl.trainer import Trainer, make_mesh
-
-NUM_ENVS = 16
-
-
-def tiny_trainer(motions_dir, num_envs=NUM_ENVS, mesh=None):
-    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30)
-    env = E.make_params(EnvConfig(num_envs=num_envs), build_library([walk], fps=30),
-                        HumanoidConfig(contact_mode="feet"))
-    ppo = PPOConfig(unroll_length=8, num_minibatches=2, num_epochs=2, policy_sizes=[64, 64],
-                    value_sizes=[64, 64], learning_rate=1e-3, log_std_init=-1.5)
-    amp = AMPConfig(disc_sizes=[32], batch_size=16, num_minibatches=2, replay_size=256)
-    return Trainer(env, ppo, amp, num_envs, mesh or make_mesh(1))
+from mjxrestore.rl.trainer import Trainer
+from tiny_training import NUM_ENVS, UNROLL
 
 
-@pytest.fixture(scope="session")
-def trainer(motions_dir):
-    return tiny_trainer(motions_dir)
+@pytest.fixture(scope="module")
+def trainer(tiny_training):
+    return tiny_training[0]
 
 
-@pytest.fixture(scope="session")
-def compiled(trainer):
-    state = trainer.init_placed(jax.random.PRNGKey(0))
-    return trainer.compile(state)
+@pytest.fixture(scope="module")
+def compiled(tiny_training):
+    return tiny_training[1]
 
 
 def _run(trainer, compiled, seed, iters):
@@ -71,8 +53,8 @@ def test_iteration_runs_finite_without_recompiling(trainer, compiled):
     moved = jax.tree_util.tree_map(lambda a, b: float(np.abs(np.asarray(a) - b).max()),
                                    state.params, p0)
     assert max(jax.tree_util.tree_leaves(moved)) > 0.0
-    assert float(state.obs_stats.count) == NUM_ENVS * 8 * 2
-    assert int(state.replay.size) == NUM_ENVS * 8 * 2
+    assert float(state.obs_stats.count) == NUM_ENVS * UNROLL * 2
+    assert int(state.replay.size) == NUM_ENVS * UNROLL * 2
 
 
 def test_ppo_learns_to_track_the_walk(trainer, compiled):
@@ -123,11 +105,11 @@ SHARDED = textwrap.dedent("""
     from jax.sharding import NamedSharding, PartitionSpec as P
     jax.config.update("jax_compilation_cache_dir", sys.argv[2])
     sys.path[:0] = [sys.argv[3], str(pathlib.Path(sys.argv[3]).parent)]
-    from test_trainer import tiny_trainer
-    from mjxrestore.rl.trainer import AXIS, make_mesh
+    from tiny_training import tiny_trainer
+    from mjxrestore.rl.trainer import AXIS
     motions = pathlib.Path(sys.argv[1])
-    one = tiny_trainer(motions, num_envs=8, mesh=make_mesh(1))
-    two = tiny_trainer(motions, num_envs=8, mesh=make_mesh(2))
+    one = tiny_trainer(motions, "env.num_envs=8")
+    two = tiny_trainer(motions, "env.num_envs=8", "train.num_devices=2")
     state = one.init_placed(jax.random.PRNGKey(0))
     rng, r_roll = jax.random.split(state.rng)
     env_state, hist, traj = jax.jit(one.rollout)(state, r_roll, one.env_params)

@@ -1,10 +1,10 @@
 """Several trainings in one vmapped program: seeds and numeric sweeps equal their separate runs.
 
-One tiny config (4 envs x 4 steps, 16-unit nets). Two programs are compiled per session: the plain
-single-training iteration (the reference, a module fixture) and the two-member vmapped iteration,
-which every `pretrain` call below shares through the persistent compilation cache (seeds-only and
-two-point sweeps have the same shapes; the hyperparameters are arguments). Selection by the
-logged task reward keeps the evaluation rollout out of these tests.
+The trainer tests' tiny config (tests/tiny_training.py). Two programs are compiled per session: the
+plain single-training iteration (the reference, shared with test_trainer) and the two-member
+vmapped iteration, which every `pretrain` call below shares through the persistent compilation
+cache (seeds-only and two-point sweeps have the same shapes; the hyperparameters are arguments).
+Selection by the logged task reward keeps the evaluation rollout out of these tests.
 """
 
 import json
@@ -18,30 +18,24 @@ from mjxrestore.rl import run as R
 from mjxrestore.rl.checkpoint import load_policy_export
 from mjxrestore.rl.optim import get_learning_rate
 from mjxrestore.rl.trainer import CompiledIteration
+from tiny_training import tiny_overrides
 
 ITERS = 2
 LR = 1e-3
-UPDATES = ITERS * 1 * 2  # iterations x ppo.num_epochs x ppo.num_minibatches
+UPDATES = ITERS * 2 * 2  # iterations x ppo.num_epochs x ppo.num_minibatches
 
 
 def overrides(motions_dir, run_dir, *extra):
-    walk = motions_dir / "deepmimic" / "humanoid3d_walk.txt"
-    return ["env.num_envs=4", "ppo.unroll_length=4", "ppo.num_minibatches=2", "ppo.num_epochs=1",
-            "ppo.policy_sizes=[16]", "ppo.value_sizes=[16]", "ppo.learning_rate=1e-3",
-            "ppo.log_std_init=-1.5", "amp.disc_sizes=[16]", "amp.batch_size=8",
-            "amp.num_minibatches=2", "amp.replay_size=64", "humanoid.contact_mode=feet",
-            f"train.clips=[{walk}]", "train.mirror=false", "train.tensorboard=false",
-            "train.num_devices=1", "train.vmap_select=reward", f"train.iterations={ITERS}",
-            "train.log_every=1", "train.checkpoint_every=1", f"train.run_dir={run_dir}",
-            *extra]
+    """The tiny config the trainer tests compile (tests/tiny_training.py), as a pre-training run."""
+    return tiny_overrides(motions_dir, "train.vmap_select=reward", f"train.iterations={ITERS}",
+                          "train.log_every=1", "train.checkpoint_every=1",
+                          f"train.run_dir={run_dir}", *extra)
 
 
 @pytest.fixture(scope="module")
-def single(motions_dir, tmp_path_factory):
+def single(tiny_training):
     """(trainer, compiled plain iteration) of the base config: the separate runs."""
-    cfg = load_config(overrides=overrides(motions_dir, tmp_path_factory.mktemp("single")))
-    trainer, _ = R.build(cfg)
-    return trainer, trainer.compile(trainer.init_placed(jax.random.PRNGKey(0)))
+    return tiny_training
 
 
 def run_single(trainer, compiled, seed, iters, env_trainer=None):
