@@ -18,11 +18,10 @@ from mjxrestore.rl import run as R
 from mjxrestore.rl.checkpoint import load_policy_export
 from mjxrestore.rl.optim import get_learning_rate
 from mjxrestore.rl.trainer import CompiledIteration
-from tiny_training import tiny_overrides
+from tiny_training import EPOCHS, LR, MINIBATCHES, tiny_overrides
 
 ITERS = 2
-LR = 1e-3
-UPDATES = ITERS * 2 * 2  # iterations x ppo.num_epochs x ppo.num_minibatches
+UPDATES = ITERS * EPOCHS * MINIBATCHES  # optimiser steps per run
 
 
 def overrides(motions_dir, run_dir, *extra):

@@ -11,11 +11,14 @@ import pathlib
 
 NUM_ENVS = 16
 UNROLL = 8
+EPOCHS = 2
+MINIBATCHES = 2
+LR = 1e-3
 
 TINY_TRAINING = [
-    f"env.num_envs={NUM_ENVS}", f"ppo.unroll_length={UNROLL}", "ppo.num_minibatches=2",
-    "ppo.num_epochs=2", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
-    "ppo.learning_rate=1e-3", "ppo.log_std_init=-1.5", "amp.disc_sizes=[32]",
+    f"env.num_envs={NUM_ENVS}", f"ppo.unroll_length={UNROLL}", f"ppo.num_minibatches={MINIBATCHES}",
+    f"ppo.num_epochs={EPOCHS}", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
+    f"ppo.learning_rate={LR}", "ppo.log_std_init=-1.5", "amp.disc_sizes=[32]",
     "amp.batch_size=16", "amp.num_minibatches=2", "amp.replay_size=256",
     "humanoid.contact_mode=feet", "train.mirror=false", "train.tensorboard=false",
     "train.num_devices=1",
