@@ -209,18 +209,25 @@ def test_failed_rollout_falls_back_to_the_input_after_the_failure(degraded_walk)
 def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
     """adapt.max_iters=0 (the ablation's rows without TTA): no training step is compiled or run,
     the starting controller is returned unchanged with its evaluation, and the body simulated is
-    the policy's (its header says contact_mode=feet; the config asks for floor)."""
+    the policy's (its header says contact_mode=feet; the config asks for floor). A 60-fps input
+    is adapted at the 30-Hz control rate and comes back at 60 fps, with its length."""
     from mjxrestore.adapt.core import adaptation_humanoid
+    from mjxrestore.motion.processing import resample
 
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
     start = offset_controller(cfg)
     floor = load_config(overrides=OVERRIDES + ["adapt.max_iters=0", "humanoid.contact_mode=floor"])
     assert adaptation_humanoid(floor, floor.adapt, start[1]).contact_mode == "feet"
-    res = adapt(degraded_walk, policy=start, config=floor, progress=False)
+    fast = resample(degraded_walk, 60.0)
+    res = adapt(fast, policy=start, config=floor, progress=False)
     assert res.iterations == 0 and len(res.evaluations) == 1 and res.history == []
     np.testing.assert_array_equal(res.policy["policy"]["params"]["mean"]["out"]["bias"][:69],
                                   start[0]["policy"]["params"]["mean"]["out"]["bias"])
-    assert not res.success and res.simulated.num_frames == degraded_walk.num_frames
+    assert not res.success
+    for out in (res.clip, res.simulated):
+        assert out.fps == 60.0 and out.num_frames == fast.num_frames
+    np.testing.assert_allclose(np.asarray(res.clip.root_pos[0]), np.asarray(fast.root_pos[0]),
+                               atol=1e-3)
     assert res.clip.meta["tracked_frames"] < degraded_walk.num_frames
 
 
@@ -230,6 +237,10 @@ def test_critic_warmup_skips_evaluating_the_unchanged_controller(degraded_walk):
     res = adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
     assert [e["iteration"] for e in res.evaluations] == [0, 3]
     assert res.iterations == 3 and len(res.history) == 3
+    # The warm-up iterations moved the value function only; the third trained the policy too.
+    updates = [(h["adapt/policy_update"], h["adapt/value_update"]) for h in res.history]
+    assert updates[0][0] == updates[1][0] == 0.0, updates
+    assert updates[0][1] > 0.0 and updates[1][1] > 0.0 and updates[2][0] > 0.0, updates
     assert res.best_iteration in (0, 3)
     with pytest.raises(ValueError, match="adapt.critic_warmup"):
         load_config(overrides=["adapt.critic_warmup=-1"])

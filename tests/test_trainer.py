@@ -149,27 +149,3 @@ def test_two_devices_give_the_same_parameters_as_one(motions_dir, tmp_path):
     r = subprocess.run([sys.executable, str(script), str(motions_dir), cache, str(tests)],
                        capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0 and "SHARDED-OK" in r.stdout, r.stdout[-2000:] + r.stderr[-4000:]
-
-
-def test_critic_warmup_step_trains_only_the_value_function(trainer, compiled):
-    """adapt's critic warm-up: after a step, the policy and observation normaliser are put back
-    exactly, the value function keeps what it learned, and Adam restarts at the warm-up's end;
-    the compiled step takes the result again."""
-    from mjxrestore.adapt.core import _copy_controller, _keep_controller
-
-    state = trainer.init_placed(jax.random.PRNGKey(4))
-    state, _ = compiled(state)  # non-trivial normaliser and Adam moments
-    before = jax.device_get((state.params.policy, state.params.value, state.obs_stats))
-    kept = _copy_controller(state)
-    state, _ = compiled(state)
-    state = _keep_controller(trainer, state, kept, restart_adam=True)
-    policy, value, stats = jax.device_get((state.params.policy, state.params.value,
-                                           state.obs_stats))
-    jax.tree_util.tree_map(np.testing.assert_array_equal, policy, before[0])
-    jax.tree_util.tree_map(np.testing.assert_array_equal, stats, before[2])
-    moved = jax.tree_util.tree_map(lambda a, b: float(np.abs(a - b).max()), value, before[1])
-    assert max(jax.tree_util.tree_leaves(moved)) > 0.0
-    fresh = jax.device_get(trainer.optimizer.init(state.params))
-    jax.tree_util.tree_map(np.testing.assert_array_equal, jax.device_get(state.opt_state), fresh)
-    state, m = compiled(state)
-    assert int(state.iteration) == 3 and np.isfinite(float(m["reward/total"]))

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import sys
 import time
 from typing import Any, Sequence
 
@@ -224,6 +223,8 @@ def _start_state(trainer: Trainer, rng, start):
 def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptResult:
     """Adapt a controller to one clip (jitted PPO on that clip), return the restored motion.
 
+    The one-clip case of `adapt_many` (one code path: the same program with a clip axis of 1).
+
     Args:
       clip: the motion to restore (any fps >= 10; resampled to the control rate).
       policy: a policy export path, an AdaptResult, a (params, header) pair, or None for the
@@ -237,71 +238,7 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
       >>> res = mjxrestore.adapt(mjxrestore.load_clip("jump.npz"))
       >>> res.clip.save("jump_restored.npz"); res.success
     """
-    from mjxrestore.config import load_config
-    from mjxrestore.metrics.host import to_host
-
-    cfg = config or load_config()
-    a = cfg.adapt
-    start = resolve_policy(policy or a.policy or None)
-    env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
-    src = clip
-    clip = validate_clip(clip, env_cfg.control_hz)
-    lib = build_library([clip], fps=env_cfg.control_hz, bucket=a.bucket)
-    env_params = E.make_params(env_cfg, lib,
-                               adaptation_humanoid(cfg, a, start[1] if start else None))
-    trainer = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
-    state = _start_state(trainer, jax.random.PRNGKey(cfg.seed), start)
-    t0 = time.perf_counter()
-    evaluate = _evaluator(trainer, a.success_threshold)
-    evaluate(state)  # compiles the evaluation rollout (and runs it once)
-    step = None
-    if a.max_iters > 0:  # max_iters=0: evaluate the starting controller only
-        step = trainer.compile(state).lower(state).compile()
-    compile_s = time.perf_counter() - t0
-    warmup = min(a.critic_warmup, a.max_iters)
-    if progress:
-        print(f"adapt {clip.name}: {clip.num_frames} frames, {a.num_envs} envs, compiled in "
-              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
-              f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
-              flush=True)
-    history, evals = [], []
-    t1 = time.perf_counter()
-    ev = evaluate(state)
-    evals.append(_eval_row({"iteration": 0, **ev}))
-    best, best_params, best_it = ev, _host_policy(state), 0
-    it = 0
-    while not ev["success"] and it < a.max_iters:
-        kept = _copy_controller(state) if it < warmup else None
-        state, m = step(state)
-        it += 1
-        history.append(to_host(m))
-        if kept is not None:
-            state = _keep_controller(trainer, state, kept, restart_adam=it == warmup)
-            continue  # the controller is unchanged: nothing new to evaluate
-        if it % a.eval_every == 0 or it == a.max_iters:
-            ev = evaluate(state)
-            evals.append(_eval_row({"iteration": it, **ev}))
-            if _better(ev, best):
-                best, best_params, best_it = ev, _host_policy(state), it
-            if progress:
-                print(f"  iter {it:4d}/{a.max_iters}: tracked {ev['tracked'] * 100:5.1f}% of the "
-                      f"clip, mpjpe_g {ev['mpjpe_g']:.0f} mm, reward "
-                      f"{history[-1]['reward/total']:.3f}"
-                      f"{', SUCCESS' if ev['success'] else ''}", file=sys.stdout, flush=True)
-    wall = time.perf_counter() - t1
-    # PPO on one clip does not improve monotonically: without success, the best evaluated
-    # controller (and its rollout) is returned, never one worse than the controller we started from.
-    ev, policy_out = best, best_params
-    out = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps,
-                        tracked_frames=ev["fail_frame"])
-    sim = restored_clip(ev["qpos"], clip.num_frames, clip, ev["success"], clip.fps)
-    if abs(src.fps - out.fps) > 1e-6:
-        out, sim = _at_fps(out, src), _at_fps(sim, src)
-    return AdaptResult(clip=out, success=bool(ev["success"]), iterations=it, wall_time_s=wall,
-                       compile_time_s=compile_s, tracked_fraction=float(ev["tracked"]),
-                       history=history, evaluations=evals, policy=policy_out,
-                       header=_header(trainer, cfg, it), simulated=sim,
-                       best_iteration=best_it)
+    return adapt_many([clip], policy=policy, config=config, progress=progress, where="adapt")[0]
 
 
 def _host_policy(state) -> dict:
@@ -310,23 +247,6 @@ def _host_policy(state) -> dict:
     return jax.tree_util.tree_map(lambda x: np.array(x, copy=True), {
         "policy": state.params.policy, "value": state.params.value,
         "obs_stats": state.obs_stats._asdict()})
-
-
-def _copy_controller(state):
-    """Device copies of what the policy's behaviour depends on (its parameters and observation
-    normaliser): the step donates the state's buffers."""
-    return jax.tree_util.tree_map(jnp.copy, (state.params.policy, state.obs_stats))
-
-
-def _keep_controller(trainer: Trainer, state, kept, restart_adam: bool):
-    """A critic warm-up step's state: the policy and normaliser put back (only the value function
-    learned); at the warm-up's end Adam restarts, dropping the policy moments it gathered."""
-    policy, obs_stats = kept
-    params = state.params._replace(policy=policy)
-    state = state._replace(params=params, obs_stats=obs_stats)
-    if restart_adam:
-        state = state._replace(opt_state=trainer.optimizer.init(params))
-    return trainer.place(state)
 
 
 def _better(ev: dict, best: dict) -> bool:
@@ -343,43 +263,25 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
     return out.slice(0, min(out.num_frames, src.num_frames))
 
 
-def _evaluator(trainer: Trainer, threshold: float = 0.5):
-    """state -> dict(success, tracked, fail_frame, mpjpe_g, qpos [T, 76]) of the deterministic
-    rollout; failure = mean joint error above `threshold` metres."""
-    env_params = trainer.env_params
-    obs_clip = trainer.ppo.obs_clip
-    normalize = trainer.ppo.normalize_obs
-
-    def run(state):
-        stats = state.obs_stats if normalize else None
-        res = EV.evaluate(env_params, trainer.nets, state.params.policy, stats,
-                          obs_clip if normalize else None, threshold=threshold)
-        length = int(env_params.lib.lengths[0])
-        return {"success": bool(res["success"][0]),
-                "tracked": min(1.0, float(res["fail_frame"][0]) / max(length - 1, 1)),
-                "fail_frame": int(res["fail_frame"][0]),
-                "mpjpe_g": float(res["mpjpe_g"][0]),
-                "qpos": np.asarray(res["rollout"]["qpos"][:, 0])}
-
-    return run
-
-
-def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True
-               ) -> list[AdaptResult]:
+def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
+               where: str = "adapt_many") -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over clips, each with its own
     parameters, optimiser state and `adapt.num_envs` envs. Clips are padded to one bucketed
-    length. Returns one AdaptResult per clip (wall and compile times are those of the batch);
-    as with `adapt`, a clip not tracked to its end gets its best evaluated controller."""
+    length (so new clips of similar length reuse the compiled program). Clips that succeed are
+    frozen while the others go on. Returns one AdaptResult per clip, at its input's fps (wall and
+    compile times are those of the batch); a clip not tracked to its end gets its best evaluated
+    controller and rollout (PPO on one clip does not improve monotonically)."""
     from mjxrestore.config import load_config
     from mjxrestore.metrics.host import to_host
 
     cfg = config or load_config()
     a = cfg.adapt
     if not clips:
-        raise ValueError("adapt_many: no clips given")
+        raise ValueError(f"{where}: no clips given")
     start = resolve_policy(policy or a.policy or None)
     env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
-    clips = [validate_clip(c, env_cfg.control_hz, "adapt_many") for c in clips]
+    sources = list(clips)
+    clips = [validate_clip(c, env_cfg.control_hz, where) for c in sources]
     L = bucket_length(max(c.num_frames for c in clips), a.bucket)
     libs = [build_library([c], fps=env_cfg.control_hz, pad_to=L) for c in clips]
     stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *libs)
@@ -403,58 +305,38 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             opt_state=jax.tree_util.tree_map(pick, one.opt_state),
             obs_stats=jax.tree_util.tree_map(pick, one.obs_stats))
 
-    def step_one(ep, lib, state, frozen, warmup):
-        new, m = base.iteration(state, ep.replace(lib=lib))
-        # Critic warm-up: the policy and its normaliser stay (only the value function learns).
-        new = new._replace(params=new.params._replace(policy=jax.tree_util.tree_map(
-            lambda o, n: jnp.where(warmup, o, n), state.params.policy, new.params.policy)),
-            obs_stats=jax.tree_util.tree_map(lambda o, n: jnp.where(warmup, o, n),
-                                             state.obs_stats, new.obs_stats))
-        keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
-        return jax.tree_util.tree_map(keep, state, new), m
-
-    normalize = ppo.normalize_obs
-    steps = L - 1
-
-    def eval_one(ep, lib, state, key):
-        ep = ep.replace(lib=lib)
-        stats = state.obs_stats if normalize else None
-        out = EV.rollout(ep, base.nets, state.params.policy, stats,
-                                     jnp.zeros((1,), jnp.int32), steps, key,
-                                     ppo.obs_clip if normalize else None)
-        from mjxrestore.metrics.imitation import imitation_metrics
-
-        mask = (jnp.arange(steps + 1) < lib.lengths[0]).astype(jnp.float32)
-        m = imitation_metrics(out["joint_pos"][:, 0], lib.joint_pos[0, : steps + 1], mask,
-                              a.success_threshold)
-        return m, out["qpos"][:, 0]
-
     t0 = time.perf_counter()
-    step = jax.jit(jax.vmap(step_one, in_axes=(None, 0, 0, 0, None)), donate_argnums=(2,)).lower(
-        env_params, stacked, states, jnp.zeros((C,), bool), jnp.zeros((), bool)).compile()
-    restart_adam = jax.jit(lambda st: st._replace(opt_state=jax.vmap(base.optimizer.init)(
-        st.params)), donate_argnums=(0,))
+    step = restart_adam = None
+    if a.max_iters > 0:  # max_iters=0: evaluate the starting controllers only
+        step = jax.jit(jax.vmap(_adaptation_step(base), in_axes=(None, 0, 0, 0, None)),
+                       donate_argnums=(2,)).lower(env_params, stacked, states,
+                                                  jnp.zeros((C,), bool),
+                                                  jnp.zeros((), bool)).compile()
+        restart_adam = jax.jit(lambda st: st._replace(opt_state=jax.vmap(base.optimizer.init)(
+            st.params)), donate_argnums=(0,))
     warmup = min(a.critic_warmup, a.max_iters)
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
     device = jax.devices()[0]
-    jitted_eval = jax.jit(jax.vmap(eval_one, in_axes=(None, 0, 0, 0)))
+    jitted_eval = jax.jit(jax.vmap(_evaluation(base, L - 1, a.success_threshold),
+                                   in_axes=(None, 0, 0, 0)))
 
-    def evaluate(ep, lib, st, k):
-        return jitted_eval(ep, lib, jax.device_put(st, device), k)
+    def evaluate(st):
+        m, qpos = jitted_eval(env_params, stacked, jax.device_put(st, device), ekeys)
+        return m, np.asarray(qpos)
 
     ekeys = jax.random.split(jax.random.PRNGKey(1), C)
-    m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
+    m_eval, qpos = evaluate(states)  # compiles the evaluation rollout (and runs it once)
     compile_s = time.perf_counter() - t0
     if progress:
-        print(f"adapt_many: {C} clips x {a.num_envs} envs, padded to {L} frames, compiled in "
-              f"{compile_s:.1f} s"
-              f"{f'; first {warmup} iterations train the critics only' if warmup else ''}",
+        what = f"{clips[0].name}: {clips[0].num_frames} frames" if C == 1 else \
+            f"{C} clips padded to {L} frames"
+        print(f"{where} {what}, {a.num_envs} envs{' per clip' if C > 1 else ''}, compiled in "
+              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
+              f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
               flush=True)
-    # As in `adapt`, each clip keeps its best evaluated controller and rollout (a clip that
-    # succeeds is frozen, so its best is its success).
     evals = _many_evaluations(m_eval, clips, 0)
-    best = [dict(ev, qpos=q) for ev, q in zip(evals, np.asarray(qpos))]
+    best = [dict(ev, qpos=q) for ev, q in zip(evals, qpos)]
     host = _host_policy(states)
     best_params = [jax.tree_util.tree_map(lambda x, c=c: x[c], host) for c in range(C)]
     evaluations = [[_eval_row(ev)] for ev in evals]
@@ -478,13 +360,13 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 states = restart_adam(states)
             continue  # the controllers are unchanged: nothing new to evaluate
         if it % a.eval_every == 0 or it == a.max_iters:
-            m_eval, qpos = evaluate(env_params, stacked, states, ekeys)
-            qpos = np.asarray(qpos)
-            improved = []
+            m_eval, qpos = evaluate(states)
+            improved, latest = [], []
             for c, ev in enumerate(_many_evaluations(m_eval, clips, it)):
                 if success[c]:
                     continue  # frozen at its success
                 evaluations[c].append(_eval_row(ev))
+                latest.append(ev)
                 if _better(ev, best[c]):
                     best[c], best_it[c] = dict(ev, qpos=qpos[c]), it
                     improved.append(c)
@@ -494,22 +376,88 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                     best_params[c] = jax.tree_util.tree_map(lambda x, c=c: x[c], host)
             success = np.array([b["success"] for b in best])
             if progress:
-                print(f"  iter {it:4d}: {int(success.sum())}/{C} clips tracked to the end",
-                      flush=True)
+                print(_progress_line(it, a.max_iters, latest, success,
+                                     np.asarray(host_m["reward/total"])), flush=True)
     wall = time.perf_counter() - t1
     results = []
-    for c, clip in enumerate(clips):
+    for c, (clip, src) in enumerate(zip(clips, sources)):
         b = best[c]
+        out = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
+                            tracked_frames=b["fail_frame"])
+        sim = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps)
+        if abs(src.fps - out.fps) > 1e-6:
+            out, sim = _at_fps(out, src), _at_fps(sim, src)
         results.append(AdaptResult(
-            clip=restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
-                               tracked_frames=b["fail_frame"]),
-            success=b["success"], iterations=int(iters[c]), wall_time_s=wall,
-            compile_time_s=compile_s, tracked_fraction=b["tracked"],
-            history=histories[c], evaluations=evaluations[c], policy=best_params[c],
-            header=_header(base, cfg, int(iters[c])),
-            simulated=restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps),
-            best_iteration=best_it[c]))
+            clip=out, success=b["success"], iterations=int(iters[c]), wall_time_s=wall,
+            compile_time_s=compile_s, tracked_fraction=b["tracked"], history=histories[c],
+            evaluations=evaluations[c], policy=best_params[c],
+            header=_header(base, cfg, int(iters[c])), simulated=sim, best_iteration=best_it[c]))
     return results
+
+
+def _adaptation_step(base: Trainer):
+    """(env_params, lib, state, frozen, warmup) -> (state, metrics): one PPO iteration of one
+    clip. `frozen` (the clip already succeeded) keeps the whole state; `warmup` (critic
+    warm-up) keeps the policy and its observation normaliser, so only the value function
+    learns. Logs the L2 norm of the policy's and the value function's parameter change."""
+
+    def change(old, new):
+        sq = jax.tree_util.tree_map(lambda o, n: jnp.sum(jnp.square(n - o)), old, new)
+        return jnp.sqrt(sum(jax.tree_util.tree_leaves(sq)))
+
+    def step(ep, lib, state, frozen, warmup):
+        new, m = base.iteration(state, ep.replace(lib=lib))
+        hold = lambda o, n: jnp.where(warmup, o, n)  # noqa: E731
+        new = new._replace(
+            params=new.params._replace(policy=jax.tree_util.tree_map(
+                hold, state.params.policy, new.params.policy)),
+            obs_stats=jax.tree_util.tree_map(hold, state.obs_stats, new.obs_stats))
+        keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
+        new = jax.tree_util.tree_map(keep, state, new)
+        m = dict(m)
+        m["adapt/policy_update"] = change(state.params.policy, new.params.policy)
+        m["adapt/value_update"] = change(state.params.value, new.params.value)
+        return new, m
+
+    return step
+
+
+def _evaluation(base: Trainer, steps: int, threshold: float):
+    """(env_params, lib, state, key) -> (imitation metrics, qpos [steps + 1, 76]): the
+    deterministic rollout of one clip's controller from frame 0 over the padded length; failure
+    = mean joint error above `threshold` metres."""
+    from mjxrestore.metrics.imitation import imitation_metrics
+
+    normalize = base.ppo.normalize_obs
+
+    def run(ep, lib, state, key):
+        ep = ep.replace(lib=lib)
+        stats = state.obs_stats if normalize else None
+        out = EV.rollout(ep, base.nets, state.params.policy, stats, jnp.zeros((1,), jnp.int32),
+                         steps, key, base.ppo.obs_clip if normalize else None)
+        mask = (jnp.arange(steps + 1) < lib.lengths[0]).astype(jnp.float32)
+        m = imitation_metrics(out["joint_pos"][:, 0], lib.joint_pos[0, : steps + 1], mask,
+                              threshold)
+        return m, out["qpos"][:, 0]
+
+    return run
+
+
+def _progress_line(it: int, max_iters: int, latest: list[dict], success, reward) -> str:
+    """One evaluation's progress: for one clip its tracked share, MPJPE_g and reward; for many,
+    how many are tracked to the end and the means over the clips still adapting."""
+    if len(success) == 1 and latest:
+        ev = latest[0]
+        return (f"  iter {it:4d}/{max_iters}: tracked {ev['tracked'] * 100:5.1f}% of the clip, "
+                f"mpjpe_g {ev['mpjpe_g']:.0f} mm, reward {float(reward[0]):.3f}"
+                f"{', SUCCESS' if ev['success'] else ''}")
+    line = (f"  iter {it:4d}/{max_iters}: {int(success.sum())}/{len(success)} clips tracked to "
+            f"the end")
+    if latest:
+        tracked = np.mean([e["tracked"] for e in latest]) * 100
+        line += (f"; adapting clips: tracked {tracked:.0f}%, mpjpe_g "
+                 f"{np.mean([e['mpjpe_g'] for e in latest]):.0f} mm")
+    return line
 
 
 def _many_evaluations(m_eval, clips, iteration: int) -> list[dict]:
