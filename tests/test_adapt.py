@@ -137,6 +137,13 @@ def test_adapt_many_restores_each_clip(degraded_walk):
         assert res.best_iteration in [e["iteration"] for e in evs if key(e) == key(top)]
         assert res.success == top["success"]
         assert res.tracked_fraction == pytest.approx(top["tracked"])
+    # A clip's start does not depend on its batch: every clip gets the same seed, so the first
+    # evaluation equals that of the clip adapted alone.
+    alone = adapt(clips[1], policy=offset_controller(cfg), config=load_config(
+        overrides=OVERRIDES + ["adapt.max_iters=0"]), progress=False)
+    assert alone.evaluations[0]["tracked"] == results[1].evaluations[0]["tracked"]
+    assert alone.evaluations[0]["mpjpe_g"] == pytest.approx(results[1].evaluations[0]["mpjpe_g"],
+                                                            rel=1e-4)
     # Each clip trained its own parameters (a clip frozen at success keeps its own).
     if results[0].best_iteration and results[1].best_iteration:
         a = results[0].policy["policy"]["params"]["mean"]["out"]["bias"]

@@ -294,16 +294,18 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         env_cfg = dataclasses.replace(env_cfg, naconmax=per_env * C)
     env_params = E.make_params(env_cfg, libs[0], humanoid)
     base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
-    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), C)
+    # Every clip gets the same seed: clips are independent problems, and so a clip's result does
+    # not depend on the batch it is adapted in (adapt_many([a, b])[0] starts as adapt(a) does).
+    per_clip = lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x))  # noqa: E731
+    keys = per_clip(jax.random.PRNGKey(cfg.seed))
     states = jax.jit(jax.vmap(lambda ep, lib, k: base.init(k, ep.replace(lib=lib)),
                               in_axes=(None, 0, 0)))(env_params, stacked, keys)
     if start is not None:
         one = _start_state(base, keys[0], start)
-        pick = lambda x: jnp.broadcast_to(x, (C,) + x.shape)  # noqa: E731
         states = states._replace(
-            params=jax.tree_util.tree_map(pick, one.params),
-            opt_state=jax.tree_util.tree_map(pick, one.opt_state),
-            obs_stats=jax.tree_util.tree_map(pick, one.obs_stats))
+            params=jax.tree_util.tree_map(per_clip, one.params),
+            opt_state=jax.tree_util.tree_map(per_clip, one.opt_state),
+            obs_stats=jax.tree_util.tree_map(per_clip, one.obs_stats))
 
     t0 = time.perf_counter()
     step = restart_adam = None
@@ -325,7 +327,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         m, qpos = jitted_eval(env_params, stacked, jax.device_put(st, device), ekeys)
         return m, np.asarray(qpos)
 
-    ekeys = jax.random.split(jax.random.PRNGKey(1), C)
+    ekeys = per_clip(jax.random.PRNGKey(0))
     m_eval, qpos = evaluate(states)  # compiles the evaluation rollout (and runs it once)
     compile_s = time.perf_counter() - t0
     if progress:
