@@ -13,6 +13,7 @@ the others go on.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 import time
 from typing import Any, Sequence
@@ -206,20 +207,6 @@ def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float,
     return clip
 
 
-def _start_state(trainer: Trainer, rng, start):
-    state = trainer.init_placed(rng)
-    if start is None:
-        return state
-    loaded, _ = start
-    target = {"policy": state.params.policy, "value": state.params.value,
-              "obs_stats": state.obs_stats._asdict()}
-    fitted = expand_to(loaded, jax.tree_util.tree_map(np.asarray, target))
-    params = state.params._replace(policy=fitted["policy"], value=fitted["value"])
-    return trainer.place(state._replace(
-        params=params, opt_state=trainer.optimizer.init(params),
-        obs_stats=N.RunningStats(**fitted["obs_stats"])))
-
-
 def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptResult:
     """Adapt a controller to one clip (jitted PPO on that clip), return the restored motion.
 
@@ -294,37 +281,32 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         env_cfg = dataclasses.replace(env_cfg, naconmax=per_env * C)
     env_params = E.make_params(env_cfg, libs[0], humanoid)
     base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
+    spec = _Spec(base, L - 1, a.success_threshold)
     # Every clip gets the same seed: clips are independent problems, and so a clip's result does
     # not depend on the batch it is adapted in (adapt_many([a, b])[0] starts as adapt(a) does).
     per_clip = lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x))  # noqa: E731
-    keys = per_clip(jax.random.PRNGKey(cfg.seed))
-    states = jax.jit(jax.vmap(lambda ep, lib, k: base.init(k, ep.replace(lib=lib)),
-                              in_axes=(None, 0, 0)))(env_params, stacked, keys)
-    if start is not None:
-        one = _start_state(base, keys[0], start)
-        states = states._replace(
-            params=jax.tree_util.tree_map(per_clip, one.params),
-            opt_state=jax.tree_util.tree_map(per_clip, one.opt_state),
-            obs_stats=jax.tree_util.tree_map(per_clip, one.obs_stats))
-
     t0 = time.perf_counter()
-    step = restart_adam = None
+    states = _init_states(spec, env_params, stacked, per_clip(jax.random.PRNGKey(cfg.seed)))
+    if start is not None:
+        one = jax.tree_util.tree_map(lambda x: np.asarray(x[0]), {
+            "policy": states.params.policy, "value": states.params.value,
+            "obs_stats": states.obs_stats._asdict()})
+        fitted = jax.tree_util.tree_map(per_clip, expand_to(start[0], one))
+        states = _restart_adam(spec, states._replace(
+            params=states.params._replace(policy=fitted["policy"], value=fitted["value"]),
+            obs_stats=N.RunningStats(**fitted["obs_stats"])))
+
+    step = None
     if a.max_iters > 0:  # max_iters=0: evaluate the starting controllers only
-        step = jax.jit(jax.vmap(_adaptation_step(base), in_axes=(None, 0, 0, 0, None)),
-                       donate_argnums=(2,)).lower(env_params, stacked, states,
-                                                  jnp.zeros((C,), bool),
-                                                  jnp.zeros((), bool)).compile()
-        restart_adam = jax.jit(lambda st: st._replace(opt_state=jax.vmap(base.optimizer.init)(
-            st.params)), donate_argnums=(0,))
+        step = _step.lower(spec, env_params, stacked, states, jnp.zeros((C,), bool),
+                           jnp.zeros((), bool)).compile()
     warmup = min(a.critic_warmup, a.max_iters)
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
     device = jax.devices()[0]
-    jitted_eval = jax.jit(jax.vmap(_evaluation(base, L - 1, a.success_threshold),
-                                   in_axes=(None, 0, 0, 0)))
 
     def evaluate(st):
-        m, qpos = jitted_eval(env_params, stacked, jax.device_put(st, device), ekeys)
+        m, qpos = _evaluate(spec, env_params, stacked, jax.device_put(st, device), ekeys)
         return m, np.asarray(qpos)
 
     ekeys = per_clip(jax.random.PRNGKey(0))
@@ -359,7 +341,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 histories[c].append({k: v[c] for k, v in host_m.items()})
         if it <= warmup:
             if it == warmup:
-                states = restart_adam(states)
+                states = _restart_adam(spec, states)
             continue  # the controllers are unchanged: nothing new to evaluate
         if it % a.eval_every == 0 or it == a.max_iters:
             m_eval, qpos = evaluate(states)
@@ -395,6 +377,56 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             evaluations=evaluations[c], policy=best_params[c],
             header=_header(base, cfg, int(iters[c])), simulated=sim, best_iteration=best_it[c]))
     return results
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Spec:
+    """The static part of the adaptation programs: the trainer (its configs, env statics and env
+    count; the env params and libraries are traced arguments) and the evaluation's length and
+    failure threshold. Equal by value, so that a later `adapt` call with the same settings and
+    bucket reuses the programs compiled in this process (jit caches on static arguments)."""
+
+    trainer: Trainer
+    eval_steps: int
+    threshold: float
+
+    @functools.cached_property
+    def key(self) -> str:
+        t = self.trainer
+        return repr((t.ppo, t.amp, t.num_envs, t.env_params.static, t.mesh.devices.tolist(),
+                     self.eval_steps, self.threshold))
+
+    def __hash__(self):
+        return hash(self.key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Spec) and other.key == self.key
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _init_states(spec: _Spec, env_params, libs, keys):
+    """Fresh training states [C, ...], one per clip library of `libs` [C, ...]."""
+    return jax.vmap(lambda lib, k: spec.trainer.init(k, env_params.replace(lib=lib)))(libs, keys)
+
+
+@functools.partial(jax.jit, static_argnums=(0,), donate_argnums=(1,))
+def _restart_adam(spec: _Spec, states):
+    """Each clip's optimiser state started afresh for its current parameters."""
+    return states._replace(opt_state=jax.vmap(spec.trainer.optimizer.init)(states.params))
+
+
+@functools.partial(jax.jit, static_argnums=(0,), donate_argnums=(3,))
+def _step(spec: _Spec, env_params, libs, states, frozen, warmup):
+    """One adaptation iteration of every clip (see `_adaptation_step`)."""
+    return jax.vmap(_adaptation_step(spec.trainer), in_axes=(None, 0, 0, 0, None))(
+        env_params, libs, states, frozen, warmup)
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _evaluate(spec: _Spec, env_params, libs, states, keys):
+    """Every clip's deterministic rollout from frame 0 (see `_evaluation`)."""
+    run = _evaluation(spec.trainer, spec.eval_steps, spec.threshold)
+    return jax.vmap(run, in_axes=(None, 0, 0, 0))(env_params, libs, states, keys)
 
 
 def _adaptation_step(base: Trainer):
