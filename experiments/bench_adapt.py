@@ -498,8 +498,8 @@ def markdown(result: dict) -> str:
                   f"{_f(t['to_success_adapt_s'].get('median'))} s (max "
                   f"{_f(t['to_success_adapt_s'].get('max'))} s); compile median "
                   f"{_f(t['compile_s'].get('median'))} s, first clip {_f(t['compile_s_first'])} s "
-                  f"(later clips of a seen bucket length can hit the persistent compilation "
-                  f"cache); "
+                  f"(later clips of a seen bucket length and row reuse the programs "
+                  f"compiled in this run); "
                   f"{_f(t['s_per_iteration'].get('median'), '{:.3f}')} s per iteration."), ""]
     lines += ["## Per clip", "",
               ("| clip | frames | flawed % | row | success | MPJPE_g mm | iters | compile s | "
