@@ -304,12 +304,12 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
     device = jax.devices()[0]
+    ekeys = per_clip(jax.random.PRNGKey(0))
 
     def evaluate(st):
         m, qpos = _evaluate(spec, env_params, stacked, jax.device_put(st, device), ekeys)
         return m, np.asarray(qpos)
 
-    ekeys = per_clip(jax.random.PRNGKey(0))
     m_eval, qpos = evaluate(states)  # compiles the evaluation rollout (and runs it once)
     compile_s = time.perf_counter() - t0
     if progress:
