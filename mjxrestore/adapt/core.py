@@ -228,12 +228,15 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
     return adapt_many([clip], policy=policy, config=config, progress=progress, where="adapt")[0]
 
 
-def _host_policy(state) -> dict:
-    """The controller of a training state as host copies ({policy, value, obs_stats}; copies,
-    since the next step may donate and reuse the state's buffers)."""
-    return jax.tree_util.tree_map(lambda x: np.array(x, copy=True), {
-        "policy": state.params.policy, "value": state.params.value,
-        "obs_stats": state.obs_stats._asdict()})
+def _host_policies(states, clips: Sequence[int]) -> list[dict]:
+    """Host copies of the controllers ({policy, value, obs_stats}) of `clips` of a batch of
+    states: only those are gathered and transferred (a batch's parameters can be large), and
+    copied, since the next step donates and reuses the states' buffers."""
+    idx = jnp.asarray(clips, jnp.int32)
+    host = jax.device_get(jax.tree_util.tree_map(lambda x: x[idx], {
+        "policy": states.params.policy, "value": states.params.value,
+        "obs_stats": states.obs_stats._asdict()}))
+    return [jax.tree_util.tree_map(lambda x, i=i: np.array(x[i]), host) for i in range(len(clips))]
 
 
 def _better(ev: dict, best: dict) -> bool:
@@ -321,8 +324,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
               flush=True)
     evals = _many_evaluations(m_eval, clips, 0)
     best = [dict(ev, qpos=q) for ev, q in zip(evals, qpos)]
-    host = _host_policy(states)
-    best_params = [jax.tree_util.tree_map(lambda x, c=c: x[c], host) for c in range(C)]
+    best_params = _host_policies(states, list(range(C)))
     evaluations = [[_eval_row(ev)] for ev in evals]
     best_it = [0] * C
     iters = np.zeros(C, int)
@@ -354,10 +356,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 if _better(ev, best[c]):
                     best[c], best_it[c] = dict(ev, qpos=qpos[c]), it
                     improved.append(c)
-            if improved:
-                host = _host_policy(states)
-                for c in improved:
-                    best_params[c] = jax.tree_util.tree_map(lambda x, c=c: x[c], host)
+            for c, params in zip(improved, _host_policies(states, improved) if improved else []):
+                best_params[c] = params
             success = np.array([b["success"] for b in best])
             if progress:
                 print(_progress_line(it, a.max_iters, latest, success,
@@ -460,19 +460,15 @@ def _evaluation(base: Trainer, steps: int, threshold: float):
     """(env_params, lib, state, key) -> (imitation metrics, qpos [steps + 1, 76]): the
     deterministic rollout of one clip's controller from frame 0 over the padded length; failure
     = mean joint error above `threshold` metres."""
-    from mjxrestore.metrics.imitation import imitation_metrics
-
     normalize = base.ppo.normalize_obs
 
     def run(ep, lib, state, key):
-        ep = ep.replace(lib=lib)
         stats = state.obs_stats if normalize else None
-        out = EV.rollout(ep, base.nets, state.params.policy, stats, jnp.zeros((1,), jnp.int32),
-                         steps, key, base.ppo.obs_clip if normalize else None)
-        mask = (jnp.arange(steps + 1) < lib.lengths[0]).astype(jnp.float32)
-        m = imitation_metrics(out["joint_pos"][:, 0], lib.joint_pos[0, : steps + 1], mask,
-                              threshold)
-        return m, out["qpos"][:, 0]
+        out = EV.rollout(ep.replace(lib=lib), base.nets, state.params.policy, stats,
+                         jnp.zeros((1,), jnp.int32), steps, key,
+                         base.ppo.obs_clip if normalize else None)
+        m, _ = EV.tracking_metrics(out, lib, steps, threshold)
+        return {k: v[0] for k, v in m.items()}, out["qpos"][:, 0]
 
     return run
 

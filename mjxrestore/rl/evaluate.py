@@ -59,6 +59,18 @@ def rollout(env_params: E.EnvParams, nets, policy_params, obs_stats, clip_ids, n
     return {"qpos": qpos, "joint_pos": joint_pos, "terminated": term, "residual_force": force}
 
 
+def tracking_metrics(out: dict, lib, steps: int, threshold: float = 0.5):
+    """Per-clip imitation metrics (traceable) of a `rollout` of clips 0..B-1 of `lib` over
+    `steps` control steps, frames past each clip's end masked out. Returns (metrics dict of [B]
+    arrays, frame mask [B, steps + 1])."""
+    ref = lib.joint_pos[: out["joint_pos"].shape[1], : steps + 1]  # [B, T, 24, 3]
+    sim = jnp.swapaxes(out["joint_pos"], 0, 1)
+    mask = (jnp.arange(steps + 1)[None, :] < lib.lengths[: sim.shape[0], None]).astype(
+        jnp.float32)
+    m = jax.vmap(lambda s, r, w: imitation_metrics(s, r, w, threshold))(sim, ref, mask)
+    return m, mask
+
+
 def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=None, rng=None,
              threshold: float = 0.5) -> dict:
     """Evaluate the mean policy on every clip of the env's library from frame 0 to its end.
@@ -67,15 +79,11 @@ def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=N
     env_terminated (the env's own strict or relative condition fired), plus `success_rate` and
     the means; and `rollout` (device arrays, see `rollout`)."""
     lib = env_params.lib
-    lengths = np.asarray(lib.lengths)
     steps = int(lib.padded_length) - 1  # the padded length: new clips of the bucket reuse it
     ids = jnp.arange(lib.num_clips)
     out = rollout(env_params, nets, policy_params, obs_stats, ids, steps,
                   rng if rng is not None else jax.random.PRNGKey(0), obs_clip)
-    ref = lib.joint_pos[:, : steps + 1]  # [B, T, 24, 3]
-    sim = jnp.swapaxes(out["joint_pos"], 0, 1)
-    mask = (jnp.arange(steps + 1)[None, :] < jnp.asarray(lengths)[:, None]).astype(jnp.float32)
-    m = jax.vmap(lambda s, r, w: imitation_metrics(s, r, w, threshold))(sim, ref, mask)
+    m, mask = tracking_metrics(out, lib, steps, threshold)
     term_mask = mask[:, 1:]
     env_term = jnp.any((jnp.swapaxes(out["terminated"], 0, 1) > 0) & (term_mask > 0), axis=1)
     res = {k: np.asarray(v).tolist() for k, v in m.items()}
