@@ -18,7 +18,10 @@ kinds) is used only for scoring. Per clip and seed:
  2. Correction, on two sets of segments: `detected` (both signals, what the `mcm` benchmark stage
     runs: `correct_with_report`) and `oracle` (the ground-truth bursts: the in-betweener alone).
     Rows: none (the degraded clip), interpolate (the slerp baseline, `method=interpolate`),
-    diffusion (the in-betweener with every video signal it takes: masks and keypoints), the
+    interpolate_fit (the slerp fill fitted to the 2D keypoints: `correct.fit`, what `correct`
+    does after `method=interpolate` when keypoints are given), diffusion (the in-betweener with
+    every video signal it takes: masks and keypoints; the keypoint fit off), diffusion_fit (that
+    output fitted to the keypoints, what `correct` returns by default), the
     condition ablation on the same segments, keyframes and noise — diffusion_masks (masks only),
     diffusion_keypoints (keypoints only), diffusion_nocond (neither: every frame gets the
     learned null features that training's inbetween.mask_dropout / kp_dropout teach; earlier
@@ -74,6 +77,7 @@ import numpy as np  # noqa: E402
 from mjxrestore.correct import (CorrectConfig, camera_from_clip, correct_with_report,  # noqa: E402
                                 crop_masks, detect, interpolate_segments, regenerate,
                                 segments_from_flags)
+from mjxrestore.correct.fit import fit_keypoints  # noqa: E402
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # noqa: E402
                                           InbetweenModel, sample_windows)
 from mjxrestore.correct.keypoints2d import FEATURE_DIM  # noqa: E402
@@ -94,7 +98,9 @@ SOURCES = ("detected", "oracle")
 # diffusion: every video signal the model takes; then the condition ablation on the same segments,
 # keyframes and noise: masks only, keypoints only, neither (rows a model cannot take are absent).
 ABLATIONS = ("diffusion_masks", "diffusion_keypoints", "diffusion_nocond")
-METHODS = ("none", "interpolate", "diffusion") + ABLATIONS + ("burst_free",)
+# *_fit: that row's output with its repaired frames fitted to the 2D keypoints (`correct.fit`).
+METHODS = (("none", "interpolate", "interpolate_fit", "diffusion", "diffusion_fit") + ABLATIONS
+           + ("burst_free",))
 # In-betweener fields that only change sampling, so they may be overridden on a trained model.
 SAMPLING_FIELDS = ("sampler", "ddim_steps", "guidance_scale", "num_samples")
 ALL, END, CLIP = "all", "clip_end", "whole_clip"
@@ -433,6 +439,7 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
     """Every measurement of one clip and seed, as summable counts (see `summarise`)."""
     start = time.perf_counter()
     T = clean.num_frames
+    fit_cfg, ccfg = ccfg, dataclasses.replace(ccfg, fit_keypoints=False)  # fits: own rows
     key = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
     bad, info = degrade(clean, dcfg, key)
     free, _ = degrade(clean, dcfg.replace(burst_rate=0.0), key)  # same streams, no bursts
@@ -493,9 +500,19 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
         if net.config.use_keypoints:
             ablations["diffusion_keypoints"] = (None, None, kp)
         ablations["diffusion_nocond"] = (None, None, None)
+    def fitted(out, segs):
+        if not (fit_cfg.fit_keypoints and fit_cfg.fit_steps > 0):
+            return None
+        t0 = time.perf_counter()
+        out, _ = fit_keypoints(out, segs, video["keypoints"], cam, fit_cfg)
+        rec.setdefault("fit_s", []).append(time.perf_counter() - t0)
+        return frame_metrics(out, clean, video)
+
     for source, segs in (("detected", detected), ("oracle", oracle)):
+        interp = interpolate_segments(bad, segs)
         outputs = {"none": m_bad, "burst_free": m_free,
-                   "interpolate": frame_metrics(interpolate_segments(bad, segs), clean, video)}
+                   "interpolate": frame_metrics(interp, clean, video),
+                   "interpolate_fit": fitted(interp, segs) if segs else m_bad}
         if net is not None and segs:
             if source == "detected":
                 diff = out_detected
@@ -522,9 +539,11 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
                         diff, m_diff = out_n, m_n
             outputs["diffusion"] = (frame_metrics(diff, clean, video) if source == "detected"
                                     else m_diff)
+            outputs["diffusion_fit"] = fitted(diff, segs)
         elif net is not None:  # nothing to correct: every row is the degraded clip
-            for row in ("diffusion",) + tuple(ablations):
+            for row in ("diffusion", "diffusion_fit") + tuple(ablations):
                 outputs[row] = m_bad
+        outputs = {k: v for k, v in outputs.items() if v is not None}  # fit off: no fit rows
         rec["correction"][source] = {meth: segment_scores(m, segs, T, buckets)
                                      for meth, m in outputs.items()}
     rec["seconds"] = time.perf_counter() - start
@@ -559,6 +578,8 @@ def summarise(units, warm, net) -> dict:
         out["ddim"] = ddim
         cs = [u["correct_s"] for u in units if "correct_s" in u]
         out["correct_s_per_clip_mean"] = float(np.mean(cs)) if cs else None
+    fs = [s for u in units for s in u.get("fit_s", [])]
+    out["fit_s_median"] = float(np.median(fs)) if fs else None
     return out
 
 
@@ -607,6 +628,9 @@ def to_markdown(result: dict) -> str:
     if s.get("correct_s_per_clip_mean") is not None:
         lines += ["", f"`correct()` (detection + regeneration) per clip: "
                       f"{s['correct_s_per_clip_mean']:.2f} s on average."]
+    if s.get("fit_s_median") is not None:
+        lines += ["", f"Keypoint fit (`correct.fit`, the *_fit rows) per clip: "
+                      f"{s['fit_s_median']:.2f} s median (first calls include its compile)."]
     if result.get("training"):
         t = result["training"]
         lines += ["", "## Training", "", f"{t['steps']} steps in {_f(t['wall_s'])} s "

@@ -200,7 +200,7 @@ def test_interpolation_baseline_and_correct_paths(cmu, degraded):
     with pytest.warns(UserWarning, match="neither masks nor keypoints"):
         same = correct(bad)
     assert same is bad
-    cfg = CorrectConfig(method="interpolate")
+    cfg = CorrectConfig(method="interpolate", fit_keypoints=False)  # the slerp fill itself
     out, report = correct_with_report(bad, masks=info["masks"], keypoints=info["keypoints"],
                                       config=cfg)
     det = report.detection

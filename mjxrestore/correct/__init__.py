@@ -1,10 +1,12 @@
 """MCM, the motion correction module: find the frames of a clip that disagree with the video (OKS
 of projected keypoints, share of body points inside the human mask) and regenerate them with a
-mask-conditioned diffusion in-betweener.
+mask-conditioned diffusion in-betweener; when 2D keypoints are given, the regenerated frames are
+then fitted to them (`fit.fit_keypoints`: the pose takes the detections' 2D shape).
 
   correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip
   correct_with_report(...) -> (Clip, Report)     the same, with the detection and what was done
   detect(clip, masks, keypoints, camera, config) -> Detection
+  fit_keypoints(clip, frames, keypoints, camera, config) -> (Clip, info)
   InbetweenModel.load(path), train.train_inbetween_main(overrides)
 """
 
@@ -19,6 +21,7 @@ import numpy as np
 from mjxrestore._callable import make_callable
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.detect import Detection, detect, segments_from_flags
+from mjxrestore.correct.fit import fit_keypoints
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
                                           interpolate_segments, regenerate)
 from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
@@ -27,11 +30,13 @@ from mjxrestore.correct.masks import crop_masks, view_directions
 
 
 class Report(NamedTuple):
-    """What `correct` did: the detection, the method used and a reason when nothing changed."""
+    """What `correct` did: the detection, the method used, a reason when nothing changed, and the
+    keypoint fit's info (`fit_keypoints`; None when it did not run)."""
 
     detection: Detection | None
     method: str
     reason: str
+    fit: dict | None = None
 
 
 def _resolve_model(model, cfg: CorrectConfig) -> InbetweenModel:
@@ -79,10 +84,14 @@ def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=Non
             crops, has = crop_masks(mask_arr, net.config.mask_size, net.config.mask_margin)
         out = regenerate(clip, det.segments, net, crops, has, np.asarray(view_directions(cam.R)),
                          cfg, rng, keypoints=kp_arr)
+    fit = None
+    if kp_arr is not None and cfg.fit_keypoints and cfg.fit_steps > 0:
+        out, fit = fit_keypoints(out, det.segments, kp_arr, cam, cfg)
     segs = ",".join(f"{s}-{e}" for s, e in det.segments)
-    out = out.replace(meta={"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
-                            "correct_method": cfg.method}, source=f"correct({clip.name})")
-    return out, Report(det, cfg.method, "")
+    meta = {"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
+            "correct_method": cfg.method, "keypoint_fit_frames": fit["frames"] if fit else 0}
+    out = out.replace(meta=meta, source=f"correct({clip.name})")
+    return out, Report(det, cfg.method, "", fit)
 
 
 def correct(clip, masks=None, keypoints=None, camera=None, model=None,
@@ -109,8 +118,8 @@ def correct(clip, masks=None, keypoints=None, camera=None, model=None,
 
 __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "InbetweenModel", "Report",
            "camera_from_clip", "correct", "correct_with_report", "crop_masks", "detect",
-           "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
-           "segments_from_flags", "benchmark_stage"]
+           "fit_keypoints", "interpolate_segments", "load_camera", "load_keypoints", "load_masks",
+           "regenerate", "segments_from_flags", "benchmark_stage"]
 
 
 def benchmark_stage(clip, info):

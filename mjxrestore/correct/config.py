@@ -50,6 +50,12 @@ class CorrectConfig:
     end_mode: str = "generate"  # segment touching a clip end: generate (extrapolate) or hold
     method: str = "diffusion"  # diffusion in-betweener, or slerp interpolation (the baseline)
     model_path: str = ""  # in-betweener checkpoint; "" = the shipped default model
+    # Keypoint fit of the repaired frames (correct.fit; used when 2D keypoints are given).
+    fit_keypoints: bool = True
+    fit_steps: int = 500  # Adam steps (0 = off)
+    fit_lr: float = 0.02  # Adam step size (radians, metres)
+    fit_prior: float = 1e-3  # weight of the squared offsets from the repaired motion (rad^2, m^2)
+    fit_smooth: float = 1e-5  # weight of the squared joint accelerations ((m/s^2)^2)
 
     def __post_init__(self):
         n = "CorrectConfig"
@@ -63,6 +69,11 @@ class CorrectConfig:
         _check(n, isinstance(self.vote_frames, int) and self.vote_frames >= 1
                and self.vote_frames % 2 == 1, "vote_frames",
                f"must be an odd integer >= 1, got {self.vote_frames!r}")
+        for f in ("fit_lr", "fit_prior", "fit_smooth"):
+            v = getattr(self, f)
+            _check(n, isinstance(v, (int, float)) and v >= 0, f, f"must be >= 0, got {v!r}")
+        _check(n, isinstance(self.fit_steps, int) and self.fit_steps >= 0, "fit_steps",
+               f"must be an integer >= 0, got {self.fit_steps!r}")
         for f in ("surface_n_along", "surface_n_around", "min_segment"):
             v = getattr(self, f)
             _check(n, isinstance(v, int) and v >= 1, f, f"must be an integer >= 1, got {v!r}")

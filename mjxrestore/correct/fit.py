@@ -1,0 +1,168 @@
+"""Keypoint fit: the repaired frames of a clip refined against the video's 2D keypoints.
+
+Interpolation and the in-betweener fill a flawed segment from its context alone (plus, for the
+in-betweener, a learnt condition); the video's 2D keypoints still see the person in those frames.
+The fit moves the filled frames (a rotation offset per joint, an offset of the root) so that their
+projected COCO-17 keypoints take the shape of the detections, while staying near the fill and
+moving smoothly. Minimised by Adam over `fit_steps` steps:
+
+  L = mean over fitted frames of [ shape(uv, obs)
+                                   + fit_prior * (sum_j |aa_j|^2 + |d_root|^2)
+                                   + fit_smooth * mean_j |a_j|^2 ]
+
+  shape: the visible keypoints (confidence > vis_threshold, at least `MIN_VISIBLE` in the frame)
+    of the projection and of the detections, each centred on its confidence-weighted centroid and
+    divided by its RMS radius; the confidence-weighted mean squared difference (unitless). It
+    ignores where the person is in the image and how large, so the slow depth and translation drift
+    of monocular capture, which the clean frames around a segment share, is not pulled against: the
+    segment's placement stays with the fill and its context; what the keypoints correct is the pose
+    (a limb bent the other way, swapped sides, a collapsed posture).
+  aa_j (radians), d_root (m): the offsets, applied as local_rot_j * exp(aa_j), root_pos + d_root.
+  a_j (m/s^2): joint accelerations at and next to the fitted frames; the clean frames around a
+    segment are fixed, so this term also joins the fit to them continuously.
+
+Frames without enough visible keypoints are moved by the smoothness term only. Only the fitted
+frames and the two on each side of them (what their accelerations involve) enter the kernel,
+padded to the detection's bucketed lengths (`detect.bucket`), so a long clip with a few short
+segments costs what those segments cost, and clips with similar flagged counts share one compile.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from mjxrestore.correct.config import CorrectConfig
+from mjxrestore.correct.detect import bucket
+from mjxrestore.correct.inputs import Camera
+from mjxrestore.metrics import keypoints as KP
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.kinematics import forward_kinematics
+
+MIN_VISIBLE = 4  # visible keypoints a frame needs for its shape term
+
+
+def _normalised_shape(points, w):
+    """points [T, 17, 2] centred on their w-weighted centroid and divided by their RMS radius."""
+    n = jnp.maximum(jnp.sum(w, -1), 1e-6)
+    centre = jnp.sum(points * w[..., None], -2) / n[:, None]
+    d = points - centre[:, None]
+    radius = jnp.sqrt(jnp.sum(jnp.sum(d ** 2, -1) * w, -1) / n + 1e-8)
+    return d / radius[:, None, None]
+
+
+def shape_error(uv, keypoints, vis_threshold: float):
+    """Per-frame 2D shape error [T] of projected keypoints uv [T, 17, 2] against detections
+    keypoints [T, 17, 3] (u, v, confidence), and which frames have enough visible keypoints [T]."""
+    seen = keypoints[..., 2] > vis_threshold
+    has = jnp.sum(seen, -1) >= MIN_VISIBLE
+    w = jnp.where(seen, keypoints[..., 2], 0.0)
+    e = jnp.sum((_normalised_shape(uv, w) - _normalised_shape(keypoints[..., :2], w)) ** 2, -1)
+    return jnp.where(has, jnp.sum(e * w, -1) / jnp.maximum(jnp.sum(w, -1), 1e-6), 0.0), has
+
+
+def _apply(root, rot, offsets, fitted):
+    q = R.quat_normalize(R.quat_mul(rot, R.axis_angle_to_quat(offsets["aa"])))
+    return (jnp.where(fitted[:, None], root + offsets["root"], root),
+            jnp.where(fitted[:, None, None], q, rot))
+
+
+@functools.partial(jax.jit, static_argnames=("steps",))
+def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
+               smooth, vis_threshold, steps: int):
+    """Fit the frames `fitted` [N] of a sequence of clip frames to their keypoints (module
+    docstring).
+
+    Args:
+      root_pos [N, 3], local_rot [N, 24, 4]: the frames; fitted, valid [N] bool (valid: not
+      padding); adjacent [N] bool: frame i + 1 follows frame i in the clip (the frames may be
+      gathered from several spans); keypoints [N, 17, 3]; K [3, 3], Rc [N, 3, 3], t [N, 3]
+      world-to-camera.
+    Returns:
+      (root_pos, local_rot, loss [steps]) with the frames outside `fitted` unchanged.
+    """
+    fitted = fitted & valid
+    n = jnp.maximum(jnp.sum(fitted), 1).astype(root_pos.dtype)
+    # Accelerations over three consecutive clip frames that involve a fitted frame.
+    near = fitted[2:] | fitted[1:-1] | fitted[:-2]
+    acc_w = (near & valid[2:] & valid[1:-1] & valid[:-2] & adjacent[:-2]
+             & adjacent[1:-1]).astype(root_pos.dtype)
+    kp = jnp.where(fitted[:, None, None], keypoints, 0.0)  # only fitted frames are scored
+
+    def loss_fn(off):
+        root, rot = _apply(root_pos, local_rot, off, fitted)
+        pos, grot = forward_kinematics(root, rot)
+        uv, _ = KP.project_coco(pos, grot, K, Rc, t)
+        shape, _ = shape_error(uv, kp, vis_threshold)
+        size = jnp.sum(off["aa"] ** 2, (-1, -2)) + jnp.sum(off["root"] ** 2, -1)
+        acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * fps ** 2
+        acc2 = jnp.mean(jnp.sum(acc ** 2, -1), -1)
+        return (jnp.sum(shape) + prior * jnp.sum(size) + smooth * jnp.sum(acc2 * acc_w)) / n
+
+    offsets = dict(aa=jnp.zeros(local_rot.shape[:2] + (3,), root_pos.dtype),
+                   root=jnp.zeros_like(root_pos))
+    opt = optax.adam(lr)
+
+    def step(carry, _):
+        off, state = carry
+        loss, grad = jax.value_and_grad(loss_fn)(off)
+        update, state = opt.update(grad, state)
+        return (optax.apply_updates(off, update), state), loss
+
+    (offsets, _), losses = jax.lax.scan(step, (offsets, opt.init(offsets)), None, length=steps)
+    root, rot = _apply(root_pos, local_rot, offsets, fitted)
+    return root, rot, losses
+
+
+def _pad(x, n: int) -> np.ndarray:
+    x = np.asarray(x)
+    return np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)], 0) if n > len(x) else x
+
+
+def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig | None = None):
+    """The clip with `frames` ([T] bool, or segments [(start, end)]) fitted to the 2D keypoints
+    [T, 17, 3] seen by `camera` (module docstring); every other frame unchanged. Returns
+    (clip, info) with info: frames fitted, the loss at the first and at the last step."""
+    cfg = config or CorrectConfig()
+    T = clip.num_frames
+    if not isinstance(frames, np.ndarray):
+        mask = np.zeros(T, bool)
+        for s, e in frames:
+            mask[s:e] = True
+        frames = mask
+    frames = np.asarray(frames, bool)
+    kp = np.asarray(keypoints, np.float32)
+    if frames.shape != (T,):
+        raise ValueError(f"{clip.name}: fit_keypoints: expected a [{T}] frame mask, got "
+                         f"{list(frames.shape)}")
+    if kp.shape != (T, 17, 3):
+        raise ValueError(f"{clip.name}: field 'keypoints': expected [{T}, 17, 3] (one COCO-17 "
+                         f"detection per frame), got {list(kp.shape)}")
+    if not frames.any() or cfg.fit_steps == 0:
+        return clip, dict(frames=0, loss_first=0.0, loss_last=0.0)
+    # The fitted frames and the two on each side of each (their accelerations' other frames).
+    near = np.convolve(frames, np.ones(5), "same") > 0
+    idx = np.flatnonzero(near)
+    m, n = len(idx), bucket(len(idx))
+    idx_p = _pad(idx, n)
+    valid = np.arange(n) < m
+    adjacent = np.append(np.diff(idx_p) == 1, False) & valid
+    Rc = np.broadcast_to(np.asarray(camera.R, np.float32), (T, 3, 3))
+    tc = np.broadcast_to(np.asarray(camera.t, np.float32), (T, 3))
+    root_pos = np.array(clip.root_pos, np.float32)
+    local_rot = np.array(clip.local_rot, np.float32)
+    root, rot, losses = fit_kernel(
+        jnp.asarray(root_pos[idx_p]), jnp.asarray(local_rot[idx_p]),
+        jnp.asarray(frames[idx_p] & valid), jnp.asarray(valid), jnp.asarray(adjacent),
+        jnp.asarray(kp[idx_p]), jnp.asarray(camera.K, jnp.float32), jnp.asarray(Rc[idx_p]),
+        jnp.asarray(tc[idx_p]), float(clip.fps), cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth,
+        cfg.vis_threshold, steps=cfg.fit_steps)
+    root, rot, losses = jax.device_get((root, rot, losses))
+    root_pos[idx], local_rot[idx] = root[:m], rot[:m]
+    out = clip.replace(root_pos=root_pos, local_rot=local_rot)
+    return out, dict(frames=int(frames.sum()), loss_first=float(losses[0]),
+                     loss_last=float(losses[-1]))

@@ -1,0 +1,126 @@
+"""The keypoint fit (`correct.fit`): the 2D shape error's invariances by hand, a slerp-filled gap
+of a real clip pulled towards the clean motion by the clean clip's keypoints while every other
+frame stays exactly as it was, bad input, and `correct` running it after a repair."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjxrestore.correct import CorrectConfig, correct_with_report, fit_keypoints
+from mjxrestore.correct import interpolate_segments
+from mjxrestore.correct.fit import MIN_VISIBLE, shape_error
+from mjxrestore.correct.inputs import Camera
+from mjxrestore.humanoid.skeleton import JOINT_INDEX
+from mjxrestore.metrics import camera, keypoints
+from mjxrestore.motion import rotations as R
+from mjxrestore.motion.io import load_clip
+from mjxrestore.motion.kinematics import forward_kinematics
+
+GAP = (30, 50)  # 0.67 s of CMU 01_01 (a jump with turns) at 30 fps
+
+
+@pytest.fixture(scope="module")
+def scene(motions_dir):
+    """(clean clip, Camera, the clean clip's COCO-17 keypoints [T, 17, 3] with 1 px noise; the
+    person is ~120 px tall)."""
+    clip = load_clip(motions_dir / "cmu" / "01_01.bvh", fps=30.0, ground_align=True).slice(0, 120)
+    T = clip.num_frames
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    eye = jnp.tile(jnp.array([[4.0, 1.0, 1.3]]), (T, 1))
+    Rc, t = camera.look_at(eye, jnp.tile(pos[T // 2, 0][None], (T, 1)))
+    K = camera.intrinsics(320, 240, 60.0)
+    uv, _ = keypoints.project_coco(pos, rot, K, Rc, t)
+    noise = np.random.default_rng(0).normal(0.0, 1.0, (T, 17, 2))
+    kp = np.concatenate([np.asarray(uv) + noise, np.ones((T, 17, 1))], -1).astype(np.float32)
+    return clip, Camera(np.asarray(K), np.asarray(Rc), np.asarray(t), 320, 240), kp
+
+
+def _joint_error(a, b, frames):
+    pa, _ = forward_kinematics(jnp.asarray(a.root_pos), jnp.asarray(a.local_rot))
+    pb, _ = forward_kinematics(jnp.asarray(b.root_pos), jnp.asarray(b.local_rot))
+    rel = lambda p: np.asarray(p - p[:, :1])  # noqa: E731  (pelvis-aligned, as MPJPE)
+    return np.linalg.norm(rel(pa)[frames] - rel(pb)[frames], axis=-1).mean()
+
+
+def test_shape_error_ignores_image_position_and_size_but_not_pose():
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(50, 150, (3, 17, 2)).astype(np.float32)
+    conf = np.ones((3, 17, 1), np.float32)
+    moved = 2.5 * uv + np.array([40.0, -30.0], np.float32)  # same 2D shape, elsewhere, larger
+    err, has = shape_error(jnp.asarray(uv), jnp.asarray(np.concatenate([moved, conf], -1)), 0.3)
+    np.testing.assert_allclose(np.asarray(err), 0.0, atol=1e-6)
+    assert np.asarray(has).all()
+    # A wrist 30 px away in frame 1 only; frame 2 has only MIN_VISIBLE - 1 confident keypoints.
+    obs = np.concatenate([uv, conf], -1)
+    obs[1, 9, :2] += 30.0
+    obs[2, MIN_VISIBLE - 1:, 2] = 0.1
+    obs[2, 0, :2] += 50.0
+    err, has = (np.asarray(a) for a in shape_error(jnp.asarray(uv), jnp.asarray(obs), 0.3))
+    assert err[0] < 1e-6 and err[1] > 1e-3 and err[2] == 0.0
+    np.testing.assert_array_equal(has, [True, True, False])
+
+
+def test_fit_pulls_a_slerp_filled_gap_towards_the_clean_motion(scene):
+    clip, cam, kp = scene
+    s, e = GAP
+    # The capture broke on the gap: both knees bent the wrong way by 70 degrees.
+    local = np.array(clip.local_rot)
+    flip = np.asarray(R.quat_from_axis(1, jnp.float32(-1.2)))
+    for j in ("L_Knee", "R_Knee"):
+        local[s:e, JOINT_INDEX[j]] = np.asarray(R.quat_mul(flip, local[s:e, JOINT_INDEX[j]]))
+    bad = clip.replace(local_rot=local)
+    filled = interpolate_segments(bad, [GAP])
+    out, info = fit_keypoints(filled, [GAP], kp, cam)
+    frames = np.arange(s, e)
+    before, after = _joint_error(filled, clip, frames), _joint_error(out, clip, frames)
+    # Measured: 32 -> 16 mm (slerp across the gap -> fitted).
+    assert info["frames"] == e - s and info["loss_last"] < 0.8 * info["loss_first"]
+    assert after < 0.7 * before, (before, after)
+    # Every other frame exactly as it was, rotations unit quaternions.
+    rest = np.ones(clip.num_frames, bool)
+    rest[s:e] = False
+    for field in ("local_rot", "root_pos"):
+        np.testing.assert_array_equal(np.asarray(getattr(out, field))[rest],
+                                      np.asarray(getattr(filled, field))[rest])
+    q = np.asarray(out.local_rot)
+    assert np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-5)
+    # Continuous at the borders: the joints' step into and out of the gap is no larger than the
+    # clean motion's largest frame-to-frame step around it.
+    p_out, _ = forward_kinematics(jnp.asarray(out.root_pos), jnp.asarray(out.local_rot))
+    p_ref, _ = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    step = lambda p, i: np.linalg.norm(np.asarray(p[i] - p[i - 1]), axis=-1).max()  # noqa: E731
+    ref_step = max(step(p_ref, i) for i in range(s - 3, e + 4))
+    assert step(p_out, s) < 1.5 * ref_step and step(p_out, e) < 1.5 * ref_step
+
+
+def test_fit_input_errors_and_no_op(scene):
+    clip, cam, kp = scene
+    with pytest.raises(ValueError, match=r"field 'keypoints': expected \[120, 17, 3\]"):
+        fit_keypoints(clip, [GAP], kp[:, :13], cam)
+    with pytest.raises(ValueError, match=r"expected a \[120\] frame mask"):
+        fit_keypoints(clip, np.zeros(119, bool), kp, cam)
+    same, info = fit_keypoints(clip, [], kp, cam)
+    assert same is clip and info["frames"] == 0
+    with pytest.raises(ValueError, match="CorrectConfig: field 'fit_smooth'"):
+        CorrectConfig(fit_smooth=-1.0)
+
+
+def test_correct_fits_the_repaired_frames_when_keypoints_are_given(scene):
+    clip, cam, kp = scene
+    s, e = GAP
+    local = np.array(clip.local_rot)
+    tip = np.asarray(R.quat_from_axis(0, jnp.float32(np.pi / 2)))
+    local[s:e, 0] = np.asarray(R.quat_mul(tip, local[s:e, 0]))  # the pelvis tipped over
+    bad = clip.replace(local_rot=local)
+    cfg = CorrectConfig(method="interpolate", align_window=0)
+    out, report = correct_with_report(bad, keypoints=kp, camera=cam, config=cfg)
+    plain, report_plain = correct_with_report(bad, keypoints=kp, camera=cam, config=CorrectConfig(
+        method="interpolate", align_window=0, fit_keypoints=False))
+    flags = report.detection.flags
+    assert flags[s:e].all() and report_plain.fit is None
+    assert report.fit["frames"] == out.meta["keypoint_fit_frames"] == int(flags.sum())
+    assert out.meta["correct_method"] == "interpolate"
+    np.testing.assert_array_equal(np.asarray(out.local_rot)[~flags],
+                                  np.asarray(plain.local_rot)[~flags])
+    frames = np.flatnonzero(flags)
+    assert _joint_error(out, clip, frames) < 0.8 * _joint_error(plain, clip, frames)
