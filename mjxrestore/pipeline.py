@@ -1,5 +1,7 @@
-"""`restore`: the main job. Load any supported input, correct flawed frames when video signals are
-given (MCM), adapt the controller to the clip (PTM), write the restored motion and a metrics summary.
+"""`restore`: the main job. Load any supported input, correct flawed frames when video signals
+are given (MCM, with the config's `correct` section), adapt the controller to the clip (PTM), write
+the restored motion and a metrics summary (physical metrics of the input, of the corrected motion
+and of the restored one; what the correction did).
 """
 
 from __future__ import annotations
@@ -57,24 +59,38 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     model = None if smpl_model is None else as_smpl_model(smpl_model)
 
     clip = clip_or_path if isinstance(clip_or_path, Clip) else load_clip(clip_or_path)
-    corrected = False
+    source = clip
+    corrected, correction = False, None
     if masks is not None or keypoints is not None:
-        from mjxrestore.correct import correct
+        from mjxrestore.correct import correct_with_report
 
-        clip = correct(clip, masks=masks, keypoints=keypoints, camera=camera)
+        clip, report = correct_with_report(clip, masks=masks, keypoints=keypoints, camera=camera,
+                                           config=None if config is None else config.correct)
         corrected = True
+        det = report.detection
+        correction = {"method": report.method, "reason": report.reason,
+                      "flagged_frames": 0 if det is None else int(det.flags.sum()),
+                      "segments": [] if det is None else [list(sg) for sg in det.segments],
+                      "keypoint_fit": report.fit}
+        if progress:
+            print(f"restore: motion correction: {correction['flagged_frames']} frame(s) in "
+                  f"{len(correction['segments'])} segment(s) repaired ({report.method}"
+                  + (f", {report.fit['frames']} fitted to the keypoints" if report.fit else "")
+                  + ")" + (f"; {report.reason}" if report.reason else ""), flush=True)
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
     res = adapt(clip, policy=policy, config=config, progress=progress)
     summary = {
-        "input": clip.name, "frames": clip.num_frames, "fps": clip.fps,
-        "corrected": corrected, "success": res.success, "iterations": res.iterations,
-        "best_iteration": res.best_iteration,
+        "input": source.name, "frames": clip.num_frames, "fps": clip.fps,
+        "corrected": corrected, "correction": correction, "success": res.success,
+        "iterations": res.iterations, "best_iteration": res.best_iteration,
         "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
-        "physical_before": physical_summary(clip, model),
+        "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
     }
+    if corrected:  # the motion adaptation started from
+        summary["physical_corrected"] = physical_summary(clip, model)
     files = {}
     if out_dir is not None:
         out = pathlib.Path(out_dir)

@@ -2,6 +2,8 @@
 controller it starts from, returns a valid clip of the input's length and fps, logs the residual
 force and its penalty, and rejects bad input before compiling anything."""
 
+import pathlib
+
 import jax
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
 from mjxrestore.motion.io import load_clip
 
+REPO_WALK = (pathlib.Path(__file__).resolve().parents[1] / "mjxrestore" / "data" / "motions"
+             / "deepmimic" / "humanoid3d_walk.txt")
 OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
              "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
              "adapt.learning_rate=3e-3", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
@@ -22,7 +26,7 @@ OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
 
 @pytest.fixture(scope="module")
 def degraded_walk(motions_dir):
-    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30).slice(0, 24)
+    walk = load_deepmimic(REPO_WALK, fps=30).slice(0, 24)
     clip, _ = degrade(walk, preset("mild"), jax.random.PRNGKey(0))
     return clip
 
@@ -181,6 +185,25 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, tmp_path, ca
         assert key in summary
     assert set(summary["physical_before"]) == set(summary["physical_after"])
     assert summary["physical_before"] != summary["physical_after"]
+    assert summary["corrected"] is False and summary["correction"] is None
+
+    # With the video's keypoints (the camera from the clip's extras): MCM runs with the config's
+    # `correct` section first (programs compiled above are reused: same settings and bucket).
+    _, info = degrade(load_deepmimic(REPO_WALK, fps=30).slice(0, 24), preset("mild"),
+                      jax.random.PRNGKey(0))
+    kp = np.asarray(info["keypoints"]).copy()
+    kp[8:14, :, :2] += np.array([25.0, -10.0], np.float32) * np.linspace(-1, 1, 17)[:, None]
+    np.savez(tmp_path / "kp.npz", keypoints=kp)  # detections that disagree on frames 8-13
+    out2 = tmp_path / "out2"
+    args = ["restore", str(clip_file), "--keypoints", str(tmp_path / "kp.npz"), "--policy",
+            policy, "--out", str(out2)] + overrides
+    assert main(args + ["correct.method=interpolate", "correct.align_window=0"]) == 0
+    assert "motion correction:" in capsys.readouterr().out
+    summary = json.loads((out2 / "summary.json").read_text())
+    corr = summary["correction"]
+    assert summary["corrected"] is True and corr["method"] == "interpolate"
+    assert corr["flagged_frames"] > 0 and corr["keypoint_fit"]["frames"] == corr["flagged_frames"]
+    assert set(summary["physical_corrected"]) == set(summary["physical_before"])
 
 
 def test_restore_command_reports_a_missing_input(tmp_path, capsys):
