@@ -118,11 +118,6 @@ def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t
     return root, rot, losses
 
 
-def _pad(x, n: int) -> np.ndarray:
-    x = np.asarray(x)
-    return np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)], 0) if n > len(x) else x
-
-
 def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig | None = None):
     """The clip with `frames` ([T] bool, or segments [(start, end)]) fitted to the 2D keypoints
     [T, 17, 3] seen by `camera` (module docstring); every other frame unchanged. Returns
@@ -148,7 +143,7 @@ def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig
     near = np.convolve(frames, np.ones(5), "same") > 0
     idx = np.flatnonzero(near)
     m, n = len(idx), bucket(len(idx))
-    idx_p = _pad(idx, n)
+    idx_p = np.concatenate([idx, np.full(n - m, idx[-1])])  # padding repeats the last frame
     valid = np.arange(n) < m
     adjacent = np.append(np.diff(idx_p) == 1, False) & valid
     Rc = np.broadcast_to(np.asarray(camera.R, np.float32), (T, 3, 3))
