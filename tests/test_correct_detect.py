@@ -21,6 +21,7 @@ from mjxrestore.motion.processing import np_slerp
 from mjxrestore.correct.inputs import camera_from_clip
 from mjxrestore.degrade import DegradeConfig, degrade
 from mjxrestore.humanoid.skeleton import JOINT_INDEX, MIRROR
+from mjxrestore.metrics.keypoints import COCO17_FLIP
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.formats.smpl import CAMERA_TO_WORLD
@@ -337,6 +338,26 @@ def test_swapped_arms_are_flagged_where_whole_body_scores_are_not(clean_video):
     assert np.all(det.mask_error[8:] < 0.02)
     det = detect(bad, keypoints=info["keypoints"], masks=info["masks"], camera=cam, config=cfg)
     assert det.segments == [(5, 8)]
+
+
+def test_a_detector_side_swap_is_not_a_mismatch_but_a_captured_swap_is(clean_video):
+    """The 2D detector exchanges left and right on frames 20-24 of the clean clip: with
+    `side_invariant` (default) nothing is flagged there, without it those frames are. A capture
+    with swapped arms (frames 5-7) still disagrees with the detections either way round."""
+    clip, info = clean_video
+    cam = camera_from_clip(clip)
+    kp = np.array(info["keypoints"])
+    kp[20:25] = kp[20:25][:, COCO17_FLIP]
+    det = detect(clip, keypoints=kp, camera=cam, config=CorrectConfig())
+    assert det.segments == [] and np.nanmax(det.keypoint_error) < 0.01
+    one_sided = detect(clip, keypoints=kp, camera=cam, config=CorrectConfig(side_invariant=False))
+    assert one_sided.segments == [(20, 25)]
+    arms = [JOINT_INDEX[f"{s}_{n}"] for s in "LR" for n in ("Collar", "Shoulder", "Elbow",
+                                                            "Wrist", "Hand")]
+    local = np.array(clip.local_rot)
+    local[5:8, arms] = mirror_quat(local[:, list(MIRROR)])[5:8][:, arms]  # as in the test above
+    det = detect(clip.replace(local_rot=local), keypoints=kp, camera=cam, config=CorrectConfig())
+    assert det.segments == [(5, 8)] and np.all(det.keypoint_error[5:8] > 0.4)
 
 
 def test_a_person_cut_by_the_image_border_is_not_flagged(cmu):

@@ -12,6 +12,7 @@ from mjxrestore.correct.fit import MIN_VISIBLE, shape_error
 from mjxrestore.correct.inputs import Camera
 from mjxrestore.humanoid.skeleton import JOINT_INDEX
 from mjxrestore.metrics import camera, keypoints
+from mjxrestore.metrics.keypoints import COCO17_FLIP
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.io import load_clip
 from mjxrestore.motion.kinematics import forward_kinematics
@@ -58,6 +59,12 @@ def test_shape_error_ignores_image_position_and_size_but_not_pose():
     err, has = (np.asarray(a) for a in shape_error(jnp.asarray(uv), jnp.asarray(obs), 0.3))
     assert err[0] < 1e-6 and err[1] > 1e-3 and err[2] == 0.0
     np.testing.assert_array_equal(has, [True, True, False])
+    # Left and right exchanged by the detector: an error, unless the fit is side-invariant.
+    flipped = np.concatenate([uv, conf], -1)[:, COCO17_FLIP]
+    one_sided, _ = shape_error(jnp.asarray(uv), jnp.asarray(flipped), 0.3)
+    either, _ = shape_error(jnp.asarray(uv), jnp.asarray(flipped), 0.3, side_invariant=True)
+    assert np.asarray(one_sided).min() > 1e-2
+    np.testing.assert_allclose(np.asarray(either), 0.0, atol=1e-6)
 
 
 def test_fit_pulls_a_slerp_filled_gap_towards_the_clean_motion(scene):

@@ -197,6 +197,20 @@ def test_keypoint_noise_and_dropout(still):
     np.testing.assert_allclose(kp[..., 2][~dropped], conf, rtol=1e-4)
 
 
+def test_keypoint_side_swaps_exchange_left_and_right_of_whole_frames(still):
+    cfg = DegradeConfig(**{**SMALL, "kp_noise_px": 2.0, "kp_dropout": 0.2})
+    _, plain = degrade(still, cfg, jax.random.key(4))
+    _, swapped = degrade(still, cfg.replace(kp_side_swap=0.3), jax.random.key(4))
+    a, b = np.asarray(plain["keypoints"]), np.asarray(swapped["keypoints"])
+    same = np.all(a == b, axis=(1, 2))
+    flipped = np.all(a[:, M.keypoints.COCO17_FLIP] == b, axis=(1, 2))
+    # Every frame is either untouched (noise and misses as without the option) or flipped whole.
+    assert np.all(same | flipped) and abs((~same).mean() - 0.3) < 0.06
+    np.testing.assert_array_equal(np.asarray(plain["masks"]), np.asarray(swapped["masks"]))
+    with pytest.raises(ValueError, match="kp_side_swap"):
+        DegradeConfig(kp_side_swap=1.5)
+
+
 def test_presets_are_ordered_on_the_metrics(walk):
     pos, rot = fk(walk)
     rows = {}

@@ -38,6 +38,8 @@ class CorrectConfig:
     mask_tolerance: float = 0.15  # ... or a body part on average this far (m) outside the mask
     mask_threshold: float = 0.0  # ... or a share of body-surface points inside below this (0 = off)
     vis_threshold: float = 0.3  # keypoint confidence above which a keypoint counts as visible
+    side_invariant: bool = True  # detections with left and right exchanged (a 2D detector's
+    #                              confusion) are no mismatch, in detection and in the fit
     surface_n_along: int = 3  # body-surface sampling (metrics.body.surface_points)
     surface_n_around: int = 6
     align_window: int = 31  # running-median window (frames) of the 2D drift removed; 0 = off

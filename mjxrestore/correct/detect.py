@@ -13,6 +13,11 @@ a threshold (`CorrectConfig`: keypoint_tolerance, oks_threshold, mask_tolerance,
 on most of the `vote_frames` frames around it: detector noise lasts one frame, a burst of flawed
 frames at least two.
 
+With `side_invariant` (default) a frame's keypoint scores are those against the detections or
+against them with left and right exchanged as a whole, whichever matches better: 2D detectors
+confuse the sides of a person seen from behind or side-on, which says nothing about the clip; a
+capture that swaps one pair of limbs (legs or arms) still disagrees with both.
+
 Why the worst keypoint / part and not only whole-body averages: a knee or elbow bent the wrong way
 moves one keypoint (ankle or wrist), a left/right swap two per limb; averaged over 17 keypoints or
 ~560 surface points such a change drowns in noise, while its keypoint moves 0.2-0.5 m.
@@ -209,9 +214,9 @@ def _apply_similarity(uv, centre, smooth, ppm):
         ppm * scale
 
 
-@functools.partial(jax.jit, static_argnames=("window",))
+@functools.partial(jax.jit, static_argnames=("window", "side_invariant"))
 def keypoint_scores(root_pos, local_rot, keypoints, K, Rc, t, valid, vis_threshold, tolerance,
-                    oks_threshold, window: int):
+                    oks_threshold, window: int, side_invariant: bool = False):
     """Per-frame keypoint evidence of a (padded) clip.
 
     Args:
@@ -236,12 +241,23 @@ def keypoint_scores(root_pos, local_rot, keypoints, K, Rc, t, valid, vis_thresho
     ok = jnp.sum(w, -1) >= MIN_ALIGN_KEYPOINTS
     target = jnp.where(seen[..., None], keypoints, 0.0)
 
-    def scores(smooth):
-        moved, ppm_moved = _apply_similarity(uv, c_p, smooth, ppm)
-        err = jnp.where(front, jnp.linalg.norm(obs - moved, axis=-1) / ppm_moved[:, None], BEHIND)
-        worst = jnp.max(jnp.where(seen, err, -1.0), -1)
+    def one_sided(moved, ppm_moved, flip):
+        o, sn, tg = (obs, seen, target) if flip is None else (obs[:, flip], seen[:, flip],
+                                                               target[:, flip])
+        err = jnp.where(front, jnp.linalg.norm(o - moved, axis=-1) / ppm_moved[:, None], BEHIND)
+        worst = jnp.max(jnp.where(sn, err, -1.0), -1)
         # A keypoint behind the camera cannot match anything: push it far away.
-        oks, _ = KP.oks_per_frame(jnp.where(front[..., None], moved, 1e6), target, vis_threshold)
+        oks, _ = KP.oks_per_frame(jnp.where(front[..., None], moved, 1e6), tg, vis_threshold)
+        return worst, oks
+
+    def scores(smooth):
+        # (The similarity is the same for flipped detections: the same points, permuted.)
+        moved, ppm_moved = _apply_similarity(uv, c_p, smooth, ppm)
+        worst, oks = one_sided(moved, ppm_moved, None)
+        if side_invariant:  # detections with left and right exchanged as a whole also match
+            worst_f, oks_f = one_sided(moved, ppm_moved, KP.COCO17_FLIP)
+            flip = worst_f < worst
+            worst, oks = jnp.where(flip, worst_f, worst), jnp.where(flip, oks_f, oks)
         return jnp.where(has, worst, jnp.nan), jnp.where(has, oks, jnp.nan)
 
     if window <= 0:
@@ -502,7 +518,8 @@ def detect(clip, masks=None, keypoints=None, camera: Camera | None = None,
         if keypoints is not None:
             out = keypoint_scores(root, local, _pad(keypoints, n), K, Rc, t, valid,
                                   np.float32(cfg.vis_threshold), np.float32(cfg.keypoint_tolerance),
-                                  np.float32(cfg.oks_threshold), window=cfg.align_window)
+                                  np.float32(cfg.oks_threshold), window=cfg.align_window,
+                                  side_invariant=cfg.side_invariant)
             kp_err, oks = (np.asarray(a, np.float64)[:T] for a in out)
         if masks is not None:
             masks = np.asarray(masks, bool)

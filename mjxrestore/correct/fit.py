@@ -16,7 +16,9 @@ moving smoothly. Minimised by Adam over `fit_steps` steps:
     ignores where the person is in the image and how large, so the slow depth and translation drift
     of monocular capture, which the clean frames around a segment share, is not pulled against: the
     segment's placement stays with the fill and its context; what the keypoints correct is the pose
-    (a limb bent the other way, swapped sides, a collapsed posture).
+    (a limb bent the other way, a collapsed posture). With `side_invariant` (default) the
+    smaller of the errors against the detections and against them with left and right exchanged:
+    2D detectors confuse the sides, and the fill, made from the clean context, has them right.
   aa_j (radians), d_root (m): the offsets, applied as local_rot_j * exp(aa_j), root_pos + d_root.
   a_j (m/s^2): joint accelerations at and next to the fitted frames; the clean frames around a
     segment are fixed, so this term also joins the fit to them continuously.
@@ -55,14 +57,24 @@ def _normalised_shape(points, w):
     return d / radius[:, None, None]
 
 
-def shape_error(uv, keypoints, vis_threshold: float):
-    """Per-frame 2D shape error [T] of projected keypoints uv [T, 17, 2] against detections
-    keypoints [T, 17, 3] (u, v, confidence), and which frames have enough visible keypoints [T]."""
+def _one_sided_error(uv, keypoints, vis_threshold: float):
     seen = keypoints[..., 2] > vis_threshold
     has = jnp.sum(seen, -1) >= MIN_VISIBLE
     w = jnp.where(seen, keypoints[..., 2], 0.0)
     e = jnp.sum((_normalised_shape(uv, w) - _normalised_shape(keypoints[..., :2], w)) ** 2, -1)
     return jnp.where(has, jnp.sum(e * w, -1) / jnp.maximum(jnp.sum(w, -1), 1e-6), 0.0), has
+
+
+def shape_error(uv, keypoints, vis_threshold: float, side_invariant: bool = False):
+    """Per-frame 2D shape error [T] of projected keypoints uv [T, 17, 2] against detections
+    keypoints [T, 17, 3] (u, v, confidence), and which frames have enough visible keypoints [T].
+    side_invariant: the smaller of the errors against the detections and against them with left
+    and right exchanged, so that a detector's side confusion does not pull a pose around."""
+    err, has = _one_sided_error(uv, keypoints, vis_threshold)
+    if side_invariant:
+        flipped, _ = _one_sided_error(uv, keypoints[..., KP.COCO17_FLIP, :], vis_threshold)
+        err = jnp.minimum(err, flipped)
+    return err, has
 
 
 def _apply(root, rot, offsets, fitted):
@@ -71,9 +83,9 @@ def _apply(root, rot, offsets, fitted):
             jnp.where(fitted[:, None, None], q, rot))
 
 
-@functools.partial(jax.jit, static_argnames=("steps",))
+@functools.partial(jax.jit, static_argnames=("steps", "side_invariant"))
 def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
-               smooth, vis_threshold, steps: int):
+               smooth, vis_threshold, steps: int, side_invariant: bool = True):
     """Fit the frames `fitted` [N] of a sequence of clip frames to their keypoints (module
     docstring).
 
@@ -97,7 +109,7 @@ def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t
         root, rot = _apply(root_pos, local_rot, off, fitted)
         pos, grot = forward_kinematics(root, rot)
         uv, _ = KP.project_coco(pos, grot, K, Rc, t)
-        shape, _ = shape_error(uv, kp, vis_threshold)
+        shape, _ = shape_error(uv, kp, vis_threshold, side_invariant)
         size = jnp.sum(off["aa"] ** 2, (-1, -2)) + jnp.sum(off["root"] ** 2, -1)
         acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * fps ** 2
         acc2 = jnp.mean(jnp.sum(acc ** 2, -1), -1)
@@ -155,7 +167,7 @@ def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig
         jnp.asarray(frames[idx_p] & valid), jnp.asarray(valid), jnp.asarray(adjacent),
         jnp.asarray(kp[idx_p]), jnp.asarray(camera.K, jnp.float32), jnp.asarray(Rc[idx_p]),
         jnp.asarray(tc[idx_p]), float(clip.fps), cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth,
-        cfg.vis_threshold, steps=cfg.fit_steps)
+        cfg.vis_threshold, steps=cfg.fit_steps, side_invariant=cfg.side_invariant)
     root, rot, losses = jax.device_get((root, rot, losses))
     root_pos[idx], local_rot[idx] = root[:m], rot[:m]
     out = clip.replace(root_pos=root_pos, local_rot=local_rot)

@@ -53,6 +53,7 @@ class DegradeConfig:
     camera_follow_seconds: float = 1.0  # smoothing of the subject position the camera looks at
     kp_noise_px: float = 1.5  # std of the 2D detection noise per coordinate
     kp_dropout: float = 0.05  # probability that a keypoint is missed (confidence 0)
+    kp_side_swap: float = 0.0  # probability that a frame's detections swap left and right
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -68,9 +69,10 @@ class DegradeConfig:
             raise ValueError("DegradeConfig: fields 'image_width', 'image_height' must be >= 2 and "
                              f"'fov_deg' in (0, 180), got {self.image_width}, {self.image_height}, "
                              f"{self.fov_deg}")
-        if self.kp_dropout > 1 or self.collapse_fraction > 1:
-            raise ValueError("DegradeConfig: fields 'kp_dropout' and 'collapse_fraction' must be "
-                             f"in [0, 1], got {self.kp_dropout}, {self.collapse_fraction}")
+        if self.kp_dropout > 1 or self.collapse_fraction > 1 or self.kp_side_swap > 1:
+            raise ValueError("DegradeConfig: fields 'kp_dropout', 'kp_side_swap' and "
+                             "'collapse_fraction' must be in [0, 1], got "
+                             f"{self.kp_dropout}, {self.kp_side_swap}, {self.collapse_fraction}")
 
     def replace(self, **changes) -> "DegradeConfig":
         return dataclasses.replace(self, **changes)

@@ -74,7 +74,7 @@ def degrade_arrays(root_pos, local_rot, rng, params, fps: float, static):
     masks = video.render_masks(pos, rot, cam, cfg.image_height, cfg.image_width)
     kps = video.detect_keypoints(pos, rot, cam, cfg.image_width, cfg.image_height,
                                  a * cfg.kp_noise_px, jnp.minimum(a * cfg.kp_dropout, 1.0),
-                                 keys["keypoints"])
+                                 keys["keypoints"], jnp.minimum(a * cfg.kp_side_swap, 1.0))
 
     schedule = B.sample_bursts(keys["bursts"], T, fps, cfg)
     root, local = B.apply_bursts(root_pos, local_rot, schedule, cfg)

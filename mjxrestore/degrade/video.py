@@ -78,12 +78,14 @@ def render_masks(joint_pos, joint_rot, cam, height: int, width: int):
 
 
 def detect_keypoints(joint_pos, joint_rot, cam, width: int, height: int, noise_px: float,
-                     dropout: float, rng):
+                     dropout: float, rng, side_swap: float = 0.0):
     """Synthetic 2D detections [T, 17, 3] = (u, v, confidence) of the COCO-17 keypoints.
 
     Gaussian pixel noise of std `noise_px`; confidence exp(-|e|^2 / (2 (3 noise_px)^2)) falls with
     the error e (1 without noise); a keypoint is missed (u = v = confidence = 0) with probability
-    `dropout`, or when it lies behind the camera or outside the image.
+    `dropout`, or when it lies behind the camera or outside the image. With probability
+    `side_swap` a frame's detections have left and right exchanged (a 2D detector's typical
+    confusion, seen from behind or side-on), confidences kept.
     """
     uv, z = keypoints.project_coco(joint_pos, joint_rot, cam["K"], cam["R"], cam["t"])
     k_noise, k_drop = jax.random.split(rng)
@@ -93,4 +95,7 @@ def detect_keypoints(joint_pos, joint_rot, cam, width: int, height: int, noise_p
     seen = ((z > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= width - 0.5)
             & (uv[..., 1] >= -0.5) & (uv[..., 1] <= height - 0.5))
     kept = seen & ~(jax.random.uniform(k_drop, conf.shape) < dropout)
-    return jnp.where(kept[..., None], jnp.concatenate([uv, conf[..., None]], -1), 0.0)
+    det = jnp.where(kept[..., None], jnp.concatenate([uv, conf[..., None]], -1), 0.0)
+    # Its own key (folded, not split), so the other streams do not change with the option.
+    swap = jax.random.uniform(jax.random.fold_in(rng, 1), det.shape[:-2]) < side_swap
+    return jnp.where(swap[..., None, None], det[..., keypoints.COCO17_FLIP, :], det)

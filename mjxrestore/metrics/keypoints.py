@@ -35,6 +35,9 @@ SMPL_TO_COCO17: tuple[tuple[str, str, tuple[float, float, float]], ...] = (
     ("right_ankle", "R_Ankle", (0.0, 0.0, 0.0)),
 )
 COCO17_NAMES: tuple[str, ...] = tuple(r[0] for r in SMPL_TO_COCO17)
+# COCO17_FLIP[i]: the keypoint of the other side (nose to itself); detections[..., COCO17_FLIP, :]
+# are the detections with left and right exchanged.
+COCO17_FLIP = np.array([0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15])
 _COCO_JOINT = np.array([JOINT_INDEX[r[1]] for r in SMPL_TO_COCO17])
 _COCO_OFFSET = np.array([r[2] for r in SMPL_TO_COCO17])
 # COCO's per-keypoint OKS constants sigma_i (cocoeval); the falloff is k_i = 2 sigma_i.
