@@ -106,6 +106,10 @@ def test_fit_input_errors_and_no_op(scene):
         fit_keypoints(clip, [GAP], kp[:, :13], cam)
     with pytest.raises(ValueError, match=r"expected a \[120\] frame mask"):
         fit_keypoints(clip, np.zeros(119, bool), kp, cam)
+    nan = kp.copy()
+    nan[3, 4, 0] = np.nan
+    with pytest.raises(ValueError, match="field 'keypoints': contains NaN"):
+        fit_keypoints(clip, [GAP], nan, cam)
     same, info = fit_keypoints(clip, [], kp, cam)
     assert same is clip and info["frames"] == 0
     with pytest.raises(ValueError, match="CorrectConfig: field 'fit_smooth'"):

@@ -149,6 +149,9 @@ def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig
     if kp.shape != (T, 17, 3):
         raise ValueError(f"{clip.name}: field 'keypoints': expected [{T}, 17, 3] (one COCO-17 "
                          f"detection per frame), got {list(kp.shape)}")
+    if not np.all(np.isfinite(kp)):
+        raise ValueError(f"{clip.name}: field 'keypoints': contains NaN/inf (a missed keypoint is "
+                         "u = v = confidence = 0)")
     if not frames.any() or cfg.fit_steps == 0:
         return clip, dict(frames=0, loss_first=0.0, loss_last=0.0)
     # The fitted frames and the two on each side of each (their accelerations' other frames).
