@@ -32,6 +32,7 @@ segments costs what those segments cost, and clips with similar flagged counts s
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -57,12 +58,39 @@ def _normalised_shape(points, w):
     return d / radius[:, None, None]
 
 
-def _one_sided_error(uv, keypoints, vis_threshold: float):
+class DetectionShape(NamedTuple):
+    """The detections' side of the shape term, fixed during a fit: normalised 2D shape
+    [T, 17, 2], keypoint weights (confidence where visible) [T, 17], frames with enough visible
+    keypoints [T]."""
+
+    shape: jnp.ndarray
+    w: jnp.ndarray
+    has: jnp.ndarray
+
+
+def detection_shape(keypoints, vis_threshold: float) -> DetectionShape:
     seen = keypoints[..., 2] > vis_threshold
-    has = jnp.sum(seen, -1) >= MIN_VISIBLE
     w = jnp.where(seen, keypoints[..., 2], 0.0)
-    e = jnp.sum((_normalised_shape(uv, w) - _normalised_shape(keypoints[..., :2], w)) ** 2, -1)
-    return jnp.where(has, jnp.sum(e * w, -1) / jnp.maximum(jnp.sum(w, -1), 1e-6), 0.0), has
+    return DetectionShape(_normalised_shape(keypoints[..., :2], w), w,
+                          jnp.sum(seen, -1) >= MIN_VISIBLE)
+
+
+def _error_to(uv, det: DetectionShape):
+    e = jnp.sum((_normalised_shape(uv, det.w) - det.shape) ** 2, -1)
+    return jnp.where(det.has, jnp.sum(e * det.w, -1) / jnp.maximum(jnp.sum(det.w, -1), 1e-6), 0.0)
+
+
+def _targets(keypoints, vis_threshold: float, side_invariant: bool):
+    """The detection shapes a projection is scored against: the detections, and (side_invariant)
+    the detections with left and right exchanged."""
+    dets = [detection_shape(keypoints, vis_threshold)]
+    if side_invariant:
+        dets.append(detection_shape(keypoints[..., KP.COCO17_FLIP, :], vis_threshold))
+    return dets
+
+
+def _shape_error(uv, dets):
+    return functools.reduce(jnp.minimum, [_error_to(uv, d) for d in dets])
 
 
 def shape_error(uv, keypoints, vis_threshold: float, side_invariant: bool = False):
@@ -70,11 +98,8 @@ def shape_error(uv, keypoints, vis_threshold: float, side_invariant: bool = Fals
     keypoints [T, 17, 3] (u, v, confidence), and which frames have enough visible keypoints [T].
     side_invariant: the smaller of the errors against the detections and against them with left
     and right exchanged, so that a detector's side confusion does not pull a pose around."""
-    err, has = _one_sided_error(uv, keypoints, vis_threshold)
-    if side_invariant:
-        flipped, _ = _one_sided_error(uv, keypoints[..., KP.COCO17_FLIP, :], vis_threshold)
-        err = jnp.minimum(err, flipped)
-    return err, has
+    dets = _targets(keypoints, vis_threshold, side_invariant)
+    return _shape_error(uv, dets), dets[0].has
 
 
 def _apply(root, rot, offsets, fitted):
@@ -103,13 +128,15 @@ def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t
     near = fitted[2:] | fitted[1:-1] | fitted[:-2]
     acc_w = (near & valid[2:] & valid[1:-1] & valid[:-2] & adjacent[:-2]
              & adjacent[1:-1]).astype(root_pos.dtype)
-    kp = jnp.where(fitted[:, None, None], keypoints, 0.0)  # only fitted frames are scored
+    # Only fitted frames are scored; the detections' shapes are constant: normalised once.
+    dets = _targets(jnp.where(fitted[:, None, None], keypoints, 0.0), vis_threshold,
+                    side_invariant)
 
     def loss_fn(off):
         root, rot = _apply(root_pos, local_rot, off, fitted)
         pos, grot = forward_kinematics(root, rot)
         uv, _ = KP.project_coco(pos, grot, K, Rc, t)
-        shape, _ = shape_error(uv, kp, vis_threshold, side_invariant)
+        shape = _shape_error(uv, dets)
         size = jnp.sum(off["aa"] ** 2, (-1, -2)) + jnp.sum(off["root"] ** 2, -1)
         acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * fps ** 2
         acc2 = jnp.mean(jnp.sum(acc ** 2, -1), -1)
