@@ -2,8 +2,6 @@
 controller it starts from, returns a valid clip of the input's length and fps, logs the residual
 force and its penalty, and rejects bad input before compiling anything."""
 
-import pathlib
-
 import jax
 import numpy as np
 import pytest
@@ -16,8 +14,6 @@ from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
 from mjxrestore.motion.io import load_clip
 
-REPO_WALK = (pathlib.Path(__file__).resolve().parents[1] / "mjxrestore" / "data" / "motions"
-             / "deepmimic" / "humanoid3d_walk.txt")
 OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
              "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
              "adapt.learning_rate=3e-3", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
@@ -26,7 +22,7 @@ OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
 
 @pytest.fixture(scope="module")
 def degraded_walk(motions_dir):
-    walk = load_deepmimic(REPO_WALK, fps=30).slice(0, 24)
+    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30).slice(0, 24)
     clip, _ = degrade(walk, preset("mild"), jax.random.PRNGKey(0))
     return clip
 
@@ -155,7 +151,8 @@ def test_adapt_many_restores_each_clip(degraded_walk):
         assert np.abs(a - b).max() > 0.0
 
 
-def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, tmp_path, capsys):
+def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir, tmp_path,
+                                                     capsys):
     """The main job through the command line: a clip file and a policy export in, the restored
     npz + BVH and a summary out (what the README's first command does with the shipped files)."""
     import json
@@ -189,8 +186,8 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, tmp_path, ca
 
     # With the video's keypoints (the camera from the clip's extras): MCM runs with the config's
     # `correct` section first (programs compiled above are reused: same settings and bucket).
-    _, info = degrade(load_deepmimic(REPO_WALK, fps=30).slice(0, 24), preset("mild"),
-                      jax.random.PRNGKey(0))
+    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30).slice(0, 24)
+    _, info = degrade(walk, preset("mild"), jax.random.PRNGKey(0))
     kp = np.asarray(info["keypoints"]).copy()
     kp[8:14, :, :2] += np.array([25.0, -10.0], np.float32) * np.linspace(-1, 1, 17)[:, None]
     np.savez(tmp_path / "kp.npz", keypoints=kp)  # detections that disagree on frames 8-13

@@ -356,8 +356,9 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 if _better(ev, best[c]):
                     best[c], best_it[c] = dict(ev, qpos=qpos[c]), it
                     improved.append(c)
-            for c, params in zip(improved, _host_policies(states, improved) if improved else []):
-                best_params[c] = params
+            if improved:
+                for c, params in zip(improved, _host_policies(states, improved)):
+                    best_params[c] = params
             success = np.array([b["success"] for b in best])
             if progress:
                 print(_progress_line(it, a.max_iters, latest, success,
