@@ -22,12 +22,21 @@ job_env_bench() {
 
 # policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
 # /root/pt when a previous call left a policy there, and leaves its own there for the next. On a
-# fresh machine /root/pt is seeded from a carried .pt/ (git-excluded: the last session's
-# policy.msgpack(+.json) and disc.msgpack, ~16 MiB), so training goes on across sessions.
+# fresh machine /root/pt is seeded from a carried .pt/ (git-excluded: policy.msgpack(+.json) and
+# disc.msgpack from an earlier call's $OUT), else from the committed training state (the shipped
+# default controller, mjxrestore/data/policies/default.msgpack(+.json), and its discriminator,
+# experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without
+# a carry (ignored folders do not outlive a session's checkout). PRETRAIN_FRESH=1: start anew.
 job_pretrain() {
   local minutes=${1:-4.5} limit=${2:-440}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
-  if [ ! -f /root/pt/policy.msgpack ] && [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
+  local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
+  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then
+    rm -rf /root/pt
+  elif [ ! -f /root/pt/policy.msgpack ] && [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
     mkdir -p /root/pt && cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
+  elif [ ! -f /root/pt/policy.msgpack ] && [ -f "$shipped" ] && [ -f "$disc" ]; then
+    mkdir -p /root/pt && cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
+      && cp "$disc" /root/pt/
   fi
   local resume=()
   [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
