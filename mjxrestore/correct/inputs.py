@@ -61,6 +61,15 @@ def _natural_key(name: str):
     return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name)]
 
 
+def _read_json(source: str, field: str):
+    """The parsed JSON file `source`; a syntax error names the file and the input it was for."""
+    try:
+        with open(source) as f:
+            return json.load(f)
+    except ValueError as e:
+        raise ClipError(f"{source}: field '{field}': invalid JSON: {e}") from e
+
+
 def _npz_array(path: str, key: str) -> np.ndarray:
     try:
         data = np.load(path, allow_pickle=False)
@@ -202,12 +211,7 @@ def load_keypoints(keypoints, num_frames: int | None = None) -> np.ndarray:
         if not os.path.isfile(source):
             raise ClipError(f"{source}: no such file (keypoints)")
         if source.lower().endswith(".json"):
-            try:
-                with open(source) as f:
-                    data = json.load(f)
-            except ValueError as e:
-                raise ClipError(f"{source}: field 'keypoints': invalid JSON: {e}") from e
-            arr, results = _kp_from_json(data, source)
+            arr, results = _kp_from_json(_read_json(source, "keypoints"), source)
         else:
             arr = _npz_array(source, "keypoints")
     else:
@@ -297,11 +301,7 @@ def load_camera(camera, num_frames: int | None = None) -> Camera:
     if not os.path.isfile(source):
         raise ClipError(f"{source}: no such file (camera)")
     if source.lower().endswith(".json"):
-        try:
-            with open(source) as f:
-                data = json.load(f)
-        except ValueError as e:
-            raise ClipError(f"{source}: field 'camera': invalid JSON: {e}") from e
+        data = _read_json(source, "camera")
         if not isinstance(data, dict):
             _fail(source, "camera", "expected a JSON object with K, R, t")
     else:
