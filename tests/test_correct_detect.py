@@ -107,6 +107,9 @@ def test_keypoints_json_layouts_and_errors(tmp_path):
     np.savez(tmp_path / "k.npz", keypoints=kp[..., :2])
     with pytest.raises(ClipError, match=r"k.npz: field 'keypoints': expected shape \[T, 17, 3\]"):
         load_keypoints(tmp_path / "k.npz")
+    (tmp_path / "cut.json").write_text('[{"keypoints": [1.0, 2.0')  # a file cut off mid-write
+    with pytest.raises(ClipError, match=r"cut.json: field 'keypoints': invalid JSON"):
+        load_keypoints(tmp_path / "cut.json")
 
 
 def test_camera_files_in_camera_and_errors(tmp_path):
@@ -134,6 +137,9 @@ def test_camera_files_in_camera_and_errors(tmp_path):
     np.savez(g, R=np.eye(3), t=np.zeros(3))
     with pytest.raises(ClipError, match=r"cam.npz: field 'K': missing intrinsics"):
         load_camera(g, num_frames=4)
+    (tmp_path / "cut.json").write_text('{"K": [[500.0, 0')
+    with pytest.raises(ClipError, match=r"cut.json: field 'camera': invalid JSON"):
+        load_camera(tmp_path / "cut.json", num_frames=4)
 
 
 # --- segments -----------------------------------------------------------------------------------
