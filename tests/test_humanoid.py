@@ -480,3 +480,20 @@ def test_other_offsets_scale_the_model():
     assert m.geom_size[thigh, 1] == pytest.approx((thigh_length - 0.13) / 2)
     with pytest.raises(ValueError, match="SMPL-24"):
         mjcf.build_mjcf(skeleton=Skeleton(parents=(-1,) + (0,) * 23))
+
+
+def test_importing_the_env_prints_nothing_where_warp_is_absent():
+    """MJX prints "Failed to import warp" lines on import without warp-lang; ours stay quiet there
+    (and keep them where warp-lang is installed but broken: only the absent case is expected)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    code = ("import mjxrestore.env.imitation, mjxrestore.env.brax_env\n"
+            "from mujoco import mjx\nprint('ok', hasattr(mjx, 'step'))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    if importlib.util.find_spec("warp") is None:
+        assert r.stdout == "ok True\n"
+    else:
+        assert r.stdout.endswith("ok True\n")

@@ -372,7 +372,9 @@ def build_model(cfg: HumanoidConfig | None = None, skeleton: Skeleton | None = N
 def put_model(mj_model: mujoco.MjModel, impl: str = "jax"):
     """The MJX model on the default device. impl "jax" (any backend) or "warp" (NVIDIA GPUs, needs
     the warp-lang and mujoco_warp packages)."""
-    from mujoco import mjx
+    from mjxrestore.humanoid.mjx_import import mjx as _mjx
+
+    mjx = _mjx()
 
     if impl not in ("jax", "warp"):
         raise ValueError(f"put_model: impl must be 'jax' or 'warp', got {impl!r}")
