@@ -32,11 +32,14 @@ job_pretrain() {
   local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
   if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then
     rm -rf /root/pt
-  elif [ ! -f /root/pt/policy.msgpack ] && [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
-    mkdir -p /root/pt && cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
-  elif [ ! -f /root/pt/policy.msgpack ] && [ -f "$shipped" ] && [ -f "$disc" ]; then
-    mkdir -p /root/pt && cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
-      && cp "$disc" /root/pt/
+  elif [ ! -f /root/pt/policy.msgpack ]; then
+    mkdir -p /root/pt
+    if [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
+      cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
+    elif [ -f "$shipped" ] && [ -f "$disc" ]; then
+      cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
+        && cp "$disc" /root/pt/
+    fi
   fi
   local resume=()
   [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)

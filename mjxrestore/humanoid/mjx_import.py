@@ -17,10 +17,7 @@ import sys
 
 def mjx():
     """The `mujoco.mjx` module."""
-    if "mujoco.mjx" not in sys.modules and importlib.util.find_spec("warp") is None:
-        with contextlib.redirect_stdout(io.StringIO()):
-            from mujoco import mjx as module
-        return module
-    from mujoco import mjx as module
-
+    quiet = "mujoco.mjx" not in sys.modules and importlib.util.find_spec("warp") is None
+    with contextlib.redirect_stdout(io.StringIO()) if quiet else contextlib.nullcontext():
+        from mujoco import mjx as module
     return module
