@@ -104,6 +104,31 @@ def test_features_round_trip_and_canonical_invariance(clips):
     np.testing.assert_allclose(x_w, x, atol=1e-4)
 
 
+def test_joint_position_loss_by_hand_and_from_features(clips):
+    # The FK of canonical features is the joint-position block that encode computes with FK.
+    clip = clips[0]
+    root, local = jnp.asarray(clip.root_pos[:8]), jnp.asarray(clip.local_rot[:8])
+    x = F.encode(root, local, F.canonical_frame(root, local[:, 0], 0), use_joint_pos=True)
+    pos = F.canonical_joint_positions(x[None])
+    assert pos.shape == (1, 8, 24, 3)
+    np.testing.assert_allclose(pos[0].reshape(8, -1), x[:, F.POS], atol=1e-5)
+    # By hand: frame 1 (a target, weight 2) has every joint 0.1 m off along x -> 0.01 m^2;
+    # frame 0 (weight 1) exact, frame 2 padding (weight 0, error ignored): 0.01 * 2 / 3.
+    p = jnp.zeros((1, 3, 24, 3))
+    p_hat = p.at[0, 1, :, 0].set(0.1).at[0, 2].set(5.0)
+    valid, gen = jnp.array([[True, True, False]]), jnp.array([[False, True, False]])
+    np.testing.assert_allclose(D.joint_position_mse(p_hat, p, valid, gen, 1.0), 0.02 / 3,
+                               rtol=1e-5)
+    # In the training loss the term is on only when weighted, and adds w_fk times itself.
+    data = TR.make_train_data(clips, TINY.fps, TINY.window)
+    init = TR.init_params(TINY, jax.random.key(1))
+    mean, std = TR.feature_stats(data, TINY, jax.random.key(2), num_windows=16)
+    off = TR.eval_loss(TINY, init, data, mean, std, jax.random.key(3))
+    on = TR.eval_loss(TINY.replace(w_fk=10.0), init, data, mean, std, jax.random.key(3))
+    assert "fk" not in off and float(on["fk"]) > 0
+    np.testing.assert_allclose(on["total"], off["total"] + 10.0 * on["fk"], rtol=1e-5)
+
+
 def test_rendered_crops_match_cropped_video_masks(clips):
     clip = clips[1]
     pos, rot = forward_kinematics(jnp.asarray(clip.root_pos[:6]), jnp.asarray(clip.local_rot[:6]))

@@ -141,6 +141,8 @@ class InbetweenConfig:
     w_rot: float = 1.0
     w_pos: float = 1.0
     w_target: float = 1.0  # extra weight on the frames to generate
+    w_fk: float = 0.0  # joint-position loss: squared error (m^2) of the predicted x0's forward
+    #                    kinematics (`diffusion.joint_position_mse`); 0 = off
     # Training.
     batch_size: int = 32
     steps: int = 20000
@@ -210,7 +212,7 @@ class InbetweenConfig:
             _check(n, 0.0 <= v <= 1.0, f, f"must be in [0, 1], got {v}")
         _check(n, 0.0 <= self.ema_decay < 1.0, "ema_decay",
                f"must be in [0, 1), got {self.ema_decay}")
-        for f in ("kp_noise_px", "guidance_scale", "w_root", "w_rot", "w_pos", "w_target",
+        for f in ("kp_noise_px", "guidance_scale", "w_root", "w_rot", "w_pos", "w_target", "w_fk",
                   "learning_rate", "weight_decay", "grad_clip", "warmup_steps"):
             v = getattr(self, f)
             _check(n, v >= 0, f, f"must be >= 0, got {v}")

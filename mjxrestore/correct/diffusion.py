@@ -103,6 +103,14 @@ def diffusion_loss(out, target, valid, generate, weights: dict, use_joint_pos: b
     return total, terms
 
 
+def joint_position_mse(pos_hat, pos, valid, generate, w_target: float):
+    """Mean squared joint position error (m^2) between pos_hat and pos [B, W, J, 3], frames
+    weighted as in `diffusion_loss`: MPJPE's geometry (an error at the hips moves every joint
+    below them), which a loss on rotation channels weighs as if joints were independent."""
+    w = valid.astype(pos.dtype) * (1.0 + w_target * generate.astype(pos.dtype))
+    return _masked_mse(jnp.sum((pos_hat - pos) ** 2, axis=-1), w)
+
+
 def sampling_steps(sampler: str, num_timesteps: int, ddim_steps: int):
     """(t [S], t_prev [S]) int32: every step for DDPM, `ddim_steps` evenly spaced for DDIM
     (t_prev = -1 marks the final step to x0)."""

@@ -63,6 +63,18 @@ def encode(root_pos, local_rot, frame: Frame, use_joint_pos: bool = False):
     return jnp.concatenate(parts, axis=-1)
 
 
+def canonical_joint_positions(feats):
+    """The 24 joint positions [..., W, 24, 3] that features [..., W, D] describe, in their own
+    canonical frame (forward kinematics of the root and rotation channels; differentiable: the
+    in-betweener's joint-position loss, which weighs errors as MPJPE does)."""
+    feats = jnp.asarray(feats)
+    root_rot = R.sixd_to_quat(feats[..., ROOT_ROT])
+    joints = R.sixd_to_quat(feats[..., ROT].reshape(feats.shape[:-1] + (NUM_JOINTS - 1, 6)))
+    local = jnp.concatenate([root_rot[..., None, :], joints], axis=-2)
+    pos, _ = forward_kinematics(feats[..., ROOT], local)
+    return pos
+
+
 def decode(feats, frame: Frame):
     """(root_pos [W, 3], local_rot [W, 24, 4]) in the world from features [W, D] in `frame`."""
     feats = jnp.asarray(feats)

@@ -297,7 +297,19 @@ def loss_fn(params, cfg: InbetweenConfig, win: dict, inputs, mean, std, rng):
     out = Denoiser(cfg).apply(params, x_t, c, kx, t, crops, view_c, mask_valid, kp, kp_valid)
     target = x0 if cfg.prediction == "x0" else noise
     weights = dict(w_root=cfg.w_root, w_rot=cfg.w_rot, w_pos=cfg.w_pos, w_target=cfg.w_target)
-    return D.diffusion_loss(out, target, win["valid"], win["generate"], weights, cfg.use_joint_pos)
+    total, terms = D.diffusion_loss(out, target, win["valid"], win["generate"], weights,
+                                    cfg.use_joint_pos)
+    if cfg.w_fk > 0:
+        x0_hat = D.x0_from_output(sched, out, x_t, t, cfg.prediction)
+        # features = x * std + offset (`Window.offset`): the fill's features in residual mode,
+        # whose normalised form is cond_x; the mean otherwise.
+        offset = cond_x * std + mean if cfg.residual else mean
+        terms["fk"] = D.joint_position_mse(F.canonical_joint_positions(x0_hat * std + offset),
+                                           F.canonical_joint_positions(x0 * std + offset),
+                                           win["valid"], win["generate"], cfg.w_target)
+        total = total + cfg.w_fk * terms["fk"]
+        terms["total"] = total
+    return total, terms
 
 
 def ema_decay_at(step, decay: float):
