@@ -62,7 +62,7 @@ inbetween:
   w_rot: 1.0
   w_pos: 1.0
   w_target: 1.0
-  w_fk: 0.0                # joint-position loss (m^2, forward kinematics of the predicted x0)
+  w_fk: 100.0              # joint-position loss (m^2, forward kinematics of the predicted x0)
   batch_size: 32
   steps: 20000
   max_minutes: 0.0         # wall-clock budget (stop, checkpoint and save the model); 0 = none

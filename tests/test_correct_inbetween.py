@@ -27,7 +27,8 @@ TINY = InbetweenConfig(window=16, base_channels=16, channel_mults=(1, 2), res_bl
                        time_dim=16, mask_size=16, patch=8, vit_dim=16, vit_depth=1, vit_heads=2,
                        mask_dim=16, kp_hidden=16, kp_dim=16, num_timesteps=50, ddim_steps=5,
                        batch_size=8, steps=60, learning_rate=3e-3, warmup_steps=5, ema_decay=0.0,
-                       segment_min=2, segment_max=8, log_every=20)
+                       segment_min=2, segment_max=8, log_every=20, w_fk=0.0)
+# w_fk = 0: the tests below concern the diffusion objective; the joint-position term has its own.
 NO_KP = (jnp.zeros((1, TINY.window, 51)), jnp.zeros((1, TINY.window), bool))  # no keypoints
 
 
@@ -123,10 +124,18 @@ def test_joint_position_loss_by_hand_and_from_features(clips):
     data = TR.make_train_data(clips, TINY.fps, TINY.window)
     init = TR.init_params(TINY, jax.random.key(1))
     mean, std = TR.feature_stats(data, TINY, jax.random.key(2), num_windows=16)
-    off = TR.eval_loss(TINY, init, data, mean, std, jax.random.key(3))
-    on = TR.eval_loss(TINY.replace(w_fk=10.0), init, data, mean, std, jax.random.key(3))
+    key = jax.random.key(3)
+    off = TR.eval_loss(TINY, init, data, mean, std, key)
+    on = TR.eval_loss(TINY.replace(w_fk=10.0), init, data, mean, std, key)
     assert "fk" not in off and float(on["fk"]) > 0
     np.testing.assert_allclose(on["total"], off["total"] + 10.0 * on["fk"], rtol=1e-5)
+    # Its gradient reaches the network: a small step against it lowers the term.
+    fk_only = TINY.replace(w_fk=1.0, w_root=0.0, w_rot=0.0)
+    grad = jax.grad(lambda p: TR.eval_loss(fk_only, p, data, mean, std, key)["total"])(init)
+    norm = float(jnp.sqrt(sum(jnp.sum(g ** 2) for g in jax.tree.leaves(grad))))
+    assert np.isfinite(norm) and norm > 0
+    stepped = jax.tree.map(lambda p, g: p - 0.01 / norm * g, init, grad)
+    assert float(TR.eval_loss(fk_only, stepped, data, mean, std, key)["fk"]) < float(on["fk"])
 
 
 def test_rendered_crops_match_cropped_video_masks(clips):
