@@ -144,7 +144,7 @@ class InbetweenConfig:
     w_fk: float = 100.0  # joint-position loss: squared error (m^2) of the predicted x0's
     #                      forward kinematics (`diffusion.joint_position_mse`); 0 = off. Held
     #                      out on CMU 01_01 (BENCHMARKS.md), oracle segments: 0 -> 54.3 mm,
-    #                      10 -> 45.5, 30 -> 41.5, 100 -> 40.0 (slerp 39.1), equal training steps
+    #                      10 -> 45.5, 30 -> 41.5, 100 -> 40.0, 300 -> 39.8 (slerp 39.1)
     # Training.
     batch_size: int = 32
     steps: int = 20000

@@ -83,6 +83,11 @@ def _masked_mse(err2, w):
     return jnp.sum(per_frame * w) / jnp.maximum(jnp.sum(w), 1e-8)
 
 
+def _frame_weights(valid, generate, w_target, dtype):
+    """valid * (1 + w_target * generate): padding never counts, frames to generate count more."""
+    return valid.astype(dtype) * (1.0 + w_target * generate.astype(dtype))
+
+
 def diffusion_loss(out, target, valid, generate, weights: dict, use_joint_pos: bool):
     """Per-term masked MSE between network output and its target (x0 or eps), both [B, W, D].
 
@@ -91,7 +96,7 @@ def diffusion_loss(out, target, valid, generate, weights: dict, use_joint_pos: b
     and rotation channels), rot (joint 6D), pos (joint positions, when present).
     Returns (total = sum of w_term * term, dict of every term and the total).
     """
-    w = valid.astype(out.dtype) * (1.0 + weights["w_target"] * generate.astype(out.dtype))
+    w = _frame_weights(valid, generate, weights["w_target"], out.dtype)
     err2 = (out - target) ** 2
     terms = {"root": _masked_mse(err2[..., : F.ROOT_ROT.stop], w),
              "rot": _masked_mse(err2[..., F.ROT], w)}
@@ -107,7 +112,7 @@ def joint_position_mse(pos_hat, pos, valid, generate, w_target: float):
     """Mean squared joint position error (m^2) between pos_hat and pos [B, W, J, 3], frames
     weighted as in `diffusion_loss`: MPJPE's geometry (an error at the hips moves every joint
     below them), which a loss on rotation channels weighs as if joints were independent."""
-    w = valid.astype(pos.dtype) * (1.0 + w_target * generate.astype(pos.dtype))
+    w = _frame_weights(valid, generate, w_target, pos.dtype)
     return _masked_mse(jnp.sum((pos_hat - pos) ** 2, axis=-1), w)
 
 
