@@ -213,6 +213,37 @@ def test_keypoint_condition_reaches_the_samples_only_when_valid(trained, clips):
     np.testing.assert_array_equal(run(kp_a, off), run(kp_b, off))
 
 
+@pytest.mark.parametrize("video_channels", [False, True])
+def test_video_channels_reach_the_unet_input_beside_film(video_channels):
+    """With `video_channels` the keypoint feature also enters the UNet as input channels: with
+    both FiLM projections zeroed, other keypoints still change the output, and invalid keypoints
+    (the null feature) still do not; without the option nothing but FiLM carries them."""
+    from flax.traverse_util import flatten_dict, unflatten_dict
+
+    from mjxrestore.correct.model import Denoiser
+
+    cfg = TINY.replace(video_channels=video_channels)
+    net, W, D_ = Denoiser(cfg), cfg.window, F.feature_dim(cfg.use_joint_pos)
+    masks, view = jnp.zeros((1, W, cfg.mask_size, cfg.mask_size)), jnp.ones((1, W, 3)) / 3**0.5
+    x, c, known, t = jnp.ones((1, W, D_)), jnp.zeros((1, W)), jnp.zeros((1, W, D_)), jnp.array([3])
+    kp_a = jax.random.uniform(jax.random.key(1), (1, W, 51), minval=-0.5, maxval=0.5)
+    kp_b = jax.random.uniform(jax.random.key(2), (1, W, 51), minval=-0.5, maxval=0.5)
+    on, off = jnp.ones((1, W), bool), jnp.zeros((1, W), bool)
+    params = net.init(jax.random.key(0), x, c, known, t, masks, view, off, kp_a, on)
+    flat = flatten_dict(params)
+    for k, v in flat.items():  # the head starts at zero (output 0 for any input): perturb it
+        if "head" in k or "mask_proj" in k or "kp_proj" in k:
+            flat[k] = (jax.random.normal(jax.random.key(len(k)), v.shape) * 0.1
+                       if "head" in k else jnp.zeros_like(v))
+    params = unflatten_dict(flat)
+    run = lambda kp, v: np.asarray(net.apply(params, x, c, known, t, masks, view, off, kp, v))  # noqa: E731
+    cond = net.apply(params, masks, view, off, kp_a, on, method=Denoiser.encode)
+    assert cond.shape[-1] == cfg.time_dim + (cfg.mask_dim + cfg.kp_dim) * video_channels
+    gap = np.abs(run(kp_a, on) - run(kp_b, on)).max()
+    assert (gap > 1e-4) if video_channels else (gap == 0.0)
+    np.testing.assert_array_equal(run(kp_a, off), run(kp_b, off))
+
+
 def test_ema_decay_warms_up_to_its_cap():
     steps = jnp.array([0, 1, 10, 1000, 100000])
     np.testing.assert_allclose(TR.ema_decay_at(steps, 0.999),

@@ -122,6 +122,9 @@ class InbetweenConfig:
     kp_vis_threshold: float = 0.3  # a detection counts as visible above this confidence
     kp_noise_px: float = 3.0  # training: per-window noise std drawn from [0, this] (256 px image)
     kp_miss: float = 0.05  # training: probability that a keypoint is missed
+    video_channels: bool = False  # also give the UNet the per-frame mask and keypoint features
+    #                               as input channels beside x_t (not only as FiLM): the first
+    #                               convolution sees them directly, as it sees the keyframes
     # Diffusion.
     num_timesteps: int = 1000
     schedule: str = "cosine"

@@ -76,6 +76,7 @@ class InbetweenModel:
         saved.setdefault("residual", False)  # models written before the option generate motion
         saved.setdefault("use_keypoints", False)  # and had no keypoint condition
         saved.setdefault("w_fk", 0.0)  # nor a joint-position loss (a training setting only)
+        saved.setdefault("video_channels", False)  # nor video features as input channels
         cfg = InbetweenConfig.from_dict(saved, str(cfg_file))
         with ocp.StandardCheckpointer() as ck:
             tree = ck.restore(path / "params")

@@ -7,7 +7,10 @@ block by FiLM (scale and shift). The video condition is the sum of a mask featur
 cropped human mask, plus the camera's viewing direction in the canonical frame) and a keypoint
 feature (MLP over the normalised COCO-17 detections, `keypoints2d`, plus the viewing direction).
 Frames without a mask or without keypoints, and samples whose condition is dropped (classifier-free
-guidance, the ablations), use a learned null feature for that signal.
+guidance, the ablations), use a learned null feature for that signal. With `video_channels` the
+two per-frame features also enter the UNet as input channels beside x_t, so that the first
+convolution sees the video at each frame directly (FiLM through a summed embedding is a weaker
+path, and small models learnt to ignore it: BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -169,27 +172,36 @@ class Denoiser(nn.Module):
                            c.res_blocks)
 
     def encode(self, masks, view, mask_valid, kp, kp_valid):
-        """Per-frame video conditions [B, W, time_dim] from crops masks [B, W, S, S], viewing
-        directions view [B, W, 3], mask_valid [B, W], keypoint features kp [B, W, 51]
-        (`keypoints2d.keypoint_features`) and kp_valid [B, W] (False: the signal's null
-        feature)."""
+        """Per-frame video conditions [B, W, time_dim (+ mask_dim + kp_dim with
+        `video_channels`: the features themselves, for `denoise`'s input channels)] from crops
+        masks [B, W, S, S], viewing directions view [B, W, 3], mask_valid [B, W], keypoint
+        features kp [B, W, 51] (`keypoints2d.keypoint_features`) and kp_valid [B, W] (False: the
+        signal's null feature). Callers treat it as one opaque array."""
         B, W = masks.shape[:2]
         cond = jnp.zeros((B, W, self.cfg.time_dim), jnp.float32)
+        channels = []
         if self.cfg.use_masks:
             f = self.mask_encoder(masks.reshape((B * W,) + masks.shape[2:])).reshape(B, W, -1)
-            f = f + self.view_proj(view)
-            cond = cond + self.mask_proj(jnp.where(mask_valid[..., None], f, self.null_mask))
+            f = jnp.where(mask_valid[..., None], f + self.view_proj(view), self.null_mask)
+            cond = cond + self.mask_proj(f)
+            channels.append(f)
         if self.cfg.use_keypoints:
-            f = self.kp_encoder(kp) + self.kp_view_proj(view)
-            cond = cond + self.kp_proj(jnp.where(kp_valid[..., None], f, self.null_kp))
+            f = jnp.where(kp_valid[..., None], self.kp_encoder(kp) + self.kp_view_proj(view),
+                          self.null_kp)
+            cond = cond + self.kp_proj(f)
+            channels.append(f)
+        if self.cfg.video_channels:
+            cond = jnp.concatenate([cond] + channels, axis=-1)
         return cond
 
     def denoise(self, x_t, c, known, t, video_cond):
         """Network output [B, W, D] (x0 or eps by `cfg.prediction`) for x_t [B, W, D], c [B, W],
         known [B, W, D] (zeros where c = 0), t [B] int and video_cond [B, W, time_dim]
         (`encode`)."""
-        cond = self.time(t)[:, None, :] + video_cond
-        x = jnp.concatenate([x_t, c[..., None].astype(x_t.dtype), known], axis=-1)
+        E = self.cfg.time_dim
+        cond = self.time(t)[:, None, :] + video_cond[..., :E]
+        x = jnp.concatenate([x_t, c[..., None].astype(x_t.dtype), known, video_cond[..., E:]],
+                            axis=-1)
         return self.unet(x, cond)
 
     def __call__(self, x_t, c, known, t, masks, view, mask_valid, kp, kp_valid):
