@@ -244,6 +244,40 @@ def test_video_channels_reach_the_unet_input_beside_film(video_channels):
     np.testing.assert_array_equal(run(kp_a, off), run(kp_b, off))
 
 
+def test_fill_pose_matches_the_detections_where_the_fill_is_the_motion(clips):
+    """`keypoint_input` with `kp_fill`: where every frame is known the slerp fill is the motion
+    itself, so its orthographic 2D pose along the camera's axis is close to the box-normalised
+    perspective detections of a camera 4 m away (and exactly 0 at invisible keypoints); inside a
+    gap the fill's pose departs from the detections."""
+    from mjxrestore.correct.inbetween import keypoint_input
+    from mjxrestore.correct.masks import view_directions
+
+    clip = clips[1]
+    W = 24
+    root, local = jnp.asarray(clip.root_pos[:W]), jnp.asarray(clip.local_rot[:W])
+    pos, rot = forward_kinematics(root, local)
+    eye = root + jnp.array([4.0, 1.0, 0.3])
+    Rc, t = camera.look_at(eye, root)
+    K = camera.intrinsics(640, 480, 50.0)
+    uv, _ = keypoints.project_coco(pos, rot, K, Rc, t)
+    det = jnp.concatenate([uv, jnp.ones(uv.shape[:-1] + (1,))], -1).at[:, 3, 2].set(0.0)
+    kp, valid = keypoint_features(det)
+    assert bool(valid.all())
+    cfg = TINY.replace(kp_fill=True)
+    view = view_directions(Rc)
+    full = keypoint_input(cfg, kp, root, local, jnp.ones(W, bool), view)
+    assert full.shape == (W, 51 + 34)
+    np.testing.assert_array_equal(np.asarray(keypoint_input(TINY, kp, root, local,
+                                                            jnp.ones(W, bool), view)), kp)
+    obs, fill = np.asarray(full[:, :34]), np.asarray(full[:, 51:])
+    assert np.abs(fill - obs).max() < 0.03  # 3.5 m against 4 m, box-normalised
+    assert np.all(fill.reshape(W, 17, 2)[:, 3] == 0.0)
+    known = jnp.ones(W, bool).at[6:18].set(False)
+    gap = np.asarray(keypoint_input(cfg, kp, root, local, known, view)[:, 51:])
+    np.testing.assert_allclose(gap[:6], fill[:6], atol=1e-6)
+    assert np.abs(gap[6:18] - obs[6:18]).max() > 3 * np.abs(fill - obs).max()
+
+
 def test_ema_decay_warms_up_to_its_cap():
     steps = jnp.array([0, 1, 10, 1000, 100000])
     np.testing.assert_allclose(TR.ema_decay_at(steps, 0.999),

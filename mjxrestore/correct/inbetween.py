@@ -31,8 +31,11 @@ import numpy as np
 from mjxrestore.correct import diffusion as D
 from mjxrestore.correct import features as F
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.keypoints2d import FEATURE_DIM, keypoint_features
+from mjxrestore.correct.keypoints2d import (FEATURE_DIM, NUM_KEYPOINTS, keypoint_features,
+                                            pose_seen_along)
 from mjxrestore.correct.model import Denoiser
+from mjxrestore.metrics.keypoints import coco_keypoints_3d
+from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.motion.processing import np_slerp
@@ -77,6 +80,7 @@ class InbetweenModel:
         saved.setdefault("use_keypoints", False)  # and had no keypoint condition
         saved.setdefault("w_fk", 0.0)  # nor a joint-position loss (a training setting only)
         saved.setdefault("video_channels", False)  # nor video features as input channels
+        saved.setdefault("kp_fill", False)  # nor the fill's 2D pose beside the keypoints
         cfg = InbetweenConfig.from_dict(saved, str(cfg_file))
         with ocp.StandardCheckpointer() as ck:
             tree = ck.restore(path / "params")
@@ -119,6 +123,18 @@ def prepare_window(root_pos, local_rot, known, view, cfg: InbetweenConfig, mean,
     return Window(x0, cond_x, fixed_x, offset, frame, view_c)
 
 
+def keypoint_input(cfg: InbetweenConfig, kp, root_pos, local_rot, known, view):
+    """The keypoint encoder's input [W, `keypoints2d.input_dim`] of one window: the detections'
+    features kp [W, 51], and with `kp_fill` the 2D pose of the known frames' slerp fill seen
+    along the world viewing directions view [W, 3], over the same visible keypoints."""
+    if not cfg.kp_fill:
+        return kp
+    pos, rot = forward_kinematics(*F.interpolation_fill(root_pos, local_rot, known))
+    visible = kp[:, 2 * NUM_KEYPOINTS:] > 0.5
+    fill = pose_seen_along(coco_keypoints_3d(pos, rot), pos[:, 0], view, visible)
+    return jnp.concatenate([kp, fill], axis=-1)
+
+
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot, known, crops,
                    mask_valid, view, kp, kp_valid, rng):
@@ -136,6 +152,8 @@ def sample_windows(cfg: InbetweenConfig, params, mean, std, root_pos, local_rot,
     sched = D.make_schedule(cfg.schedule, cfg.num_timesteps)
     win = jax.vmap(lambda r, q, k, v: prepare_window(r, q, k, v, cfg, mean, std))(
         root_pos, local_rot, known, view)
+    kp = jax.vmap(lambda k, r, q, m, v: keypoint_input(cfg, k, r, q, m, v))(
+        kp, root_pos, local_rot, known, view)
     cond = net.apply(params, crops, win.view_c, mask_valid, kp, kp_valid, method=Denoiser.encode)
     null = net.apply(params, crops, win.view_c, jnp.zeros_like(mask_valid), kp,
                      jnp.zeros_like(kp_valid), method=Denoiser.encode)

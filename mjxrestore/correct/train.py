@@ -37,8 +37,8 @@ import optax
 from mjxrestore.correct import diffusion as D
 from mjxrestore.correct import features as F
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.inbetween import InbetweenModel, prepare_window
-from mjxrestore.correct.keypoints2d import FEATURE_DIM, keypoint_features
+from mjxrestore.correct.inbetween import InbetweenModel, keypoint_input, prepare_window
+from mjxrestore.correct.keypoints2d import input_dim, keypoint_features
 from mjxrestore.correct.masks import render_crops, view_directions
 from mjxrestore.correct.model import Denoiser
 from mjxrestore.degrade import video
@@ -200,8 +200,11 @@ def batch_inputs(win: dict, cfg: InbetweenConfig, mean, std, rng):
                  jnp.zeros((cfg.window, cfg.mask_size, cfg.mask_size)))
         if cfg.use_keypoints:
             kp, kp_valid = training_keypoints(w["joint_pos"], w["joint_rot"], K, Rc, t, cfg, k_kp)
+            kp = keypoint_input(cfg, kp, w["root_pos"], w["local_rot"], w["known"],
+                                view_directions(Rc))
         else:
-            kp, kp_valid = jnp.zeros((cfg.window, FEATURE_DIM)), jnp.zeros(cfg.window, bool)
+            kp, kp_valid = (jnp.zeros((cfg.window, input_dim(cfg.kp_fill))),
+                            jnp.zeros(cfg.window, bool))
         win = prepare_window(w["root_pos"], w["local_rot"], w["known"], view_directions(Rc), cfg,
                              mean, std)
         return win.x0, win.cond_x, crops, win.view_c, kp, kp_valid
@@ -244,7 +247,7 @@ def init_params(cfg: InbetweenConfig, rng):
     params = jax.jit(Denoiser(cfg).init)(rng, jnp.zeros((1, W, dim)), jnp.zeros((1, W), bool),
                                 jnp.zeros((1, W, dim)), jnp.zeros((1,), jnp.int32),
                                 jnp.zeros((1, W, S, S)), jnp.zeros((1, W, 3)),
-                                jnp.zeros((1, W), bool), jnp.zeros((1, W, FEATURE_DIM)),
+                                jnp.zeros((1, W), bool), jnp.zeros((1, W, input_dim(cfg.kp_fill))),
                                 jnp.zeros((1, W), bool))
     if cfg.mask_encoder_weights and cfg.use_masks:
         params = load_mask_encoder(params, cfg.mask_encoder_weights)
