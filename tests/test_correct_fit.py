@@ -1,14 +1,16 @@
 """The keypoint fit (`correct.fit`): the 2D shape error's invariances by hand, a slerp-filled gap
 of a real clip pulled towards the clean motion by the clean clip's keypoints while every other
-frame stays exactly as it was, bad input, and `correct` running it after a repair."""
+frame stays exactly as it was, the batched fit of several clips equal to fitting each alone, bad
+input, and `correct` (and `correct_many`, fits batched) running it after a repair."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjxrestore.correct import CorrectConfig, correct_with_report, fit_keypoints
+from mjxrestore.correct import (CorrectConfig, correct_many_with_report, correct_with_report,
+                                fit_keypoints)
 from mjxrestore.correct import interpolate_segments
-from mjxrestore.correct.fit import MIN_VISIBLE, shape_error
+from mjxrestore.correct.fit import MIN_VISIBLE, fit_keypoints_many, shape_error
 from mjxrestore.correct.inputs import Camera
 from mjxrestore.humanoid.skeleton import JOINT_INDEX
 from mjxrestore.metrics import camera, keypoints
@@ -43,6 +45,16 @@ def _joint_error(a, b, frames):
     return np.linalg.norm(rel(pa)[frames] - rel(pb)[frames], axis=-1).mean()
 
 
+def _knees_flipped(clip, s, e):
+    """The clip with the capture broken on frames [s, e) (both knees bent the wrong way by 70
+    degrees), then slerp-filled across them."""
+    local = np.array(clip.local_rot)
+    flip = np.asarray(R.quat_from_axis(1, jnp.float32(-1.2)))
+    for j in ("L_Knee", "R_Knee"):
+        local[s:e, JOINT_INDEX[j]] = np.asarray(R.quat_mul(flip, local[s:e, JOINT_INDEX[j]]))
+    return interpolate_segments(clip.replace(local_rot=local), [(s, e)])
+
+
 def test_shape_error_ignores_image_position_and_size_but_not_pose():
     rng = np.random.default_rng(1)
     uv = rng.uniform(50, 150, (3, 17, 2)).astype(np.float32)
@@ -70,13 +82,7 @@ def test_shape_error_ignores_image_position_and_size_but_not_pose():
 def test_fit_pulls_a_slerp_filled_gap_towards_the_clean_motion(scene):
     clip, cam, kp = scene
     s, e = GAP
-    # The capture broke on the gap: both knees bent the wrong way by 70 degrees.
-    local = np.array(clip.local_rot)
-    flip = np.asarray(R.quat_from_axis(1, jnp.float32(-1.2)))
-    for j in ("L_Knee", "R_Knee"):
-        local[s:e, JOINT_INDEX[j]] = np.asarray(R.quat_mul(flip, local[s:e, JOINT_INDEX[j]]))
-    bad = clip.replace(local_rot=local)
-    filled = interpolate_segments(bad, [GAP])
+    filled = _knees_flipped(clip, s, e)
     out, info = fit_keypoints(filled, [GAP], kp, cam)
     frames = np.arange(s, e)
     before, after = _joint_error(filled, clip, frames), _joint_error(out, clip, frames)
@@ -98,6 +104,47 @@ def test_fit_pulls_a_slerp_filled_gap_towards_the_clean_motion(scene):
     step = lambda p, i: np.linalg.norm(np.asarray(p[i] - p[i - 1]), axis=-1).max()  # noqa: E731
     ref_step = max(step(p_ref, i) for i in range(s - 3, e + 4))
     assert step(p_out, s) < 1.5 * ref_step and step(p_out, e) < 1.5 * ref_step
+
+
+def test_batched_fit_of_several_clips_equals_fitting_each_alone(scene):
+    clip, cam, kp = scene
+    # Three clips of different lengths, gaps and cameras, one with nothing to fit: the batch is
+    # padded (frames to a shared length, 3 problems to 4) and must not change any result.
+    short = clip.slice(10, 100)
+    moved = Camera(cam.K * np.array([[1.2], [1.2], [1.0]], np.float32), cam.R[10:100],
+                   cam.t[10:100] + np.array([0.1, 0.0, 0.5], np.float32), 320, 240)
+    uv, _ = keypoints.project_coco(*forward_kinematics(jnp.asarray(short.root_pos),
+                                                       jnp.asarray(short.local_rot)),
+                                   jnp.asarray(moved.K), jnp.asarray(moved.R),
+                                   jnp.asarray(moved.t))
+    kp_short = np.concatenate([np.asarray(uv), np.ones((90, 17, 1))], -1).astype(np.float32)
+    clips = [_knees_flipped(clip, *GAP), _knees_flipped(short, 50, 62), clip,
+             _knees_flipped(clip, 70, 110)]
+    frames = [[GAP], [(50, 62)], [], [(70, 110)]]
+    kps, cams = [kp, kp_short, kp, kp], [cam, moved, cam, cam]
+    refs = [clip, short, clip, clip]
+    many = fit_keypoints_many(clips, frames, kps, cams)
+    assert many[2][0] is clips[2] and many[2][1]["frames"] == 0
+    for i in (0, 1, 3):
+        alone, info = fit_keypoints(clips[i], frames[i], kps[i], cams[i])
+        out, info_many = many[i]
+        (s, e), = frames[i]
+        assert info_many["frames"] == info["frames"] == e - s
+        # The same problem (its first loss to float precision); 500 Adam steps then amplify the
+        # float noise of the differently padded batch a little (measured: <= 8 % in the last
+        # loss, <= 0.01 in the quaternions, <= 0.24 mm in the joint error).
+        np.testing.assert_allclose(info_many["loss_first"], info["loss_first"], rtol=1e-5)
+        assert info_many["loss_last"] < 0.8 * info_many["loss_first"]
+        np.testing.assert_allclose(np.asarray(out.local_rot), np.asarray(alone.local_rot),
+                                   atol=3e-2)
+        np.testing.assert_allclose(np.asarray(out.root_pos), np.asarray(alone.root_pos),
+                                   atol=5e-3)
+        err = [_joint_error(c, refs[i], np.arange(s, e)) for c in (clips[i], alone, out)]
+        assert err[2] < err[0] and abs(err[2] - err[1]) < 5e-4, err  # measured: <= 0.24 mm
+        np.testing.assert_array_equal(np.asarray(out.local_rot)[:s - 2],
+                                      np.asarray(clips[i].local_rot)[:s - 2])
+    with pytest.raises(ValueError, match="as many frame masks, keypoint arrays and cameras"):
+        fit_keypoints_many(clips, frames[:3], kps, cams)
 
 
 def test_fit_input_errors_and_no_op(scene):
@@ -135,3 +182,31 @@ def test_correct_fits_the_repaired_frames_when_keypoints_are_given(scene):
                                   np.asarray(plain.local_rot)[~flags])
     frames = np.flatnonzero(flags)
     assert _joint_error(out, clip, frames) < 0.8 * _joint_error(plain, clip, frames)
+
+
+def test_correct_many_repairs_each_clip_as_correct_does(scene):
+    clip, cam, kp = scene
+    s, e = GAP
+    local = np.array(clip.local_rot)
+    tip = np.asarray(R.quat_from_axis(0, jnp.float32(np.pi / 2)))
+    local[s:e, 0] = np.asarray(R.quat_mul(tip, local[s:e, 0]))
+    bad = clip.replace(local_rot=local)
+    other_local = np.array(clip.local_rot)
+    other_local[80:95, 0] = np.asarray(R.quat_mul(tip, other_local[80:95, 0]))
+    other = clip.replace(local_rot=other_local)
+    cfg = CorrectConfig(method="interpolate", align_window=0)
+    with pytest.warns(UserWarning, match="neither masks nor keypoints"):
+        many = correct_many_with_report([bad, clip, other], keypoints=[kp, None, kp],
+                                        cameras=[cam, None, cam], config=cfg)
+    assert many[1][0] is clip and many[1][1].method == "none"
+    for i, c in ((0, bad), (2, other)):
+        alone, report = correct_with_report(c, keypoints=kp, camera=cam, config=cfg)
+        out, rep = many[i]
+        np.testing.assert_array_equal(rep.detection.flags, report.detection.flags)
+        assert rep.fit["frames"] == report.fit["frames"] == out.meta["keypoint_fit_frames"] > 0
+        frames = np.flatnonzero(rep.detection.flags)
+        assert abs(_joint_error(out, clip, frames) - _joint_error(alone, clip, frames)) < 5e-4
+        np.testing.assert_array_equal(np.asarray(out.local_rot)[~rep.detection.flags],
+                                      np.asarray(alone.local_rot)[~rep.detection.flags])
+    with pytest.raises(ValueError, match="correct_many: field 'cameras': expected one entry per"):
+        correct_many_with_report([bad, other], keypoints=[kp, kp], cameras=[cam], config=cfg)

@@ -5,8 +5,9 @@ then fitted to them (`fit.fit_keypoints`: the pose takes the detections' 2D shap
 
   correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip
   correct_with_report(...) -> (Clip, Report)     the same, with the detection and what was done
+  correct_many(clips, masks, keypoints, cameras, ...) -> [Clip]    many clips, fits batched
   detect(clip, masks, keypoints, camera, config) -> Detection
-  fit_keypoints(clip, frames, keypoints, camera, config) -> (Clip, info)
+  fit_keypoints(clip, frames, keypoints, camera, config) -> (Clip, info)   (_many: batched)
   InbetweenModel.load(path), train.train_inbetween_main(overrides)
 """
 
@@ -21,7 +22,7 @@ import numpy as np
 from mjxrestore._callable import make_callable
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.detect import Detection, detect, segments_from_flags
-from mjxrestore.correct.fit import fit_keypoints
+from mjxrestore.correct.fit import fit_keypoints, fit_keypoints_many
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
                                           interpolate_segments, regenerate)
 from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
@@ -52,14 +53,13 @@ def _resolve_model(model, cfg: CorrectConfig) -> InbetweenModel:
     return InbetweenModel.load(path)
 
 
-def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=None,
-                        config: CorrectConfig | None = None, rng=None):
-    """`correct`, also returning a `Report` (detection, method, reason)."""
-    cfg = config or CorrectConfig()
+def _repair(clip, masks, keypoints, camera, model_of, cfg: CorrectConfig, rng):
+    """Detection and regeneration of one clip, without the keypoint fit: (clip, Report, the
+    keypoint array or None, the Camera) with Report.method "none" when nothing was repaired."""
     if masks is None and keypoints is None:
         reason = "neither masks nor keypoints given: nothing to check the clip against"
-        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=3)
-        return clip, Report(None, "none", reason)
+        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=4)
+        return clip, Report(None, "none", reason), None, None
     T = clip.num_frames
     cam = load_camera(camera, T) if camera is not None else camera_from_clip(clip)
     if cam is None:
@@ -70,28 +70,94 @@ def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=Non
     kp_arr = None if keypoints is None else load_keypoints(keypoints, T)
     det = detect(clip, mask_arr, kp_arr, cam, cfg)
     if not det.segments:
-        return clip, Report(det, "none", "no frame flagged")
+        return clip, Report(det, "none", "no frame flagged"), kp_arr, cam
     if len(det.segments) == 1 and det.segments[0] == (0, T):
         reason = "every frame flagged: no clean context to regenerate from"
-        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=3)
-        return clip, Report(det, "none", reason)
+        warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=4)
+        return clip, Report(det, "none", reason), kp_arr, cam
     if cfg.method == "interpolate":
         out = interpolate_segments(clip, det.segments)
     else:
-        net = _resolve_model(model, cfg)
+        net = model_of()
         crops = has = None
         if mask_arr is not None and net.config.use_masks:
             crops, has = crop_masks(mask_arr, net.config.mask_size, net.config.mask_margin)
         out = regenerate(clip, det.segments, net, crops, has, np.asarray(view_directions(cam.R)),
                          cfg, rng, keypoints=kp_arr)
-    fit = None
-    if kp_arr is not None and cfg.fit_keypoints and cfg.fit_steps > 0:
-        out, fit = fit_keypoints(out, det.segments, kp_arr, cam, cfg)
-    segs = ",".join(f"{s}-{e}" for s, e in det.segments)
-    meta = {"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
-            "correct_method": cfg.method, "keypoint_fit_frames": fit["frames"] if fit else 0}
-    out = out.replace(meta=meta, source=f"correct({clip.name})")
-    return out, Report(det, cfg.method, "", fit)
+    return out, Report(det, cfg.method, ""), kp_arr, cam
+
+
+def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, model=None,
+                             config: CorrectConfig | None = None, rng=None,
+                             progress: bool = False):
+    """`correct_with_report` for many clips: masks, keypoints and cameras are lists with one entry
+    (or None) per clip, or None for none. Detection and regeneration run clip by clip (the model
+    is loaded once); the keypoint fits of all clips run as one batched kernel
+    (`fit.fit_keypoints_many`), the way to use a GPU for them. Every clip gets the same sampler
+    key, so a clip's result does not depend on the batch it is corrected in. Returns
+    [(Clip, Report)] in input order."""
+    cfg = config or CorrectConfig()
+    n = len(clips)
+    lists = {"masks": masks, "keypoints": keypoints, "cameras": cameras}
+    for name, v in lists.items():
+        if v is not None and len(v) != n:
+            raise ValueError(f"correct_many: field '{name}': expected one entry per clip ({n}), "
+                             f"got {len(v)}")
+    masks, keypoints, cameras = ([None] * n if v is None else list(v) for v in lists.values())
+    loaded = []
+
+    def model_of():  # loaded on first use, once for all clips
+        if not loaded:
+            loaded.append(_resolve_model(model, cfg))
+        return loaded[0]
+
+    repaired = []
+    for i, clip in enumerate(clips):
+        repaired.append(_repair(clip, masks[i], keypoints[i], cameras[i], model_of, cfg, rng))
+        if progress:
+            rep = repaired[-1][1]
+            what = (f"{len(rep.detection.segments)} segment(s) repaired ({rep.method})"
+                    if rep.method != "none" else rep.reason)
+            print(f"correct: {i + 1}/{n} {clip.name}: {what}", flush=True)
+    fit_now = [i for i, (_, rep, kp, _) in enumerate(repaired) if rep.method != "none"
+               and kp is not None and cfg.fit_keypoints and cfg.fit_steps > 0]
+    fitted = dict(zip(fit_now, fit_keypoints_many(
+        [repaired[i][0] for i in fit_now], [repaired[i][1].detection.segments for i in fit_now],
+        [repaired[i][2] for i in fit_now], [repaired[i][3] for i in fit_now], cfg)))
+    if progress and fit_now:
+        print(f"correct: {len(fit_now)} clip(s) fitted to their keypoints", flush=True)
+    results = []
+    for i, (out, rep, _, _) in enumerate(repaired):
+        if rep.method == "none":
+            results.append((clips[i], rep))
+            continue
+        out, fit = fitted.get(i, (out, None))
+        det = rep.detection
+        segs = ",".join(f"{s}-{e}" for s, e in det.segments)
+        meta = {"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
+                "correct_method": cfg.method, "keypoint_fit_frames": fit["frames"] if fit else 0}
+        out = out.replace(meta=meta, source=f"correct({clips[i].name})")
+        results.append((out, rep._replace(fit=fit)))
+    return results
+
+
+def correct_with_report(clip, masks=None, keypoints=None, camera=None, model=None,
+                        config: CorrectConfig | None = None, rng=None):
+    """`correct`, also returning a `Report` (detection, method, reason)."""
+    return correct_many_with_report([clip], [masks], [keypoints], [camera], model, config,
+                                    rng)[0]
+
+
+def correct_many(clips, masks=None, keypoints=None, cameras=None, model=None,
+                 config: CorrectConfig | None = None, rng=None, progress: bool = True):
+    """`correct` for many clips, the keypoint fits batched (`correct_many_with_report`).
+
+    Example:
+      fixed = correct_many(clips, keypoints=[f"video{i}/kp.json" for i in range(len(clips))],
+                           cameras=[f"video{i}/camera.npz" for i in range(len(clips))])
+    """
+    return [c for c, _ in correct_many_with_report(clips, masks, keypoints, cameras, model,
+                                                   config, rng, progress)]
 
 
 def correct(clip, masks=None, keypoints=None, camera=None, model=None,
@@ -117,9 +183,10 @@ def correct(clip, masks=None, keypoints=None, camera=None, model=None,
 
 
 __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "InbetweenModel", "Report",
-           "camera_from_clip", "correct", "correct_with_report", "crop_masks", "detect",
-           "fit_keypoints", "interpolate_segments", "load_camera", "load_keypoints", "load_masks",
-           "regenerate", "segments_from_flags", "benchmark_stage"]
+           "camera_from_clip", "correct", "correct_many", "correct_many_with_report",
+           "correct_with_report", "crop_masks", "detect", "fit_keypoints", "fit_keypoints_many",
+           "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
+           "segments_from_flags", "benchmark_stage"]
 
 
 def benchmark_stage(clip, info):

@@ -27,6 +27,7 @@ Frames without enough visible keypoints are moved by the smoothness term only. O
 frames and the two on each side of them (what their accelerations involve) enter the kernel,
 padded to the detection's bucketed lengths (`detect.bucket`), so a long clip with a few short
 segments costs what those segments cost, and clips with similar flagged counts share one compile.
+`fit_keypoints_many` fits many clips in one batched kernel (the way to use a GPU here).
 """
 
 from __future__ import annotations
@@ -108,10 +109,9 @@ def _apply(root, rot, offsets, fitted):
             jnp.where(fitted[:, None, None], q, rot))
 
 
-@functools.partial(jax.jit, static_argnames=("steps", "side_invariant"))
-def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
-               smooth, vis_threshold, steps: int, side_invariant: bool = True):
-    """Fit the frames `fitted` [N] of a sequence of clip frames to their keypoints (module
+def _fit_one(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
+             smooth, vis_threshold, steps: int, side_invariant: bool):
+    """Fit the frames `fitted` [N] of one sequence of clip frames to their keypoints (module
     docstring).
 
     Args:
@@ -157,11 +157,31 @@ def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t
     return root, rot, losses
 
 
-def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig | None = None):
-    """The clip with `frames` ([T] bool, or segments [(start, end)]) fitted to the 2D keypoints
-    [T, 17, 3] seen by `camera` (module docstring); every other frame unchanged. Returns
-    (clip, info) with info: frames fitted, the loss at the first and at the last step."""
-    cfg = config or CorrectConfig()
+@functools.partial(jax.jit, static_argnames=("steps", "side_invariant"))
+def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
+               smooth, vis_threshold, steps: int, side_invariant: bool = True):
+    """`_fit_one` over a leading batch axis [B] of independent sequences (their own K [B, 3, 3]
+    and fps [B]; the weights lr, prior, smooth, vis_threshold shared): one kernel fits many clips'
+    repaired frames at once, which is what a GPU needs (one clip's 500 sequential Adam steps over
+    ~100 frames are kernel-launch bound there). Returns (root_pos, local_rot, loss [B, steps])."""
+    one = functools.partial(_fit_one, steps=steps, side_invariant=side_invariant)
+    return jax.vmap(one, in_axes=(0,) * 10 + (None,) * 4)(
+        root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior, smooth,
+        vis_threshold)
+
+
+class _Problem(NamedTuple):
+    """One clip's fit, gathered on the host: the clip frames `idx` [m] that enter the kernel (the
+    fitted frames and the two on each side of each), which of them are fitted [m], adjacency."""
+
+    idx: np.ndarray
+    fitted: np.ndarray
+    adjacent: np.ndarray
+
+
+def _check_and_gather(clip, frames, keypoints):
+    """Validate one clip's inputs; (frame mask [T], keypoints [T, 17, 3] float32, _Problem or
+    None when nothing is fitted)."""
     T = clip.num_frames
     if not isinstance(frames, np.ndarray):
         mask = np.zeros(T, bool)
@@ -179,27 +199,67 @@ def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig
     if not np.all(np.isfinite(kp)):
         raise ValueError(f"{clip.name}: field 'keypoints': contains NaN/inf (a missed keypoint is "
                          "u = v = confidence = 0)")
-    if not frames.any() or cfg.fit_steps == 0:
-        return clip, dict(frames=0, loss_first=0.0, loss_last=0.0)
-    # The fitted frames and the two on each side of each (their accelerations' other frames).
-    near = np.convolve(frames, np.ones(5), "same") > 0
-    idx = np.flatnonzero(near)
-    m, n = len(idx), bucket(len(idx))
-    idx_p = np.concatenate([idx, np.full(n - m, idx[-1])])  # padding repeats the last frame
-    valid = np.arange(n) < m
-    adjacent = np.append(np.diff(idx_p) == 1, False) & valid
-    Rc = np.broadcast_to(np.asarray(camera.R, np.float32), (T, 3, 3))
-    tc = np.broadcast_to(np.asarray(camera.t, np.float32), (T, 3))
-    root_pos = np.array(clip.root_pos, np.float32)
-    local_rot = np.array(clip.local_rot, np.float32)
-    root, rot, losses = fit_kernel(
-        jnp.asarray(root_pos[idx_p]), jnp.asarray(local_rot[idx_p]),
-        jnp.asarray(frames[idx_p] & valid), jnp.asarray(valid), jnp.asarray(adjacent),
-        jnp.asarray(kp[idx_p]), jnp.asarray(camera.K, jnp.float32), jnp.asarray(Rc[idx_p]),
-        jnp.asarray(tc[idx_p]), float(clip.fps), cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth,
-        cfg.vis_threshold, steps=cfg.fit_steps, side_invariant=cfg.side_invariant)
-    root, rot, losses = jax.device_get((root, rot, losses))
-    root_pos[idx], local_rot[idx] = root[:m], rot[:m]
-    out = clip.replace(root_pos=root_pos, local_rot=local_rot)
-    return out, dict(frames=int(frames.sum()), loss_first=float(losses[0]),
-                     loss_last=float(losses[-1]))
+    if not frames.any():
+        return frames, kp, None
+    idx = np.flatnonzero(np.convolve(frames, np.ones(5), "same") > 0)
+    adjacent = np.append(np.diff(idx) == 1, False)
+    return frames, kp, _Problem(idx, frames[idx], adjacent)
+
+
+def fit_keypoints_many(clips, frames, keypoints, cameras, config: CorrectConfig | None = None):
+    """`fit_keypoints` for many clips in one kernel call (`fit_kernel`): clips[i]'s `frames[i]`
+    ([T_i] bool, or segments) fitted to `keypoints[i]` [T_i, 17, 3] seen by `cameras[i]`. The
+    gathered frames are padded to a shared bucketed length and the batch to a power of two, so
+    that batches of similar clips share a compile. Returns [(clip, info)] in input order, as
+    `fit_keypoints` would for each."""
+    cfg = config or CorrectConfig()
+    if not len(clips) == len(frames) == len(keypoints) == len(cameras):
+        raise ValueError(f"fit_keypoints_many: expected as many frame masks, keypoint arrays and "
+                         f"cameras as clips ({len(clips)}), got {len(frames)}, {len(keypoints)}, "
+                         f"{len(cameras)}")
+    gathered = [_check_and_gather(c, f, k) for c, f, k in zip(clips, frames, keypoints)]
+    results = [(c, dict(frames=0, loss_first=0.0, loss_last=0.0)) for c in clips]
+    todo = [i for i, g in enumerate(gathered) if g[2] is not None]
+    if not todo or cfg.fit_steps == 0:
+        return results
+    n = bucket(max(len(gathered[i][2].idx) for i in todo))
+    B = 1 << (len(todo) - 1).bit_length()
+    arrays = {k: [] for k in ("root", "rot", "fitted", "valid", "adjacent", "kp", "K", "R", "t",
+                              "fps")}
+    for b, i in enumerate(todo + [todo[0]] * (B - len(todo))):  # padding: the first, unfitted
+        clip, (mask, kp, prob), cam = clips[i], gathered[i], cameras[i]
+        m, T = len(prob.idx), clip.num_frames
+        idx = np.concatenate([prob.idx, np.full(n - m, prob.idx[-1])])  # repeat the last frame
+        valid = (np.arange(n) < m) & (b < len(todo))
+        arrays["root"].append(np.asarray(clip.root_pos, np.float32)[idx])
+        arrays["rot"].append(np.asarray(clip.local_rot, np.float32)[idx])
+        arrays["fitted"].append(np.concatenate([prob.fitted, np.zeros(n - m, bool)]) & valid)
+        arrays["valid"].append(valid)
+        arrays["adjacent"].append(np.concatenate([prob.adjacent, np.zeros(n - m, bool)]) & valid)
+        arrays["kp"].append(kp[idx])
+        arrays["K"].append(np.asarray(cam.K, np.float32))
+        arrays["R"].append(np.broadcast_to(np.asarray(cam.R, np.float32), (T, 3, 3))[idx])
+        arrays["t"].append(np.broadcast_to(np.asarray(cam.t, np.float32), (T, 3))[idx])
+        arrays["fps"].append(np.float32(clip.fps))
+    stacked = [jnp.asarray(np.stack(arrays[k])) for k in arrays]
+    root, rot, losses = jax.device_get(fit_kernel(
+        *stacked, cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth, cfg.vis_threshold,
+        steps=cfg.fit_steps, side_invariant=cfg.side_invariant))
+    for b, i in enumerate(todo):
+        clip, (mask, _, prob) = clips[i], gathered[i]
+        m = len(prob.idx)
+        root_pos = np.array(clip.root_pos, np.float32)
+        local_rot = np.array(clip.local_rot, np.float32)
+        root_pos[prob.idx], local_rot[prob.idx] = root[b, :m], rot[b, :m]
+        results[i] = (clip.replace(root_pos=root_pos, local_rot=local_rot),
+                      dict(frames=int(mask.sum()), loss_first=float(losses[b, 0]),
+                           loss_last=float(losses[b, -1])))
+    return results
+
+
+def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig | None = None):
+    """The clip with `frames` ([T] bool, or segments [(start, end)]) fitted to the 2D keypoints
+    [T, 17, 3] seen by `camera` (module docstring); every other frame unchanged. Returns
+    (clip, info) with info: frames fitted, the loss at the first and at the last step (the clip
+    itself when nothing is fitted). Many clips: `fit_keypoints_many`."""
+    return fit_keypoints_many([clip], [frames], [keypoints], [camera], config)[0]
