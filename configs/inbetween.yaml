@@ -48,6 +48,8 @@ inbetween:
   kp_vis_threshold: 0.3    # a detection is visible above this confidence
   kp_noise_px: 3.0         # training: keypoint noise std drawn from [0, this] px (256 px image)
   kp_miss: 0.05            # training: probability that a keypoint is missed
+  kp_fill: false           # also the 2D pose of the keyframes' slerp fill beside the detections
+  video_channels: false    # also the mask/keypoint features as UNet input channels (not only FiLM)
   num_timesteps: 1000
   schedule: cosine         # cosine | linear
   prediction: x0           # x0 | eps

@@ -123,7 +123,7 @@ class InbetweenConfig:
     kp_noise_px: float = 3.0  # training: per-window noise std drawn from [0, this] (256 px image)
     kp_miss: float = 0.05  # training: probability that a keypoint is missed
     kp_fill: bool = False  # also give the keypoint encoder the 2D pose of the keyframes' slerp
-    #                        fill at each frame (`keypoints2d.orthographic_pose`), so that it
+    #                        fill at each frame (`keypoints2d.pose_seen_along`), so that it
     #                        reads where the detections disagree with the fill
     video_channels: bool = False  # also give the UNet the per-frame mask and keypoint features
     #                               as input channels beside x_t (not only as FiLM): the first
