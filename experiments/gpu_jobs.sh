@@ -65,6 +65,13 @@ job_inbetween() {
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
 
+# bench_fit.json, bench_fit.log: the keypoint fit clip by clip vs batched (fit_keypoints_many).
+job_fit_bench() {
+  timeout "${1:-150}" python experiments/bench_fit.py --batches "${2:-1,4,16}" \
+    --out "$OUT/bench_fit.json" 2>&1 | _log > "$OUT/bench_fit.log"
+  tail -6 "$OUT/bench_fit.log"
+}
+
 # bench_correct.json (+ .md), bench_correct.log: the model trained on this machine (/root/ib/model)
 # or else the shipped one; extra args are overrides (e.g. inbetween.num_samples=8).
 job_correct_bench() {

@@ -1,0 +1,124 @@
+"""The keypoint fit, clip by clip (`correct.fit_keypoints`) against many clips in one batched
+kernel (`correct.fit_keypoints_many`), on the same degraded clips in the same run.
+
+Each clip (shipped motions, cut to --frames) is degraded with the `default` preset; its true burst
+segments are slerp-filled, then fitted to the degraded video's 2D keypoints. For each batch size B
+the first B clips are fitted one by one and then all at once, each after a compile pass; reported:
+the warm seconds of both, their ratio, and the joint error of the fitted frames (both ways, to
+show they fit the same). Speed is a GPU question (a single fit's 500 sequential Adam steps are
+kernel-launch bound there); on a CPU the table shows only that the batch costs what its work does.
+
+    python experiments/bench_fit.py --batches 1,4,16 --out bench_fit.json
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import pathlib
+import sys
+import time
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:  # run from a checkout without installing the package
+    sys.path.insert(0, str(REPO))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_keypoints,  # noqa: E402
+                                fit_keypoints_many, interpolate_segments, segments_from_flags)
+from mjxrestore.degrade import degrade, preset  # noqa: E402
+from mjxrestore.motion.io import load_clip  # noqa: E402
+from mjxrestore.motion.kinematics import forward_kinematics  # noqa: E402
+
+DEFAULT_CLIPS = ("mjxrestore/data/motions/deepmimic/humanoid3d_*.txt,"
+                 "mjxrestore/data/motions/cmu/*.bvh")
+
+
+def problems(patterns: str, frames: int, seed: int):
+    """[(name, clean, filled, segments, keypoints, camera)] for clips with at least one burst."""
+    paths = sorted(p for pat in patterns.split(",") for p in glob.glob(str(REPO / pat)))
+    out = []
+    for i, path in enumerate(paths):
+        clean = load_clip(path, fps=30.0, ground_align=True)
+        clean = clean.slice(0, min(frames, clean.num_frames))
+        bad, info = degrade(clean, preset("default"), jax.random.key(seed * 1000 + i))
+        segs = segments_from_flags(np.asarray(info["flawed"], bool))
+        if segs:
+            out.append((pathlib.Path(path).stem, clean, interpolate_segments(bad, segs), segs,
+                        np.asarray(info["keypoints"]), camera_from_clip(bad)))
+    return out
+
+
+def joint_error_mm(a, b, segs) -> float:
+    """Pelvis-aligned mean joint error (mm) of a against b over the segments' frames."""
+    frames = np.concatenate([np.arange(s, e) for s, e in segs])
+    pa, _ = forward_kinematics(jnp.asarray(a.root_pos), jnp.asarray(a.local_rot))
+    pb, _ = forward_kinematics(jnp.asarray(b.root_pos), jnp.asarray(b.local_rot))
+    rel = lambda p: np.asarray(p - p[:, :1])[frames]  # noqa: E731
+    return float(np.linalg.norm(rel(pa) - rel(pb), axis=-1).mean() * 1000.0)
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    jax.block_until_ready([c.local_rot for c, _ in out])
+    return out, time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default=DEFAULT_CLIPS, help="comma-separated glob patterns")
+    ap.add_argument("--frames", type=int, default=300, help="each clip cut to this many frames")
+    ap.add_argument("--batches", default="1,4,16", help="comma-separated batch sizes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="", help="JSON file for the rows")
+    args = ap.parse_args(argv)
+    cfg = CorrectConfig()
+    probs = problems(args.clips, args.frames, args.seed)
+    if not probs:
+        raise SystemExit(f"bench_fit: no clip of {args.clips} got a burst")
+    device = jax.devices()[0].device_kind
+    print(f"bench_fit: {len(probs)} clips with bursts on {device}, {cfg.fit_steps} Adam steps",
+          flush=True)
+    rows = []
+    print("| clips | fitted frames | one by one s | batched s | ratio | compile s (batched) | "
+          "error mm: filled / one by one / batched |\n|---|---|---|---|---|---|---|")
+    for B in (int(b) for b in args.batches.split(",")):
+        if B > len(probs):
+            print(f"bench_fit: batch {B} skipped: only {len(probs)} clips", flush=True)
+            continue
+        sel = probs[:B]
+        fills, segs = [p[2] for p in sel], [p[3] for p in sel]
+        kps, cams = [p[4] for p in sel], [p[5] for p in sel]
+
+        def one_by_one():
+            return [fit_keypoints(c, s, k, m, cfg) for c, s, k, m in zip(fills, segs, kps, cams)]
+
+        def batched():
+            return fit_keypoints_many(fills, segs, kps, cams, cfg)
+
+        one_by_one()  # compiles (one per bucketed length)
+        seq, seq_s = timed(one_by_one)
+        _, compile_s = timed(batched)
+        bat, bat_s = timed(batched)
+        err = [float(np.mean([joint_error_mm(out[i][0] if out else fills[i], sel[i][1], segs[i])
+                              for i in range(B)])) for out in (None, seq, bat)]
+        row = dict(clips=B, fitted_frames=int(sum(e - s for sg in segs for s, e in sg)),
+                   one_by_one_s=seq_s, batched_s=bat_s, ratio=seq_s / bat_s,
+                   batched_compile_s=compile_s, error_filled_mm=err[0],
+                   error_one_by_one_mm=err[1], error_batched_mm=err[2])
+        rows.append(row)
+        print(f"| {B} | {row['fitted_frames']} | {seq_s:.2f} | {bat_s:.2f} | {seq_s / bat_s:.1f} "
+              f"| {compile_s:.1f} | {err[0]:.1f} / {err[1]:.1f} / {err[2]:.1f} |", flush=True)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(dict(device=device, fit_steps=cfg.fit_steps, frames=args.frames, rows=rows),
+                      f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
