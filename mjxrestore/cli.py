@@ -294,6 +294,25 @@ def cmd_restore(args) -> int:
     return 0
 
 
+def cmd_correct(args) -> int:
+    from mjxrestore.pipeline import correct_only
+
+    if args.masks is None and args.keypoints is None:
+        print("mjxrestore correct: error: neither --masks nor --keypoints given: nothing to check "
+              f"{args.input} against", file=sys.stderr)
+        return 2
+    cfg = _load_cfg(args)
+    _, summary, files = correct_only(args.input, masks=args.masks, keypoints=args.keypoints,
+                                     camera=args.camera, model=args.model, config=cfg,
+                                     out_dir=args.out, smpl_model=args.smpl_model)
+    before, after = summary["physical_before"], summary["physical_after"]
+    print(f"corrected {args.input} -> {', '.join(files.values())}")
+    for k in sorted(before):
+        if isinstance(before[k], float):
+            print(f"  {k:<14} {before[k]:9.2f} -> {after[k]:9.2f}")
+    return 0
+
+
 def _add_config_args(p):
     p.add_argument("-c", "--config", action="append", default=[],
                    help="YAML config file or name under configs/ (repeatable)")
@@ -427,20 +446,32 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_train_inbetween)
 
-    p = sub.add_parser("restore", help="the main job: correct (with masks/keypoints), adapt, "
-                       "write the restored clip (npz + BVH) and a metrics summary")
-    p.add_argument("input")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
-    p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
-    p.add_argument("--camera", default=None, help="camera intrinsics/extrinsics (npz or JSON)")
-    p.add_argument("--policy", default=None,
-                   help="policy export (default: the shipped default controller)")
-    p.add_argument("--smpl-model", default=None,
-                   help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh instead "
-                   "of the humanoid's capsules")
-    _add_config_args(p)
-    p.set_defaults(func=cmd_restore)
+    for name in ("restore", "correct"):
+        if name == "restore":
+            p = sub.add_parser("restore", help="the main job: correct (with masks/keypoints), "
+                               "adapt, write the restored clip (npz + BVH) and a metrics summary")
+        else:
+            p = sub.add_parser("correct", help="motion correction alone (no controller): flagged "
+                               "frames regenerated and fitted to the keypoints; writes "
+                               "corrected.npz/.bvh and correction.json")
+        p.add_argument("input")
+        p.add_argument("--out", required=True, help="output folder")
+        p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
+        p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
+        p.add_argument("--camera", default=None,
+                       help="camera intrinsics/extrinsics (npz or JSON; default: the clip's)")
+        if name == "restore":
+            p.add_argument("--policy", default=None,
+                           help="policy export (default: the shipped default controller)")
+        else:
+            p.add_argument("--model", default=None,
+                           help="in-betweener model folder (default: correct.model_path or the "
+                           "shipped one)")
+        p.add_argument("--smpl-model", default=None,
+                       help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh "
+                       "instead of the humanoid's capsules")
+        _add_config_args(p)
+        p.set_defaults(func=cmd_restore if name == "restore" else cmd_correct)
     return parser
 
 
@@ -459,7 +490,9 @@ def main(argv=None) -> int:
 
     try:
         return args.func(args)
-    except (ClipError, ConfigError, FileNotFoundError) as e:
+    # Bad input (ClipError is a ValueError; `correct` raises ValueError naming the clip and
+    # field, e.g. a camera missing): the message, not a traceback.
+    except (ClipError, ConfigError, FileNotFoundError, ValueError) as e:
         print(f"mjxrestore {args.command}: error: {e}", file=sys.stderr)
         return 2
 

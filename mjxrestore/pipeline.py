@@ -1,7 +1,8 @@
 """`restore`: the main job. Load any supported input, correct flawed frames when video signals
 are given (MCM, with the config's `correct` section), adapt the controller to the clip (PTM), write
 the restored motion and a metrics summary (physical metrics of the input, of the corrected motion
-and of the restored one; what the correction did).
+and of the restored one; what the correction did). `correct_only`: the correction alone (no
+controller, seconds instead of minutes), written the same way.
 """
 
 from __future__ import annotations
@@ -62,21 +63,9 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     source = clip
     corrected, correction = False, None
     if masks is not None or keypoints is not None:
-        from mjxrestore.correct import correct_with_report
-
-        clip, report = correct_with_report(clip, masks=masks, keypoints=keypoints, camera=camera,
-                                           config=None if config is None else config.correct)
+        clip, correction = _correct(clip, masks, keypoints, camera, None, config, progress,
+                                    "restore")
         corrected = True
-        det = report.detection
-        correction = {"method": report.method, "reason": report.reason,
-                      "flagged_frames": 0 if det is None else int(det.flags.sum()),
-                      "segments": [] if det is None else [list(sg) for sg in det.segments],
-                      "keypoint_fit": report.fit}
-        if progress:
-            print(f"restore: motion correction: {correction['flagged_frames']} frame(s) in "
-                  f"{len(correction['segments'])} segment(s) repaired ({report.method}"
-                  + (f", {report.fit['frames']} fitted to the keypoints" if report.fit else "")
-                  + ")" + (f"; {report.reason}" if report.reason else ""), flush=True)
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
     res = adapt(clip, policy=policy, config=config, progress=progress)
@@ -100,6 +89,57 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
         files["summary"] = str(out / "summary.json")
         atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
     return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who: str):
+    """MCM on one clip with the config's `correct` section: (clip, summary of what it did)."""
+    from mjxrestore.correct import correct_with_report
+
+    clip, report = correct_with_report(clip, masks=masks, keypoints=keypoints, camera=camera,
+                                       model=model,
+                                       config=None if config is None else config.correct)
+    det = report.detection
+    correction = {"method": report.method, "reason": report.reason,
+                  "flagged_frames": 0 if det is None else int(det.flags.sum()),
+                  "segments": [] if det is None else [list(sg) for sg in det.segments],
+                  "keypoint_fit": report.fit}
+    if progress:
+        print(f"{who}: motion correction: {correction['flagged_frames']} frame(s) in "
+              f"{len(correction['segments'])} segment(s) repaired ({report.method}"
+              + (f", {report.fit['frames']} fitted to the keypoints" if report.fit else "")
+              + ")" + (f"; {report.reason}" if report.reason else ""), flush=True)
+    return clip, correction
+
+
+def correct_only(clip_or_path, masks=None, keypoints=None, camera=None, model=None, config=None,
+                 out_dir: str | os.PathLike | None = None, progress: bool = True,
+                 smpl_model=None) -> tuple[Clip, dict, dict]:
+    """MCM alone on one clip: the flagged frames regenerated (and fitted to the keypoints), no
+    controller. Writes corrected.npz, corrected.bvh and correction.json (what was flagged and
+    repaired, physical metrics before and after) to `out_dir` when given. Returns (clip,
+    summary, files). Needs masks or keypoints (a ValueError names what is missing)."""
+    from mjxrestore.metrics.physical import as_smpl_model
+    from mjxrestore.motion.io import load_clip
+
+    if masks is None and keypoints is None:
+        raise ValueError("correct: neither masks nor keypoints given: nothing to check the clip "
+                         "against (pass --masks and/or --keypoints)")
+    mesh = None if smpl_model is None else as_smpl_model(smpl_model)
+    source = clip_or_path if isinstance(clip_or_path, Clip) else load_clip(clip_or_path)
+    clip, correction = _correct(source, masks, keypoints, camera, model, config, progress,
+                                "correct")
+    summary = {"input": source.name, "frames": clip.num_frames, "fps": clip.fps,
+               "correction": correction, "physical_before": physical_summary(source, mesh),
+               "physical_after": physical_summary(clip, mesh)}
+    files = {}
+    if out_dir is not None:
+        out = pathlib.Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files["npz"] = clip.save(out / "corrected.npz")
+        files["bvh"] = clip.save(out / "corrected.bvh")
+        files["summary"] = str(out / "correction.json")
+        atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
+    return clip, summary, files
 
 
 def _plain(x):

@@ -1,7 +1,10 @@
 """The keypoint fit (`correct.fit`): the 2D shape error's invariances by hand, a slerp-filled gap
 of a real clip pulled towards the clean motion by the clean clip's keypoints while every other
 frame stays exactly as it was, the batched fit of several clips equal to fitting each alone, bad
-input, and `correct` (and `correct_many`, fits batched) running it after a repair."""
+input, and `correct` (and `correct_many`, fits batched; the `mjxrestore correct` command) running
+it after a repair."""
+
+import json
 
 import jax.numpy as jnp
 import numpy as np
@@ -210,3 +213,36 @@ def test_correct_many_repairs_each_clip_as_correct_does(scene):
                                       np.asarray(alone.local_rot)[~rep.detection.flags])
     with pytest.raises(ValueError, match="correct_many: field 'cameras': expected one entry per"):
         correct_many_with_report([bad, other], keypoints=[kp, kp], cameras=[cam], config=cfg)
+
+
+def test_correct_command_writes_the_corrected_clip_and_its_report(scene, tmp_path, capsys):
+    from mjxrestore.cli import main
+
+    clip, cam, kp = scene
+    s, e = GAP
+    local = np.array(clip.local_rot)
+    tip = np.asarray(R.quat_from_axis(0, jnp.float32(np.pi / 2)))
+    local[s:e, 0] = np.asarray(R.quat_mul(tip, local[s:e, 0]))
+    clip_file = clip.replace(local_rot=local).save(tmp_path / "bad.npz")
+    np.savez(tmp_path / "kp.npz", keypoints=kp)
+    np.savez(tmp_path / "cam.npz", K=cam.K, R=cam.R, t=cam.t)
+    out = tmp_path / "out"
+    args = ["correct", str(clip_file), "--keypoints", str(tmp_path / "kp.npz"), "--camera",
+            str(tmp_path / "cam.npz"), "--out", str(out), "correct.method=interpolate",
+            "correct.align_window=0"]
+    assert main(args) == 0
+    assert "motion correction:" in capsys.readouterr().out
+    report = json.loads((out / "correction.json").read_text())
+    corr = report["correction"]
+    assert corr["method"] == "interpolate" and corr["flagged_frames"] >= e - s
+    assert corr["keypoint_fit"]["frames"] == corr["flagged_frames"]
+    fixed = load_clip(out / "corrected.npz")
+    assert fixed.num_frames == clip.num_frames and (out / "corrected.bvh").is_file()
+    frames = np.arange(s, e)
+    bad = load_clip(clip_file)
+    assert _joint_error(fixed, clip, frames) < 0.3 * _joint_error(bad, clip, frames)
+    assert set(report["physical_before"]) == set(report["physical_after"])
+    # Nothing to check against: a clear error, nothing written.
+    assert main(["correct", str(clip_file), "--out", str(tmp_path / "o2")]) == 2
+    assert "neither --masks nor --keypoints" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
