@@ -1,11 +1,11 @@
 """The keypoint fit, clip by clip (`correct.fit_keypoints`) against many clips in one batched
 kernel (`correct.fit_keypoints_many`), on the same degraded clips in the same run.
 
-Each clip (shipped motions, cut to --frames) is degraded with the `default` preset; its true burst
-segments are slerp-filled, then fitted to the degraded video's 2D keypoints. For each batch size B
-the first B clips are fitted one by one and then all at once, each after a compile pass; reported:
-the warm seconds of both, their ratio, and the joint error of the fitted frames (both ways, to
-show they fit the same). Speed is a GPU question (a single fit's 500 sequential Adam steps are
+Each clip (shipped motions, cut to --frames) is degraded with the `default` preset (--copies
+copies, each with its own key); its true burst segments are slerp-filled, then fitted to the
+degraded video's 2D keypoints. For each batch size B the first B degraded clips are fitted one by
+one and then all at once, each after a compile pass; reported: the warm seconds of both, their
+ratio, and the joint error of the fitted frames (both ways, to show they fit the same). Speed is a GPU question (a single fit's 500 sequential Adam steps are
 kernel-launch bound there); on a CPU the table shows only that the batch costs what its work does.
 
     python experiments/bench_fit.py --batches 1,4,16 --out bench_fit.json
@@ -37,18 +37,22 @@ DEFAULT_CLIPS = ("mjxrestore/data/motions/deepmimic/humanoid3d_*.txt,"
                  "mjxrestore/data/motions/cmu/*.bvh")
 
 
-def problems(patterns: str, frames: int, seed: int):
-    """[(name, clean, filled, segments, keypoints, camera)] for clips with at least one burst."""
+def problems(patterns: str, frames: int, seed: int, copies: int):
+    """[(name, clean, filled, segments, keypoints, camera)]: `copies` degraded copies of each clip
+    (their own keys), those with at least one burst."""
     paths = sorted(p for pat in patterns.split(",") for p in glob.glob(str(REPO / pat)))
     out = []
     for i, path in enumerate(paths):
         clean = load_clip(path, fps=30.0, ground_align=True)
         clean = clean.slice(0, min(frames, clean.num_frames))
-        bad, info = degrade(clean, preset("default"), jax.random.key(seed * 1000 + i))
-        segs = segments_from_flags(np.asarray(info["flawed"], bool))
-        if segs:
-            out.append((pathlib.Path(path).stem, clean, interpolate_segments(bad, segs), segs,
-                        np.asarray(info["keypoints"]), camera_from_clip(bad)))
+        for c in range(copies):
+            key = jax.random.key(seed * 100000 + c * 1000 + i)
+            bad, info = degrade(clean, preset("default"), key)
+            segs = segments_from_flags(np.asarray(info["flawed"], bool))
+            if segs:
+                out.append((f"{pathlib.Path(path).stem}#{c}", clean,
+                            interpolate_segments(bad, segs), segs, np.asarray(info["keypoints"]),
+                            camera_from_clip(bad)))
     return out
 
 
@@ -74,15 +78,16 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=300, help="each clip cut to this many frames")
     ap.add_argument("--batches", default="1,4,16", help="comma-separated batch sizes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--copies", type=int, default=2, help="degraded copies of each clip")
     ap.add_argument("--out", default="", help="JSON file for the rows")
     args = ap.parse_args(argv)
     cfg = CorrectConfig()
-    probs = problems(args.clips, args.frames, args.seed)
+    probs = problems(args.clips, args.frames, args.seed, args.copies)
     if not probs:
         raise SystemExit(f"bench_fit: no clip of {args.clips} got a burst")
     device = jax.devices()[0].device_kind
-    print(f"bench_fit: {len(probs)} clips with bursts on {device}, {cfg.fit_steps} Adam steps",
-          flush=True)
+    print(f"bench_fit: {len(probs)} degraded clips with bursts on {device}, {cfg.fit_steps} Adam "
+          "steps", flush=True)
     rows = []
     print("| clips | fitted frames | one by one s | batched s | ratio | compile s (batched) | "
           "error mm: filled / one by one / batched |\n|---|---|---|---|---|---|---|")
