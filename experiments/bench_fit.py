@@ -5,8 +5,9 @@ Each clip (shipped motions, cut to --frames) is degraded with the `default` pres
 copies, each with its own key); its true burst segments are slerp-filled, then fitted to the
 degraded video's 2D keypoints. For each batch size B the first B degraded clips are fitted one by
 one and then all at once, each after a compile pass; reported: the warm seconds of both, their
-ratio, and the joint error of the fitted frames (both ways, to show they fit the same). Speed is a GPU question (a single fit's 500 sequential Adam steps are
-kernel-launch bound there); on a CPU the table shows only that the batch costs what its work does.
+ratio, and the joint error of the fitted frames (both ways, to show they fit the same). Speed is
+a GPU question (a single fit's 500 sequential Adam steps are kernel-launch bound there); on a CPU
+the table shows only that the batch costs what its work does.
 
     python experiments/bench_fit.py --batches 1,4,16 --out bench_fit.json
 """
@@ -30,6 +31,7 @@ import numpy as np  # noqa: E402
 from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_keypoints,  # noqa: E402
                                 fit_keypoints_many, interpolate_segments, segments_from_flags)
 from mjxrestore.degrade import degrade, preset  # noqa: E402
+from mjxrestore.metrics.pose import mpjpe  # noqa: E402
 from mjxrestore.motion.io import load_clip  # noqa: E402
 from mjxrestore.motion.kinematics import forward_kinematics  # noqa: E402
 
@@ -57,12 +59,13 @@ def problems(patterns: str, frames: int, seed: int, copies: int):
 
 
 def joint_error_mm(a, b, segs) -> float:
-    """Pelvis-aligned mean joint error (mm) of a against b over the segments' frames."""
-    frames = np.concatenate([np.arange(s, e) for s, e in segs])
+    """MPJPE (mm, pelvis-aligned: `metrics.pose.mpjpe`) of a against b on the segments' frames."""
+    mask = np.zeros(a.num_frames, bool)
+    for s, e in segs:
+        mask[s:e] = True
     pa, _ = forward_kinematics(jnp.asarray(a.root_pos), jnp.asarray(a.local_rot))
     pb, _ = forward_kinematics(jnp.asarray(b.root_pos), jnp.asarray(b.local_rot))
-    rel = lambda p: np.asarray(p - p[:, :1])[frames]  # noqa: E731
-    return float(np.linalg.norm(rel(pa) - rel(pb), axis=-1).mean() * 1000.0)
+    return float(mpjpe(pa, pb, mask))
 
 
 def timed(fn):

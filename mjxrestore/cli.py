@@ -313,6 +313,23 @@ def cmd_correct(args) -> int:
     return 0
 
 
+def _add_video_args(p):
+    """INPUT, --out and the video's signals (restore and correct)."""
+    p.add_argument("input")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
+    p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
+    p.add_argument("--camera", default=None,
+                   help="camera intrinsics/extrinsics (npz or JSON; default: the clip's)")
+
+
+def _add_smpl_and_config_args(p):
+    p.add_argument("--smpl-model", default=None,
+                   help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh instead "
+                   "of the humanoid's capsules")
+    _add_config_args(p)
+
+
 def _add_config_args(p):
     p.add_argument("-c", "--config", action="append", default=[],
                    help="YAML config file or name under configs/ (repeatable)")
@@ -446,32 +463,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_train_inbetween)
 
-    for name in ("restore", "correct"):
-        if name == "restore":
-            p = sub.add_parser("restore", help="the main job: correct (with masks/keypoints), "
-                               "adapt, write the restored clip (npz + BVH) and a metrics summary")
-        else:
-            p = sub.add_parser("correct", help="motion correction alone (no controller): flagged "
-                               "frames regenerated and fitted to the keypoints; writes "
-                               "corrected.npz/.bvh and correction.json")
-        p.add_argument("input")
-        p.add_argument("--out", required=True, help="output folder")
-        p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
-        p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
-        p.add_argument("--camera", default=None,
-                       help="camera intrinsics/extrinsics (npz or JSON; default: the clip's)")
-        if name == "restore":
-            p.add_argument("--policy", default=None,
-                           help="policy export (default: the shipped default controller)")
-        else:
-            p.add_argument("--model", default=None,
-                           help="in-betweener model folder (default: correct.model_path or the "
-                           "shipped one)")
-        p.add_argument("--smpl-model", default=None,
-                       help="SMPL/SMPL-H model file (npz/pkl): physical metrics on its mesh "
-                       "instead of the humanoid's capsules")
-        _add_config_args(p)
-        p.set_defaults(func=cmd_restore if name == "restore" else cmd_correct)
+    p = sub.add_parser("restore", help="the main job: correct (with masks/keypoints), adapt, "
+                       "write the restored clip (npz + BVH) and a metrics summary")
+    _add_video_args(p)
+    p.add_argument("--policy", default=None,
+                   help="policy export (default: the shipped default controller)")
+    _add_smpl_and_config_args(p)
+    p.set_defaults(func=cmd_restore)
+
+    p = sub.add_parser("correct", help="motion correction alone (no controller): flagged frames "
+                       "regenerated and fitted to the keypoints; writes corrected.npz/.bvh and "
+                       "correction.json")
+    _add_video_args(p)
+    p.add_argument("--model", default=None, help="in-betweener model folder (default: "
+                   "correct.model_path or the shipped one)")
+    _add_smpl_and_config_args(p)
+    p.set_defaults(func=cmd_correct)
     return parser
 
 

@@ -13,6 +13,7 @@ then fitted to them (`fit.fit_keypoints`: the pose takes the detections' 2D shap
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from typing import NamedTuple
@@ -104,12 +105,7 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
             raise ValueError(f"correct_many: field '{name}': expected one entry per clip ({n}), "
                              f"got {len(v)}")
     masks, keypoints, cameras = ([None] * n if v is None else list(v) for v in lists.values())
-    loaded = []
-
-    def model_of():  # loaded on first use, once for all clips
-        if not loaded:
-            loaded.append(_resolve_model(model, cfg))
-        return loaded[0]
+    model_of = functools.cache(lambda: _resolve_model(model, cfg))  # on first use, once
 
     repaired = []
     for i, clip in enumerate(clips):
