@@ -19,6 +19,7 @@ import json
 import pathlib
 import sys
 import time
+from typing import NamedTuple
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # run from a checkout without installing the package
@@ -39,9 +40,22 @@ DEFAULT_CLIPS = ("mjxrestore/data/motions/deepmimic/humanoid3d_*.txt,"
                  "mjxrestore/data/motions/cmu/*.bvh")
 
 
-def problems(patterns: str, frames: int, seed: int, copies: int):
-    """[(name, clean, filled, segments, keypoints, camera)]: `copies` degraded copies of each clip
-    (their own keys), those with at least one burst."""
+class Problem(NamedTuple):
+    """One degraded clip with bursts: its true burst segments, the slerp fill over them, and the
+    degraded video's signals."""
+
+    name: str
+    clean: object
+    bad: object
+    filled: object
+    segments: list
+    keypoints: np.ndarray
+    masks: np.ndarray
+    camera: object
+
+
+def problems(patterns: str, frames: int, seed: int, copies: int) -> list[Problem]:
+    """`copies` degraded copies of each clip (their own keys), those with at least one burst."""
     paths = sorted(p for pat in patterns.split(",") for p in glob.glob(str(REPO / pat)))
     out = []
     for i, path in enumerate(paths):
@@ -52,9 +66,10 @@ def problems(patterns: str, frames: int, seed: int, copies: int):
             bad, info = degrade(clean, preset("default"), key)
             segs = segments_from_flags(np.asarray(info["flawed"], bool))
             if segs:
-                out.append((f"{pathlib.Path(path).stem}#{c}", clean,
-                            interpolate_segments(bad, segs), segs, np.asarray(info["keypoints"]),
-                            camera_from_clip(bad)))
+                out.append(Problem(f"{pathlib.Path(path).stem}#{c}", clean, bad,
+                                   interpolate_segments(bad, segs), segs,
+                                   np.asarray(info["keypoints"]), np.asarray(info["masks"]),
+                                   camera_from_clip(bad)))
     return out
 
 
@@ -99,8 +114,8 @@ def main(argv=None) -> int:
             print(f"bench_fit: batch {B} skipped: only {len(probs)} clips", flush=True)
             continue
         sel = probs[:B]
-        fills, segs = [p[2] for p in sel], [p[3] for p in sel]
-        kps, cams = [p[4] for p in sel], [p[5] for p in sel]
+        fills, segs = [p.filled for p in sel], [p.segments for p in sel]
+        kps, cams = [p.keypoints for p in sel], [p.camera for p in sel]
 
         def one_by_one():
             return [fit_keypoints(c, s, k, m, cfg) for c, s, k, m in zip(fills, segs, kps, cams)]
@@ -112,8 +127,9 @@ def main(argv=None) -> int:
         seq, seq_s = timed(one_by_one)
         _, compile_s = timed(batched)
         bat, bat_s = timed(batched)
-        err = [float(np.mean([joint_error_mm(out[i][0] if out else fills[i], sel[i][1], segs[i])
-                              for i in range(B)])) for out in (None, seq, bat)]
+        err = [float(np.mean([joint_error_mm(out[i][0] if out else fills[i], sel[i].clean,
+                                             segs[i]) for i in range(B)]))
+               for out in (None, seq, bat)]
         row = dict(clips=B, fitted_frames=int(sum(e - s for sg in segs for s, e in sg)),
                    one_by_one_s=seq_s, batched_s=bat_s, ratio=seq_s / bat_s,
                    batched_compile_s=compile_s, error_filled_mm=err[0],

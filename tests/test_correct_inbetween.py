@@ -14,7 +14,8 @@ from mjxrestore.correct import diffusion as D
 from mjxrestore.correct import features as F
 from mjxrestore.correct import train as TR
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.inbetween import InbetweenModel, blend_weights, regenerate, sample_windows
+from mjxrestore.correct.inbetween import (InbetweenModel, blend_weights, regenerate,
+                                          regenerate_many, sample_windows)
 from mjxrestore.correct.masks import crop_masks, render_crops
 from mjxrestore.degrade import video
 from mjxrestore.correct.keypoints2d import MIN_VISIBLE, keypoint_features
@@ -338,6 +339,49 @@ def test_model_sampling_and_regenerated_clip(trained, clips):
     assert not np.allclose(q[12:16], clip.local_rot[12:16], atol=1e-3)
     np.testing.assert_allclose(blend_weights(12, 16, 10, 18), [1 / 3, 2 / 3, 1, 1, 1, 1, 2 / 3,
                                                                1 / 3])
+
+
+def test_regenerate_many_gives_each_clip_what_regenerate_gives_it(trained, clips):
+    """Batched over clips (the k-th pieces of all clips in one sampler call, batch padded to a
+    power of two), every clip gets the result it gets alone, whatever sits beside it; a
+    window's sample depends on its own key only."""
+    model, *_ = trained
+    walk, run = clips
+    # run: two segments, the second longer than a piece, so the clips have different numbers of
+    # pieces (later rounds batch fewer clips).
+    segs = [[(12, 16), (25, 28)], [(3, 5), (8, 20)], [(20, 24)]]
+    group = [walk, run, walk.slice(0, 30)]
+    key = jax.random.key(7)
+    many = regenerate_many(group, segs, model, config=CorrectConfig(), rng=key)
+    for clip, seg, out in zip(group, segs, many):
+        alone = regenerate(clip, seg, model, config=CorrectConfig(), rng=key)
+        np.testing.assert_allclose(np.asarray(out.local_rot), np.asarray(alone.local_rot),
+                                   atol=2e-5)
+        np.testing.assert_allclose(np.asarray(out.root_pos), np.asarray(alone.root_pos),
+                                   atol=2e-5)
+        assert not np.allclose(out.local_rot[seg[0][0]:seg[0][1]],
+                               clip.local_rot[seg[0][0]:seg[0][1]], atol=1e-3)
+    W = TINY.window
+    windows = [(jnp.asarray(c.root_pos[:W]), jnp.asarray(c.local_rot[:W])) for c in clips]
+    known = jnp.ones((2, W), bool).at[:, 4:11].set(False)
+    stats = (jnp.asarray(model.mean), jnp.asarray(model.std))
+    batch = (jnp.stack([w[0] for w in windows]), jnp.stack([w[1] for w in windows]), known,
+             jnp.zeros((2, W, TINY.mask_size, TINY.mask_size)), jnp.zeros((2, W), bool),
+             jnp.tile(jnp.array([1.0, 0.0, 0.0]), (2, W, 1)), jnp.zeros((2, W, 51)),
+             jnp.zeros((2, W), bool))
+    keys = jnp.stack([jax.random.key(1), jax.random.key(2)])
+    first = tuple(a[:1] for a in batch)
+    r2, _ = sample_windows(TINY, model.params, *stats, *batch, keys)
+    r1, _ = sample_windows(TINY, model.params, *stats, *first, keys[:1])
+    r1b, _ = sample_windows(TINY, model.params, *stats, *first, jax.random.key(1))
+    np.testing.assert_allclose(np.asarray(r2[0]), np.asarray(r1[0]), atol=2e-5)
+    np.testing.assert_array_equal(np.asarray(r1), np.asarray(r1b))  # [1] keys = one key
+    r_other, _ = sample_windows(TINY, model.params, *stats, *first, jax.random.key(3))
+    assert not np.allclose(np.asarray(r_other[0]), np.asarray(r1[0]), atol=1e-4)
+    with pytest.raises(ValueError, match="regenerate_many: field 'segments': expected one entry"):
+        regenerate_many(group, segs[:2], model)
+    with pytest.raises(ValueError, match="field 'segments': .*30, 44.*within"):
+        regenerate(walk, [(30, 44)], model)
 
 
 def test_interpolation_fill_is_the_slerp_baseline(clips):

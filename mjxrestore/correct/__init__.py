@@ -13,7 +13,6 @@ then fitted to them (`fit.fit_keypoints`: the pose takes the detections' 2D shap
 
 from __future__ import annotations
 
-import functools
 import os
 import warnings
 from typing import NamedTuple
@@ -25,7 +24,7 @@ from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.detect import Detection, detect, segments_from_flags
 from mjxrestore.correct.fit import fit_keypoints, fit_keypoints_many
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
-                                          interpolate_segments, regenerate)
+                                          interpolate_segments, regenerate, regenerate_many)
 from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
                                        load_masks)
 from mjxrestore.correct.masks import crop_masks, view_directions
@@ -54,13 +53,23 @@ def _resolve_model(model, cfg: CorrectConfig) -> InbetweenModel:
     return InbetweenModel.load(path)
 
 
-def _repair(clip, masks, keypoints, camera, model_of, cfg: CorrectConfig, rng):
-    """Detection and regeneration of one clip, without the keypoint fit: (clip, Report, the
-    keypoint array or None, the Camera) with Report.method "none" when nothing was repaired."""
+class _Checked(NamedTuple):
+    """One clip after detection: what `correct_many_with_report` repairs and fits."""
+
+    clip: object
+    report: Report
+    masks: np.ndarray | None
+    keypoints: np.ndarray | None
+    camera: Camera | None
+
+
+def _check(clip, masks, keypoints, camera, cfg: CorrectConfig) -> _Checked:
+    """Load one clip's video signals and detect its flawed frames; Report.method is "none" (with
+    the reason) when there is nothing to repair, else the method that will repair it."""
     if masks is None and keypoints is None:
         reason = "neither masks nor keypoints given: nothing to check the clip against"
         warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=4)
-        return clip, Report(None, "none", reason), None, None
+        return _Checked(clip, Report(None, "none", reason), None, None, None)
     T = clip.num_frames
     cam = load_camera(camera, T) if camera is not None else camera_from_clip(clip)
     if cam is None:
@@ -71,32 +80,53 @@ def _repair(clip, masks, keypoints, camera, model_of, cfg: CorrectConfig, rng):
     kp_arr = None if keypoints is None else load_keypoints(keypoints, T)
     det = detect(clip, mask_arr, kp_arr, cam, cfg)
     if not det.segments:
-        return clip, Report(det, "none", "no frame flagged"), kp_arr, cam
+        return _Checked(clip, Report(det, "none", "no frame flagged"), mask_arr, kp_arr, cam)
     if len(det.segments) == 1 and det.segments[0] == (0, T):
         reason = "every frame flagged: no clean context to regenerate from"
         warnings.warn(f"correct({clip.name}): {reason}; clip returned unchanged", stacklevel=4)
-        return clip, Report(det, "none", reason), kp_arr, cam
+        return _Checked(clip, Report(det, "none", reason), mask_arr, kp_arr, cam)
+    return _Checked(clip, Report(det, cfg.method, ""), mask_arr, kp_arr, cam)
+
+
+def _regenerate_all(checked: list[_Checked], model, cfg: CorrectConfig, rng) -> list:
+    """The repaired clip of every checked clip (unchanged where nothing is repaired): slerp, or
+    the in-betweener over all clips in batched sampler calls (`regenerate_many`)."""
+    out = [c.clip for c in checked]
+    todo = [i for i, c in enumerate(checked) if c.report.method != "none"]
     if cfg.method == "interpolate":
-        out = interpolate_segments(clip, det.segments)
-    else:
-        net = model_of()
-        crops = has = None
-        if mask_arr is not None and net.config.use_masks:
-            crops, has = crop_masks(mask_arr, net.config.mask_size, net.config.mask_margin)
-        out = regenerate(clip, det.segments, net, crops, has, np.asarray(view_directions(cam.R)),
-                         cfg, rng, keypoints=kp_arr)
-    return out, Report(det, cfg.method, ""), kp_arr, cam
+        for i in todo:
+            out[i] = interpolate_segments(checked[i].clip, checked[i].report.detection.segments)
+        return out
+    if not todo:
+        return out
+    net = _resolve_model(model, cfg)
+    crops, has, views = [], [], []
+    for i in todo:
+        c = checked[i]
+        crop = hm = None
+        if c.masks is not None and net.config.use_masks:
+            crop, hm = crop_masks(c.masks, net.config.mask_size, net.config.mask_margin)
+        crops.append(crop)
+        has.append(hm)
+        views.append(np.asarray(view_directions(c.camera.R)))
+    regenerated = regenerate_many([checked[i].clip for i in todo],
+                                  [checked[i].report.detection.segments for i in todo], net,
+                                  crops, has, views, cfg, rng,
+                                  keypoints=[checked[i].keypoints for i in todo])
+    for i, clip in zip(todo, regenerated):
+        out[i] = clip
+    return out
 
 
 def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, model=None,
                              config: CorrectConfig | None = None, rng=None,
                              progress: bool = False):
     """`correct_with_report` for many clips: masks, keypoints and cameras are lists with one entry
-    (or None) per clip, or None for none. Detection and regeneration run clip by clip (the model
-    is loaded once); the keypoint fits of all clips run as one batched kernel
-    (`fit.fit_keypoints_many`), the way to use a GPU for them. Every clip gets the same sampler
-    key, so a clip's result does not depend on the batch it is corrected in. Returns
-    [(Clip, Report)] in input order."""
+    (or None) per clip, or None for none. Detection runs clip by clip; the in-betweener samples
+    the k-th piece of every clip in one batched call (`regenerate_many`) and the keypoint fits
+    of all clips run as one batched kernel (`fit.fit_keypoints_many`): the way to use a GPU for
+    a dataset. Every clip gets the same sampler key, so a clip's result does not depend on the
+    batch it is corrected in. Returns [(Clip, Report)] in input order."""
     cfg = config or CorrectConfig()
     n = len(clips)
     lists = {"masks": masks, "keypoints": keypoints, "cameras": cameras}
@@ -105,29 +135,30 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
             raise ValueError(f"correct_many: field '{name}': expected one entry per clip ({n}), "
                              f"got {len(v)}")
     masks, keypoints, cameras = ([None] * n if v is None else list(v) for v in lists.values())
-    model_of = functools.cache(lambda: _resolve_model(model, cfg))  # on first use, once
 
-    repaired = []
+    checked = []
     for i, clip in enumerate(clips):
-        repaired.append(_repair(clip, masks[i], keypoints[i], cameras[i], model_of, cfg, rng))
+        checked.append(_check(clip, masks[i], keypoints[i], cameras[i], cfg))
         if progress:
-            rep = repaired[-1][1]
-            what = (f"{len(rep.detection.segments)} segment(s) repaired ({rep.method})"
+            rep = checked[-1].report
+            what = (f"{len(rep.detection.segments)} segment(s) to repair ({rep.method})"
                     if rep.method != "none" else rep.reason)
             print(f"correct: {i + 1}/{n} {clip.name}: {what}", flush=True)
-    fit_now = [i for i, (_, rep, kp, _) in enumerate(repaired) if rep.method != "none"
-               and kp is not None and cfg.fit_keypoints and cfg.fit_steps > 0]
+    repaired = _regenerate_all(checked, model, cfg, rng)
+    fit_now = [i for i, c in enumerate(checked) if c.report.method != "none"
+               and c.keypoints is not None and cfg.fit_keypoints and cfg.fit_steps > 0]
     fitted = dict(zip(fit_now, fit_keypoints_many(
-        [repaired[i][0] for i in fit_now], [repaired[i][1].detection.segments for i in fit_now],
-        [repaired[i][2] for i in fit_now], [repaired[i][3] for i in fit_now], cfg)))
+        [repaired[i] for i in fit_now], [checked[i].report.detection.segments for i in fit_now],
+        [checked[i].keypoints for i in fit_now], [checked[i].camera for i in fit_now], cfg)))
     if progress and fit_now:
         print(f"correct: {len(fit_now)} clip(s) fitted to their keypoints", flush=True)
     results = []
-    for i, (out, rep, _, _) in enumerate(repaired):
+    for i, c in enumerate(checked):
+        rep = c.report
         if rep.method == "none":
             results.append((clips[i], rep))
             continue
-        out, fit = fitted.get(i, (out, None))
+        out, fit = fitted.get(i, (repaired[i], None))
         det = rep.detection
         segs = ",".join(f"{s}-{e}" for s, e in det.segments)
         meta = {"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
@@ -182,6 +213,7 @@ __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "Inbetween
            "camera_from_clip", "correct", "correct_many", "correct_many_with_report",
            "correct_with_report", "crop_masks", "detect", "fit_keypoints", "fit_keypoints_many",
            "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
+           "regenerate_many",
            "segments_from_flags", "benchmark_stage"]
 
 

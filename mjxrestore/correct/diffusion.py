@@ -129,6 +129,14 @@ def sampling_steps(sampler: str, num_timesteps: int, ddim_steps: int):
     return jnp.asarray(ts, jnp.int32), jnp.asarray(prev, jnp.int32)
 
 
+def _normal(rng, derive: Callable, shape, dtype):
+    """Standard normal noise of `shape` [B, ...] from the key derive(rng), or with [B] keys from
+    each row's own derived key."""
+    if rng.shape == ():
+        return jax.random.normal(derive(rng), shape, dtype)
+    return jax.vmap(lambda k: jax.random.normal(derive(k), shape[1:], dtype))(rng)
+
+
 def sample(predict_x0: Callable, sched: Schedule, known, c, rng, sampler: str = "ddim",
            ddim_steps: int = 20):
     """Draw x0 [B, W, D] that keeps known frames exactly.
@@ -136,7 +144,9 @@ def sample(predict_x0: Callable, sched: Schedule, known, c, rng, sampler: str = 
     Args:
       predict_x0: (x_t [B, W, D], t [B] int32) -> x0 estimate [B, W, D] (guidance inside).
       known: [B, W, D] known values (anything where c = 0); c: [B, W] bool known-frame mask.
-      rng: key; step i uses fold_in(rng, i).
+      rng: one key for the batch, or [B] keys, one per row, so that a row's draw does not
+        depend on the rows batched with it (a [1] batch draws what one key does); step i uses
+        fold_in(key, i).
     The sampler is a pure step under lax.scan: DDIM (eta = 0) over `ddim_steps` steps, or DDPM
     ancestral sampling over every step with the posterior variance beta tilde.
     """
@@ -144,12 +154,12 @@ def sample(predict_x0: Callable, sched: Schedule, known, c, rng, sampler: str = 
     ts, prev = sampling_steps(sampler, N, ddim_steps)
     keep = c[..., None]
     B = known.shape[0]
-    x = jax.random.normal(jax.random.fold_in(rng, -1 % (2 ** 31)), known.shape, known.dtype)
+    x = _normal(rng, lambda k: jax.random.fold_in(k, -1 % (2 ** 31)), known.shape, known.dtype)
 
     def step(x, inp):
         i, t, tp = inp
-        key = jax.random.fold_in(rng, i)
-        k_noise, k_known = jax.random.split(key)
+        k_noise = lambda k: jax.random.split(jax.random.fold_in(k, i))[0]  # noqa: E731
+        k_known = lambda k: jax.random.split(jax.random.fold_in(k, i))[1]  # noqa: E731
         tb = jnp.full((B,), t, jnp.int32)
         x0 = jnp.where(keep, known, predict_x0(x, tb))
         ab_prev = jnp.where(tp >= 0, sched.abar[jnp.maximum(tp, 0)], 1.0)
@@ -158,10 +168,10 @@ def sample(predict_x0: Callable, sched: Schedule, known, c, rng, sampler: str = 
             x_prev = jnp.sqrt(ab_prev) * x0 + jnp.sqrt(1.0 - ab_prev) * eps
         else:
             mean = sched.post_c0[t] * x0 + sched.post_ct[t] * x
-            z = jax.random.normal(k_noise, x.shape, x.dtype)
+            z = _normal(rng, k_noise, x.shape, x.dtype)
             x_prev = mean + jnp.where(t > 0, jnp.sqrt(sched.post_var[t]), 0.0) * z
         noised_known = (jnp.sqrt(ab_prev) * known
-                        + jnp.sqrt(1.0 - ab_prev) * jax.random.normal(k_known, x.shape, x.dtype))
+                        + jnp.sqrt(1.0 - ab_prev) * _normal(rng, k_known, x.shape, x.dtype))
         return jnp.where(keep, noised_known, x_prev), None
 
     x, _ = jax.lax.scan(step, x, (jnp.arange(ts.shape[0]), ts, prev))
