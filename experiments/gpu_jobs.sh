@@ -72,6 +72,15 @@ job_fit_bench() {
   tail -6 "$OUT/bench_fit.log"
 }
 
+# bench_regen.json, bench_regen.log: the in-betweener's regeneration clip by clip vs batched
+# (regenerate_many); needs the shipped model in the tree (or MODEL=dir).
+job_regen_bench() {
+  timeout "${1:-200}" python experiments/bench_regen.py --batches "${2:-1,4,16}" \
+    --model "${MODEL:-mjxrestore/data/models/inbetween}" --out "$OUT/bench_regen.json" 2>&1 \
+    | _log > "$OUT/bench_regen.log"
+  tail -6 "$OUT/bench_regen.log"
+}
+
 # bench_correct.json (+ .md), bench_correct.log: the model trained on this machine (/root/ib/model)
 # or else the shipped one; extra args are overrides (e.g. inbetween.num_samples=8).
 job_correct_bench() {
