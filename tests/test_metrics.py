@@ -57,6 +57,20 @@ def test_surface_points_lie_on_capsule_surfaces():
     np.testing.assert_allclose(d, body.CAPSULE_RADIUS[owner], atol=1e-5)
 
 
+def test_capsules_have_finite_gradients_in_the_pose():
+    """The pelvis' capsule direction comes from a zero-length bone; its gradient must stay finite
+    so that fits can move the root through the body proxy (a translation moves every capsule
+    end by the same amount)."""
+    pos = jnp.asarray(standing([0.0]))
+
+    def ends(shift):
+        c = body.capsules(pos + shift)
+        return jnp.sum(c.a[..., 0]) + jnp.sum(c.b[..., 0])
+
+    g = jax.grad(ends)(jnp.zeros(3))
+    np.testing.assert_allclose(g, [2 * body.NUM_CAPSULES, 0.0, 0.0], atol=1e-4)
+
+
 # --- physical ---------------------------------------------------------------------------------
 
 

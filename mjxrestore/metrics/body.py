@@ -106,7 +106,11 @@ def capsules(joint_pos, joint_rot=None) -> Capsules:
     end_joint = joint_pos[..., _END, :]
     parent = joint_pos[..., np.maximum(np.asarray(PARENTS)[_START], 0), :]
     bone = a - parent
-    bone_dir = bone / jnp.maximum(jnp.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
+    # A zero-length bone (the pelvis' own) has no direction; the double where keeps the norm's
+    # gradient finite there, so the capsules can be differentiated (the keypoint/mask fits).
+    n2 = jnp.sum(bone ** 2, axis=-1, keepdims=True)
+    long = n2 > 1e-18
+    bone_dir = jnp.where(long, bone / jnp.sqrt(jnp.where(long, n2, 1.0)), 0.0)
     leaf_end = a + jnp.asarray(_LEAF_LEN, a.dtype)[:, None] * bone_dir
     b = jnp.where((_KIND == 1)[:, None], leaf_end, end_joint)
     # Feet: capsule axis raised by the radius above the heel and toe sole points.
