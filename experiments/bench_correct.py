@@ -18,10 +18,11 @@ kinds) is used only for scoring. Per clip and seed:
  2. Correction, on two sets of segments: `detected` (both signals, what the `mcm` benchmark stage
     runs: `correct_with_report`) and `oracle` (the ground-truth bursts: the in-betweener alone).
     Rows: none (the degraded clip), interpolate (the slerp baseline, `method=interpolate`),
-    interpolate_fit (the slerp fill fitted to the 2D keypoints: `correct.fit`, what `correct`
-    does after `method=interpolate` when keypoints are given), diffusion (the in-betweener with
-    every video signal it takes: masks and keypoints; the keypoint fit off), diffusion_fit (that
-    output fitted to the keypoints, what `correct` returns by default), the
+    interpolate_fit (the slerp fill fitted to the 2D keypoints: `correct.fit`),
+    interpolate_fit_masks and interpolate_fit_both (fitted to the masks alone, and to masks and
+    keypoints: what `correct` does after `method=interpolate` when both are given), diffusion
+    (the in-betweener with every video signal it takes: masks and keypoints; the fit off),
+    diffusion_fit (that output fitted to the keypoints), the
     condition ablation on the same segments, keyframes and noise — diffusion_masks (masks only),
     diffusion_keypoints (keypoints only), diffusion_nocond (neither: every frame gets the
     learned null features that training's inbetween.mask_dropout / kp_dropout teach; earlier
@@ -77,7 +78,7 @@ import numpy as np  # noqa: E402
 from mjxrestore.correct import (CorrectConfig, camera_from_clip, correct_with_report,  # noqa: E402
                                 crop_masks, detect, interpolate_segments, regenerate,
                                 segments_from_flags)
-from mjxrestore.correct.fit import fit_keypoints  # noqa: E402
+from mjxrestore.correct.fit import fit_to_video  # noqa: E402
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # noqa: E402
                                           InbetweenModel, sample_windows)
 from mjxrestore.correct.keypoints2d import FEATURE_DIM  # noqa: E402
@@ -99,8 +100,10 @@ SOURCES = ("detected", "oracle")
 # keyframes and noise: masks only, keypoints only, neither (rows a model cannot take are absent).
 ABLATIONS = ("diffusion_masks", "diffusion_keypoints", "diffusion_nocond")
 # *_fit: that row's output with its repaired frames fitted to the 2D keypoints (`correct.fit`).
-METHODS = (("none", "interpolate", "interpolate_fit", "diffusion", "diffusion_fit") + ABLATIONS
-           + ("burst_free",))
+# interpolate_fit_masks / _both: the slerp fill fitted to the masks alone / to masks and keypoints
+# (the fit's silhouette term, `fit_mask_weight`): the video condition's ablation for the fit.
+METHODS = (("none", "interpolate", "interpolate_fit", "interpolate_fit_masks",
+            "interpolate_fit_both", "diffusion", "diffusion_fit") + ABLATIONS + ("burst_free",))
 # In-betweener fields that only change sampling, so they may be overridden on a trained model.
 SAMPLING_FIELDS = ("sampler", "ddim_steps", "guidance_scale", "num_samples")
 ALL, END, CLIP = "all", "clip_end", "whole_clip"
@@ -439,7 +442,8 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
     """Every measurement of one clip and seed, as summable counts (see `summarise`)."""
     start = time.perf_counter()
     T = clean.num_frames
-    fit_cfg, ccfg = ccfg, dataclasses.replace(ccfg, fit_keypoints=False)  # fits: own rows
+    fit_cfg, ccfg = ccfg, dataclasses.replace(ccfg, fit_keypoints=False,
+                                              fit_mask_weight=0.0)  # fits: own rows
     key = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
     bad, info = degrade(clean, dcfg, key)
     free, _ = degrade(clean, dcfg.replace(burst_rate=0.0), key)  # same streams, no bursts
@@ -500,19 +504,26 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
         if net.config.use_keypoints:
             ablations["diffusion_keypoints"] = (None, None, kp)
         ablations["diffusion_nocond"] = (None, None, None)
-    def fitted(out, segs):
+    def fitted(out, segs, signals="keypoints"):
         if not (fit_cfg.fit_keypoints and fit_cfg.fit_steps > 0):
             return None
+        if signals != "keypoints" and not fit_cfg.fit_mask_weight > 0:
+            return None
         t0 = time.perf_counter()
-        out, _ = fit_keypoints(out, segs, video["keypoints"], cam, fit_cfg)
-        rec.setdefault("fit_s", []).append(time.perf_counter() - t0)
+        kp_in = video["keypoints"] if signals != "masks" else None
+        masks_in = video["masks"] if signals != "keypoints" else None
+        out, _ = fit_to_video(out, segs, kp_in, masks_in, cam, fit_cfg)
+        rec.setdefault(f"fit_s_{signals}" if signals != "keypoints" else "fit_s",
+                       []).append(time.perf_counter() - t0)
         return frame_metrics(out, clean, video)
 
     for source, segs in (("detected", detected), ("oracle", oracle)):
         interp = interpolate_segments(bad, segs)
         outputs = {"none": m_bad, "burst_free": m_free,
                    "interpolate": frame_metrics(interp, clean, video),
-                   "interpolate_fit": fitted(interp, segs) if segs else m_bad}
+                   "interpolate_fit": fitted(interp, segs) if segs else m_bad,
+                   "interpolate_fit_masks": fitted(interp, segs, "masks") if segs else m_bad,
+                   "interpolate_fit_both": fitted(interp, segs, "both") if segs else m_bad}
         if net is not None and segs:
             if source == "detected":
                 diff = out_detected

@@ -102,11 +102,12 @@ def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who:
     correction = {"method": report.method, "reason": report.reason,
                   "flagged_frames": 0 if det is None else int(det.flags.sum()),
                   "segments": [] if det is None else [list(sg) for sg in det.segments],
-                  "keypoint_fit": report.fit}
+                  "video_fit": report.fit}
     if progress:
         print(f"{who}: motion correction: {correction['flagged_frames']} frame(s) in "
               f"{len(correction['segments'])} segment(s) repaired ({report.method}"
-              + (f", {report.fit['frames']} fitted to the keypoints" if report.fit else "")
+              + (f", {report.fit['frames']} fitted to the "
+                 f"{report.fit['signals'].replace('+', ' and ')}" if report.fit else "")
               + ")" + (f"; {report.reason}" if report.reason else ""), flush=True)
     return clip, correction
 

@@ -199,7 +199,7 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     summary = json.loads((out2 / "summary.json").read_text())
     corr = summary["correction"]
     assert summary["corrected"] is True and corr["method"] == "interpolate"
-    assert corr["flagged_frames"] > 0 and corr["keypoint_fit"]["frames"] == corr["flagged_frames"]
+    assert corr["flagged_frames"] > 0 and corr["video_fit"]["frames"] == corr["flagged_frames"]
     assert set(summary["physical_corrected"]) == set(summary["physical_before"])
 
 

@@ -13,7 +13,9 @@ import pytest
 from mjxrestore.correct import (CorrectConfig, correct_many_with_report, correct_with_report,
                                 fit_keypoints)
 from mjxrestore.correct import interpolate_segments
-from mjxrestore.correct.fit import MIN_VISIBLE, fit_keypoints_many, shape_error
+from mjxrestore.correct.fit import (MIN_VISIBLE, MaskTarget, capsule_image, fit_keypoints_many,
+                                   fit_to_video, mask_error, shape_error)
+from mjxrestore.degrade.video import render_masks
 from mjxrestore.correct.inputs import Camera
 from mjxrestore.humanoid.skeleton import JOINT_INDEX
 from mjxrestore.metrics import camera, keypoints
@@ -109,6 +111,77 @@ def test_fit_pulls_a_slerp_filled_gap_towards_the_clean_motion(scene):
     assert step(p_out, s) < 1.5 * ref_step and step(p_out, e) < 1.5 * ref_step
 
 
+@pytest.fixture(scope="module")
+def scene_masks(scene):
+    """The scene's human masks [T, 240, 320] rendered from the clean clip (the capsule body)."""
+    clip, cam, _ = scene
+    pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
+    return np.asarray(render_masks(pos, rot, dict(K=jnp.asarray(cam.K), R=jnp.asarray(cam.R),
+                                                  t=jnp.asarray(cam.t)), 240, 320))
+
+
+def _mask_target(masks, frames, samples=96):
+    """A MaskTarget for the given frames with the identity placement (the same camera)."""
+    rng = np.random.default_rng(0)
+    out = []
+    for f in frames:
+        v, u = np.nonzero(masks[f])
+        px = np.stack([u, v], -1).astype(np.float32)
+        radius = np.sqrt(np.mean(np.sum((px - px.mean(0)) ** 2, -1)))
+        out.append((px[rng.choice(len(u), samples)], radius, np.sqrt(len(u) / samples)))
+    n = len(frames)
+    return MaskTarget(jnp.asarray(np.stack([o[0] for o in out])), jnp.ones(n),
+                      jnp.ones(n), jnp.zeros((n, 2)), jnp.asarray([o[1] for o in out]),
+                      jnp.asarray([o[2] for o in out]), jnp.asarray([240.0, 320.0]))
+
+
+def test_mask_error_is_small_for_the_pose_the_mask_shows_and_large_for_another(scene,
+                                                                               scene_masks):
+    clip, cam, _ = scene
+    frames = np.arange(30, 50)
+    tgt = _mask_target(scene_masks, frames)
+    K, Rc, t = jnp.asarray(cam.K), jnp.asarray(cam.R[frames]), jnp.asarray(cam.t[frames])
+
+    def error(c):
+        pos, rot = forward_kinematics(jnp.asarray(c.root_pos[frames]),
+                                      jnp.asarray(c.local_rot[frames]))
+        return np.asarray(mask_error(*capsule_image(pos, rot, K, Rc, t), tgt))
+
+    same, flipped = error(clip), error(_knees_flipped(clip, 30, 50))
+    # The mask is drawn from these capsules: only the samples' spacing and pixel rounding are
+    # left (measured: median 1.6e-5, mean 3.4e-4 over the 20 frames); a pose with both knees
+    # bent the wrong way leaves mask pixels uncovered and capsule points outside the mask
+    # (median 3.2e-3, mean 3.0e-3).
+    assert np.median(same) < 1e-4 and np.median(flipped) > 20 * np.median(same), (same, flipped)
+    assert flipped.mean() > 5 * same.mean()
+
+
+def test_masks_alone_pull_a_slerp_filled_gap_towards_the_clean_motion(scene, scene_masks):
+    clip, cam, kp = scene
+    s, e = GAP
+    filled = _knees_flipped(clip, s, e)
+    out, info = fit_to_video(filled, [GAP], None, scene_masks, cam)
+    frames = np.arange(s, e)
+    before, after = _joint_error(filled, clip, frames), _joint_error(out, clip, frames)
+    assert info["signals"] == "masks" and info["frames"] == e - s
+    assert info["loss_last"] < 0.8 * info["loss_first"]
+    assert after < 0.85 * before, (before, after)
+    rest = np.ones(clip.num_frames, bool)
+    rest[s:e] = False
+    np.testing.assert_array_equal(np.asarray(out.local_rot)[rest],
+                                  np.asarray(filled.local_rot)[rest])
+    # Masks and keypoints together; fit_mask_weight = 0 is the keypoint fit exactly.
+    both, info_both = fit_to_video(filled, [GAP], kp, scene_masks, cam)
+    assert info_both["signals"] == "keypoints+masks"
+    assert _joint_error(both, clip, frames) < 0.7 * before
+    off = CorrectConfig(fit_mask_weight=0.0)
+    kp_only, _ = fit_to_video(filled, [GAP], kp, scene_masks, cam, off)
+    np.testing.assert_array_equal(np.asarray(kp_only.local_rot),
+                                  np.asarray(fit_keypoints(filled, [GAP], kp, cam)[0].local_rot))
+    with pytest.raises(ValueError, match="field 'masks': expected \\[120, H, W\\]"):
+        fit_to_video(filled, [GAP], None, scene_masks[:10], cam)
+
+
 def test_batched_fit_of_several_clips_equals_fitting_each_alone(scene):
     clip, cam, kp = scene
     # Three clips of different lengths, gaps and cameras, one with nothing to fit: the batch is
@@ -179,7 +252,7 @@ def test_correct_fits_the_repaired_frames_when_keypoints_are_given(scene):
         method="interpolate", align_window=0, fit_keypoints=False))
     flags = report.detection.flags
     assert flags[s:e].all() and report_plain.fit is None
-    assert report.fit["frames"] == out.meta["keypoint_fit_frames"] == int(flags.sum())
+    assert report.fit["frames"] == out.meta["video_fit_frames"] == int(flags.sum())
     assert out.meta["correct_method"] == "interpolate"
     np.testing.assert_array_equal(np.asarray(out.local_rot)[~flags],
                                   np.asarray(plain.local_rot)[~flags])
@@ -206,7 +279,7 @@ def test_correct_many_repairs_each_clip_as_correct_does(scene):
         alone, report = correct_with_report(c, keypoints=kp, camera=cam, config=cfg)
         out, rep = many[i]
         np.testing.assert_array_equal(rep.detection.flags, report.detection.flags)
-        assert rep.fit["frames"] == report.fit["frames"] == out.meta["keypoint_fit_frames"] > 0
+        assert rep.fit["frames"] == report.fit["frames"] == out.meta["video_fit_frames"] > 0
         frames = np.flatnonzero(rep.detection.flags)
         assert abs(_joint_error(out, clip, frames) - _joint_error(alone, clip, frames)) < 5e-4
         np.testing.assert_array_equal(np.asarray(out.local_rot)[~rep.detection.flags],
@@ -235,7 +308,7 @@ def test_correct_command_writes_the_corrected_clip_and_its_report(scene, tmp_pat
     report = json.loads((out / "correction.json").read_text())
     corr = report["correction"]
     assert corr["method"] == "interpolate" and corr["flagged_frames"] >= e - s
-    assert corr["keypoint_fit"]["frames"] == corr["flagged_frames"]
+    assert corr["video_fit"]["frames"] == corr["flagged_frames"]
     fixed = load_clip(out / "corrected.npz")
     assert fixed.num_frames == clip.num_frames and (out / "corrected.bvh").is_file()
     frames = np.arange(s, e)

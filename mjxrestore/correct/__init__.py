@@ -1,13 +1,13 @@
 """MCM, the motion correction module: find the frames of a clip that disagree with the video (OKS
 of projected keypoints, share of body points inside the human mask) and regenerate them with a
-mask-conditioned diffusion in-betweener; when 2D keypoints are given, the regenerated frames are
-then fitted to them (`fit.fit_keypoints`: the pose takes the detections' 2D shape).
+mask-conditioned diffusion in-betweener; the regenerated frames are then fitted to the video
+(`fit.fit_to_video`: the pose takes the 2D keypoints' shape and fills the masks).
 
   correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip
   correct_with_report(...) -> (Clip, Report)     the same, with the detection and what was done
   correct_many(clips, masks, keypoints, cameras, ...) -> [Clip]    many clips, fits batched
   detect(clip, masks, keypoints, camera, config) -> Detection
-  fit_keypoints(clip, frames, keypoints, camera, config) -> (Clip, info)   (_many: batched)
+  fit_to_video(clip, frames, keypoints, masks, camera, config) -> (Clip, info)  (_many: batched)
   InbetweenModel.load(path), train.train_inbetween_main(overrides)
 """
 
@@ -22,7 +22,8 @@ import numpy as np
 from mjxrestore._callable import make_callable
 from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
 from mjxrestore.correct.detect import Detection, detect, segments_from_flags
-from mjxrestore.correct.fit import fit_keypoints, fit_keypoints_many
+from mjxrestore.correct.fit import (fit_keypoints, fit_keypoints_many, fit_to_video,
+                                   fit_to_video_many)
 from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel,
                                           interpolate_segments, regenerate, regenerate_many)
 from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
@@ -145,13 +146,16 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
                     if rep.method != "none" else rep.reason)
             print(f"correct: {i + 1}/{n} {clip.name}: {what}", flush=True)
     repaired = _regenerate_all(checked, model, cfg, rng)
+    kp_of = [c.keypoints if cfg.fit_keypoints else None for c in checked]
+    masks_of = [c.masks if cfg.fit_mask_weight > 0 else None for c in checked]
     fit_now = [i for i, c in enumerate(checked) if c.report.method != "none"
-               and c.keypoints is not None and cfg.fit_keypoints and cfg.fit_steps > 0]
-    fitted = dict(zip(fit_now, fit_keypoints_many(
+               and (kp_of[i] is not None or masks_of[i] is not None) and cfg.fit_steps > 0]
+    fitted = dict(zip(fit_now, fit_to_video_many(
         [repaired[i] for i in fit_now], [checked[i].report.detection.segments for i in fit_now],
-        [checked[i].keypoints for i in fit_now], [checked[i].camera for i in fit_now], cfg)))
+        [kp_of[i] for i in fit_now], [masks_of[i] for i in fit_now],
+        [checked[i].camera for i in fit_now], cfg)))
     if progress and fit_now:
-        print(f"correct: {len(fit_now)} clip(s) fitted to their keypoints", flush=True)
+        print(f"correct: {len(fit_now)} clip(s) fitted to the video", flush=True)
     results = []
     for i, c in enumerate(checked):
         rep = c.report
@@ -162,7 +166,7 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
         det = rep.detection
         segs = ",".join(f"{s}-{e}" for s, e in det.segments)
         meta = {"corrected_frames": int(det.flags.sum()), "corrected_segments": segs,
-                "correct_method": cfg.method, "keypoint_fit_frames": fit["frames"] if fit else 0}
+                "correct_method": cfg.method, "video_fit_frames": fit["frames"] if fit else 0}
         out = out.replace(meta=meta, source=f"correct({clips[i].name})")
         results.append((out, rep._replace(fit=fit)))
     return results
@@ -212,6 +216,7 @@ def correct(clip, masks=None, keypoints=None, camera=None, model=None,
 __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "InbetweenModel", "Report",
            "camera_from_clip", "correct", "correct_many", "correct_many_with_report",
            "correct_with_report", "crop_masks", "detect", "fit_keypoints", "fit_keypoints_many",
+           "fit_to_video", "fit_to_video_many",
            "interpolate_segments", "load_camera", "load_keypoints", "load_masks", "regenerate",
            "regenerate_many",
            "segments_from_flags", "benchmark_stage"]

@@ -58,6 +58,10 @@ class CorrectConfig:
     fit_lr: float = 0.02  # Adam step size (radians, metres)
     fit_prior: float = 1e-3  # weight of the squared offsets from the repaired motion (rad^2, m^2)
     fit_smooth: float = 1e-5  # weight of the squared joint accelerations ((m/s^2)^2)
+    # Silhouette term of the same fit (used when masks are given, with or without keypoints):
+    # weight of the mask chamfer (0 = masks not fitted), mask pixels sampled per frame.
+    fit_mask_weight: float = 1.0
+    fit_mask_samples: int = 96
 
     def __post_init__(self):
         n = "CorrectConfig"
@@ -71,7 +75,9 @@ class CorrectConfig:
         _check(n, isinstance(self.vote_frames, int) and self.vote_frames >= 1
                and self.vote_frames % 2 == 1, "vote_frames",
                f"must be an odd integer >= 1, got {self.vote_frames!r}")
-        for f in ("fit_lr", "fit_prior", "fit_smooth"):
+        _check(n, isinstance(self.fit_mask_samples, int) and self.fit_mask_samples >= 8,
+               "fit_mask_samples", f"must be an integer >= 8, got {self.fit_mask_samples!r}")
+        for f in ("fit_lr", "fit_prior", "fit_smooth", "fit_mask_weight"):
             v = getattr(self, f)
             _check(n, isinstance(v, (int, float)) and v >= 0, f, f"must be >= 0, got {v!r}")
         _check(n, isinstance(self.fit_steps, int) and self.fit_steps >= 0, "fit_steps",

@@ -23,10 +23,22 @@ moving smoothly. Minimised by Adam over `fit_steps` steps:
   a_j (m/s^2): joint accelerations at and next to the fitted frames; the clean frames around a
     segment are fixed, so this term also joins the fit to them continuously.
 
-Frames without enough visible keypoints are moved by the smoothness term only. Only the fitted
-frames and the two on each side of them (what their accelerations involve) enter the kernel,
-padded to the detection's bucketed lengths (`detect.bucket`), so a long clip with a few short
-segments costs what those segments cost, and clips with similar flagged counts share one compile.
+With masks (`fit_mask_weight` > 0), each fitted frame with a mask also pays a silhouette
+chamfer, so that masks alone (no keypoints) still correct a pose:
+
+  mask = cover + inside, over the projected capsules (ends and pixel radius, as a video mask
+    draws them), placed by a similarity (scale, offset) taken from the clean frames next to the
+    segment and interpolated across it (the drift of the capture, as for the keypoint shape);
+  cover: `fit_mask_samples` mask pixels each pay its squared distance (beyond the radius) to the
+    nearest capsule; inside: points along the capsule axes each pay their squared distance to
+    the nearest sampled mask pixel beyond the samples' spacing (points beyond the image border
+    are left out); both divided by the mask's squared RMS radius (unitless, like the shape term).
+
+Frames without enough visible keypoints (or mask pixels) are moved by the smoothness term only.
+Only the fitted frames and the two on each side of them (what their accelerations involve) enter
+the kernel, padded to the detection's bucketed lengths (`detect.bucket`), so a long clip with a
+few short segments costs what those segments cost, and clips with similar flagged counts share
+one compile.
 `fit_keypoints_many` fits many clips in one batched kernel (the way to use a GPU here).
 """
 
@@ -43,11 +55,15 @@ import optax
 from mjxrestore.correct.config import CorrectConfig
 from mjxrestore.correct.detect import bucket
 from mjxrestore.correct.inputs import Camera
+from mjxrestore.correct.masks import COVER_PX
+from mjxrestore.metrics import body, camera
 from mjxrestore.metrics import keypoints as KP
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.kinematics import forward_kinematics
 
 MIN_VISIBLE = 4  # visible keypoints a frame needs for its shape term
+MIN_MASK_PIXELS = 20  # mask pixels a frame needs for its silhouette term
+AXIS_STATIONS = 4  # points along each capsule axis for the silhouette term's inside part
 
 
 def _normalised_shape(points, w):
@@ -103,22 +119,82 @@ def shape_error(uv, keypoints, vis_threshold: float, side_invariant: bool = Fals
     return _shape_error(uv, dets), dets[0].has
 
 
+class MaskTarget(NamedTuple):
+    """The masks' side of the silhouette term for N frames: sampled mask pixels [N, M, 2] (u, v),
+    frames scored [N] (float weight), the similarity placing the projection on the mask (scale
+    [N], offset [N, 2]: uv' = scale * uv + offset), the mask's RMS radius [N] and its samples'
+    spacing [N] (pixels), the image size (height, width) [2]."""
+
+    samples: jnp.ndarray
+    w: jnp.ndarray
+    scale: jnp.ndarray
+    offset: jnp.ndarray
+    radius: jnp.ndarray
+    spacing: jnp.ndarray
+    size: jnp.ndarray
+
+
+def capsule_image(pos, grot, K, Rc, t):
+    """Projected capsules of joint positions [N, 24, 3], rotations [N, 24, 4]: ends (ua, ub)
+    [N, C, 2] and radius [N, C] in pixels, widened by `masks.COVER_PX` as a video mask is."""
+    c = body.capsules(pos, grot)
+    ua, za = camera.project(c.a, K, Rc, t)
+    ub, zb = camera.project(c.b, K, Rc, t)
+    r = K[0, 0] * jnp.asarray(c.radius, ua.dtype) / jnp.maximum(0.5 * (za + zb), 0.05)
+    return ua, ub, r + COVER_PX
+
+
+def axis_points(ua, ub):
+    """`AXIS_STATIONS` points along each projected capsule axis [N, C * S, 2]."""
+    s = jnp.linspace(0.0, 1.0, AXIS_STATIONS, dtype=ua.dtype)
+    p = ua[..., None, :] + s[:, None] * (ub - ua)[..., None, :]
+    return p.reshape(p.shape[:-3] + (-1, 2))
+
+
+def _segment_distance_2d(m, a, b):
+    """Distance [N, M, C] from points m [N, M, 2] to the segments a-b [N, C, 2] (gradient-safe)."""
+    ab = (b - a)[:, None]
+    am = m[:, :, None] - a[:, None]
+    s = jnp.clip(jnp.sum(am * ab, -1) / (jnp.sum(ab ** 2, -1) + 1e-6), 0.0, 1.0)
+    d = am - s[..., None] * ab
+    return jnp.sqrt(jnp.sum(d ** 2, -1) + 1e-6)
+
+
+def mask_error(ua, ub, r, tgt: MaskTarget):
+    """Per-frame silhouette error [N] (module docstring) of projected capsules ua, ub [N, C, 2],
+    radius r [N, C] against the masks `tgt` (0 where tgt.w is)."""
+    scale = tgt.scale[:, None, None]
+    ua, ub = scale * ua + tgt.offset[:, None], scale * ub + tgt.offset[:, None]
+    r = tgt.scale[:, None] * r
+    gap = jnp.maximum(jnp.min(_segment_distance_2d(tgt.samples, ua, ub) - r[:, None], -1), 0.0)
+    cover = jnp.mean(gap ** 2, -1)
+    p = axis_points(ua, ub)
+    near = jnp.sqrt(jnp.min(jnp.sum((p[:, :, None] - tgt.samples[:, None]) ** 2, -1), -1) + 1e-6)
+    seen = ((p[..., 0] >= 0) & (p[..., 0] < tgt.size[1]) & (p[..., 1] >= 0)
+            & (p[..., 1] < tgt.size[0])).astype(p.dtype)
+    out = jnp.maximum(near - tgt.spacing[:, None], 0.0) ** 2
+    inside = jnp.sum(out * seen, -1) / jnp.maximum(jnp.sum(seen, -1), 1.0)
+    return tgt.w * (cover + inside) / jnp.maximum(tgt.radius, 1.0) ** 2
+
+
 def _apply(root, rot, offsets, fitted):
     q = R.quat_normalize(R.quat_mul(rot, R.axis_angle_to_quat(offsets["aa"])))
     return (jnp.where(fitted[:, None], root + offsets["root"], root),
             jnp.where(fitted[:, None, None], q, rot))
 
 
-def _fit_one(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
-             smooth, vis_threshold, steps: int, side_invariant: bool):
+def _fit_one(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps,
+             mask: MaskTarget, lr, prior, smooth, vis_threshold, w_mask, steps: int,
+             side_invariant: bool, use_masks: bool = True):
     """Fit the frames `fitted` [N] of one sequence of clip frames to their keypoints (module
     docstring).
 
     Args:
       root_pos [N, 3], local_rot [N, 24, 4]: the frames; fitted, valid [N] bool (valid: not
       padding); adjacent [N] bool: frame i + 1 follows frame i in the clip (the frames may be
-      gathered from several spans); keypoints [N, 17, 3]; K [3, 3], Rc [N, 3, 3], t [N, 3]
-      world-to-camera.
+      gathered from several spans); keypoints [N, 17, 3] (zeros: no keypoint term); K [3, 3],
+      Rc [N, 3, 3], t [N, 3] world-to-camera; mask: the masks' `MaskTarget` (w = 0: no
+      silhouette term); w_mask: its weight.
     Returns:
       (root_pos, local_rot, loss [steps]) with the frames outside `fitted` unchanged.
     """
@@ -137,6 +213,9 @@ def _fit_one(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, 
         pos, grot = forward_kinematics(root, rot)
         uv, _ = KP.project_coco(pos, grot, K, Rc, t)
         shape = _shape_error(uv, dets)
+        if use_masks:
+            sil = mask_error(*capsule_image(pos, grot, K, Rc, t), mask)
+            shape = shape + w_mask * jnp.where(fitted, sil, 0.0)
         size = jnp.sum(off["aa"] ** 2, (-1, -2)) + jnp.sum(off["root"] ** 2, -1)
         acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * fps ** 2
         acc2 = jnp.mean(jnp.sum(acc ** 2, -1), -1)
@@ -157,17 +236,38 @@ def _fit_one(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, 
     return root, rot, losses
 
 
-@functools.partial(jax.jit, static_argnames=("steps", "side_invariant"))
-def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior,
-               smooth, vis_threshold, steps: int, side_invariant: bool = True):
-    """`_fit_one` over a leading batch axis [B] of independent sequences (their own K [B, 3, 3]
-    and fps [B]; the weights lr, prior, smooth, vis_threshold shared): one kernel fits many clips'
-    repaired frames at once, which is what a GPU needs (one clip's 500 sequential Adam steps over
-    ~100 frames are kernel-launch bound there). Returns (root_pos, local_rot, loss [B, steps])."""
-    one = functools.partial(_fit_one, steps=steps, side_invariant=side_invariant)
-    return jax.vmap(one, in_axes=(0,) * 10 + (None,) * 4)(
-        root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, lr, prior, smooth,
-        vis_threshold)
+@functools.partial(jax.jit, static_argnames=("steps", "side_invariant", "sequential",
+                                             "use_masks"))
+def fit_kernel(root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps,
+               mask: MaskTarget, lr, prior, smooth, vis_threshold, w_mask, steps: int,
+               side_invariant: bool = True, sequential: bool = False, use_masks: bool = True):
+    """`_fit_one` over a leading batch axis [B] of independent sequences (their own K [B, 3, 3],
+    fps [B] and masks; the weights lr, prior, smooth, vis_threshold, w_mask shared): one kernel
+    fits many clips' repaired frames at once, which is what a GPU needs (one clip's 500
+    sequential Adam steps over ~100 frames are kernel-launch bound there). `sequential` maps
+    over the batch instead of vmapping it: the same results, and what a CPU wants (XLA's CPU
+    code for the vmapped silhouette distances ran ~8x slower than one sequence at a time).
+    use_masks=False leaves the silhouette term out of the program (no clip has masks).
+    Returns (root_pos, local_rot, loss [B, steps])."""
+    one = functools.partial(_fit_one, steps=steps, side_invariant=side_invariant,
+                            use_masks=use_masks)
+    per_seq = (root_pos, local_rot, fitted, valid, adjacent, keypoints, K, Rc, t, fps, mask)
+    if sequential:
+        return jax.lax.map(lambda a: one(*a, lr, prior, smooth, vis_threshold, w_mask), per_seq)
+    return jax.vmap(one, in_axes=(0,) * 11 + (None,) * 5)(*per_seq, lr, prior, smooth,
+                                                          vis_threshold, w_mask)
+
+
+@jax.jit
+def _projected_axis_moments(root_pos, local_rot, K, Rc, t):
+    """Centroid [B, N, 2] and RMS radius [B, N] of the projected capsule axis points of B
+    gathered sequences (the moments the mask similarity matches)."""
+    def one(root, rot, K1, R1, t1):
+        pos, grot = forward_kinematics(root, rot)
+        p = axis_points(*capsule_image(pos, grot, K1, R1, t1)[:2])
+        c = jnp.mean(p, -2)
+        return c, jnp.sqrt(jnp.mean(jnp.sum((p - c[..., None, :]) ** 2, -1), -1))
+    return jax.vmap(one)(root_pos, local_rot, K, Rc, t)
 
 
 class _Problem(NamedTuple):
@@ -179,9 +279,9 @@ class _Problem(NamedTuple):
     adjacent: np.ndarray
 
 
-def _check_and_gather(clip, frames, keypoints):
-    """Validate one clip's inputs; (frame mask [T], keypoints [T, 17, 3] float32, _Problem or
-    None when nothing is fitted)."""
+def _check_and_gather(clip, frames, keypoints, masks):
+    """Validate one clip's inputs; (frame mask [T], keypoints [T, 17, 3] float32 (zeros when
+    none are given), masks [T, H, W] bool or None, _Problem or None when nothing is fitted)."""
     T = clip.num_frames
     if not isinstance(frames, np.ndarray):
         mask = np.zeros(T, bool)
@@ -189,45 +289,98 @@ def _check_and_gather(clip, frames, keypoints):
             mask[s:e] = True
         frames = mask
     frames = np.asarray(frames, bool)
-    kp = np.asarray(keypoints, np.float32)
     if frames.shape != (T,):
         raise ValueError(f"{clip.name}: fit_keypoints: expected a [{T}] frame mask, got "
                          f"{list(frames.shape)}")
+    if keypoints is None and masks is None:
+        raise ValueError(f"{clip.name}: fit: neither keypoints nor masks given: nothing to fit to")
+    kp = np.zeros((T, 17, 3), np.float32) if keypoints is None else np.asarray(keypoints,
+                                                                                np.float32)
     if kp.shape != (T, 17, 3):
         raise ValueError(f"{clip.name}: field 'keypoints': expected [{T}, 17, 3] (one COCO-17 "
                          f"detection per frame), got {list(kp.shape)}")
     if not np.all(np.isfinite(kp)):
         raise ValueError(f"{clip.name}: field 'keypoints': contains NaN/inf (a missed keypoint is "
                          "u = v = confidence = 0)")
+    if masks is not None:
+        masks = np.asarray(masks)
+        if masks.ndim != 3 or masks.shape[0] != T:
+            raise ValueError(f"{clip.name}: field 'masks': expected [{T}, H, W] (one mask per "
+                             f"frame), got {list(masks.shape)}")
+        masks = masks > 0.5 if masks.dtype != bool else masks
     if not frames.any():
-        return frames, kp, None
+        return frames, kp, masks, None
     idx = np.flatnonzero(np.convolve(frames, np.ones(5), "same") > 0)
     adjacent = np.append(np.diff(idx) == 1, False)
-    return frames, kp, _Problem(idx, frames[idx], adjacent)
+    return frames, kp, masks, _Problem(idx, frames[idx], adjacent)
 
 
-def fit_keypoints_many(clips, frames, keypoints, cameras, config: CorrectConfig | None = None):
-    """`fit_keypoints` for many clips in one kernel call (`fit_kernel`): clips[i]'s `frames[i]`
-    ([T_i] bool, or segments) fitted to `keypoints[i]` [T_i, 17, 3] seen by `cameras[i]`. The
-    gathered frames are padded to a shared bucketed length and the batch to a power of two, so
-    that batches of similar clips share a compile. Returns [(clip, info)] in input order, as
-    `fit_keypoints` would for each."""
+def _mask_side(masks, prob: _Problem, n: int, samples: int, c_proj, r_proj):
+    """The `MaskTarget` arrays (numpy) of one clip's n gathered (padded) frames. The similarity
+    is measured at the gathered clean frames with a mask (projected axis-point moments c_proj
+    [n, 2], r_proj [n] against the mask's) and interpolated over the clip's frame index; with
+    no such frame, each frame's own (the repaired pose's placement is kept)."""
+    m = len(prob.idx)
+    out = dict(samples=np.zeros((n, samples, 2), np.float32), w=np.zeros(n, np.float32),
+               scale=np.ones(n, np.float32), offset=np.zeros((n, 2), np.float32),
+               radius=np.ones(n, np.float32), spacing=np.zeros(n, np.float32),
+               size=np.zeros(2, np.float32))
+    if masks is None:
+        return out
+    out["size"] = np.asarray(masks.shape[1:], np.float32)
+    rng = np.random.default_rng(0)  # fixed: a clip's fit does not depend on its batch
+    has = np.zeros(n, bool)
+    centre = np.zeros((n, 2))
+    for k, f in enumerate(prob.idx):
+        v, u = np.nonzero(masks[f])
+        if len(u) < MIN_MASK_PIXELS:
+            continue
+        px = np.stack([u, v], -1).astype(np.float32)
+        has[k] = True
+        centre[k] = px.mean(0)
+        out["radius"][k] = np.sqrt(np.mean(np.sum((px - centre[k]) ** 2, -1)))
+        out["spacing"][k] = np.sqrt(len(u) / samples)
+        out["samples"][k] = px[rng.choice(len(u), samples, replace=len(u) < samples)]
+    scale = out["radius"][:m] / np.maximum(r_proj[:m], 1e-6)
+    offset = centre[:m] - scale[:, None] * c_proj[:m]
+    ref = has[:m] & ~prob.fitted
+    if ref.any():
+        f = prob.idx
+        scale = np.exp(np.interp(f, f[ref], np.log(scale[ref])))
+        offset = np.stack([np.interp(f, f[ref], offset[ref, i]) for i in range(2)], -1)
+    out["scale"][:m], out["offset"][:m] = scale, offset
+    out["w"][:m] = (has[:m] & prob.fitted).astype(np.float32)
+    return out
+
+
+def fit_to_video_many(clips, frames, keypoints, masks, cameras,
+                      config: CorrectConfig | None = None):
+    """Fit clips[i]'s `frames[i]` ([T_i] bool, or segments) to its 2D keypoints [T_i, 17, 3]
+    and/or masks [T_i, H, W] (entries may be None; masks are used when `fit_mask_weight` > 0)
+    seen by `cameras[i]`, all clips in one kernel call (`fit_kernel`). The gathered frames are
+    padded to a shared bucketed length and the batch to a power of two, so that batches of
+    similar clips share a compile. Returns [(clip, info)] in input order, info: frames fitted,
+    the loss at the first and last step, the signals used."""
     cfg = config or CorrectConfig()
-    if not len(clips) == len(frames) == len(keypoints) == len(cameras):
-        raise ValueError(f"fit_keypoints_many: expected as many frame masks, keypoint arrays and "
+    if not len(clips) == len(frames) == len(keypoints) == len(masks) == len(cameras):
+        raise ValueError(f"fit: expected as many frame masks, keypoint arrays, masks and "
                          f"cameras as clips ({len(clips)}), got {len(frames)}, {len(keypoints)}, "
-                         f"{len(cameras)}")
-    gathered = [_check_and_gather(c, f, k) for c, f, k in zip(clips, frames, keypoints)]
-    results = [(c, dict(frames=0, loss_first=0.0, loss_last=0.0)) for c in clips]
-    todo = [i for i, g in enumerate(gathered) if g[2] is not None]
+                         f"{len(masks)}, {len(cameras)}")
+    use_masks = cfg.fit_mask_weight > 0
+    masks = [m if use_masks else None for m in masks]
+    gathered = [_check_and_gather(c, f, k, m) if (k is not None or m is not None) else None
+                for c, f, k, m in zip(clips, frames, keypoints, masks)]
+    results = [(c, dict(frames=0, loss_first=0.0, loss_last=0.0, signals="")) for c in clips]
+    todo = [i for i, g in enumerate(gathered) if g is not None and g[3] is not None]
     if not todo or cfg.fit_steps == 0:
         return results
-    n = bucket(max(len(gathered[i][2].idx) for i in todo))
+    n = bucket(max(len(gathered[i][3].idx) for i in todo))
     B = 1 << (len(todo) - 1).bit_length()
-    arrays = {k: [] for k in ("root", "rot", "fitted", "valid", "adjacent", "kp", "K", "R", "t",
-                              "fps")}
-    for b, i in enumerate(todo + [todo[0]] * (B - len(todo))):  # padding: the first, unfitted
-        clip, (mask, kp, prob), cam = clips[i], gathered[i], cameras[i]
+    keys = ("root", "rot", "fitted", "valid", "adjacent", "kp", "K", "R", "t", "fps")
+    arrays = {k: [] for k in keys}
+    order = todo + [todo[0]] * (B - len(todo))  # padding: the first clip again, unfitted
+    for b, i in enumerate(order):
+        clip, (_, kp, _, prob), cam = clips[i], gathered[i], cameras[i]
         m, T = len(prob.idx), clip.num_frames
         idx = np.concatenate([prob.idx, np.full(n - m, prob.idx[-1])])  # repeat the last frame
         valid = (np.arange(n) < m) & (b < len(todo))
@@ -241,25 +394,54 @@ def fit_keypoints_many(clips, frames, keypoints, cameras, config: CorrectConfig 
         arrays["R"].append(np.broadcast_to(np.asarray(cam.R, np.float32), (T, 3, 3))[idx])
         arrays["t"].append(np.broadcast_to(np.asarray(cam.t, np.float32), (T, 3))[idx])
         arrays["fps"].append(np.float32(clip.fps))
-    stacked = [jnp.asarray(np.stack(arrays[k])) for k in arrays]
+    stacked = {k: jnp.asarray(np.stack(arrays[k])) for k in keys}
+    sides = [_mask_side(None, gathered[i][3], n, cfg.fit_mask_samples, None, None)
+             for i in order]
+    with_masks = [b for b, i in enumerate(order) if gathered[i][2] is not None]
+    if with_masks:
+        c_proj, r_proj = jax.device_get(_projected_axis_moments(
+            stacked["root"], stacked["rot"], stacked["K"], stacked["R"], stacked["t"]))
+        for b in with_masks:
+            i = order[b]
+            sides[b] = _mask_side(gathered[i][2], gathered[i][3], n, cfg.fit_mask_samples,
+                                  c_proj[b], r_proj[b])
+            if b >= len(todo):
+                sides[b]["w"][:] = 0.0
+    mask = MaskTarget(*(jnp.asarray(np.stack([sd[f] for sd in sides]))
+                        for f in MaskTarget._fields))
     root, rot, losses = jax.device_get(fit_kernel(
-        *stacked, cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth, cfg.vis_threshold,
-        steps=cfg.fit_steps, side_invariant=cfg.side_invariant))
+        *(stacked[k] for k in keys), mask, cfg.fit_lr, cfg.fit_prior, cfg.fit_smooth,
+        cfg.vis_threshold, cfg.fit_mask_weight, steps=cfg.fit_steps,
+        side_invariant=cfg.side_invariant, sequential=jax.default_backend() == "cpu",
+        use_masks=bool(with_masks)))
     for b, i in enumerate(todo):
-        clip, (mask, _, prob) = clips[i], gathered[i]
+        clip, (frame_mask, _, m_arr, prob) = clips[i], gathered[i]
         m = len(prob.idx)
         root_pos = np.array(clip.root_pos, np.float32)
         local_rot = np.array(clip.local_rot, np.float32)
         root_pos[prob.idx], local_rot[prob.idx] = root[b, :m], rot[b, :m]
+        signals = "+".join(name for name, on in (("keypoints", keypoints[i] is not None),
+                                                 ("masks", m_arr is not None)) if on)
         results[i] = (clip.replace(root_pos=root_pos, local_rot=local_rot),
-                      dict(frames=int(mask.sum()), loss_first=float(losses[b, 0]),
-                           loss_last=float(losses[b, -1])))
+                      dict(frames=int(frame_mask.sum()), loss_first=float(losses[b, 0]),
+                           loss_last=float(losses[b, -1]), signals=signals))
     return results
+
+
+def fit_keypoints_many(clips, frames, keypoints, cameras, config: CorrectConfig | None = None):
+    """`fit_to_video_many` with keypoints only (no masks)."""
+    return fit_to_video_many(clips, frames, keypoints, [None] * len(clips), cameras, config)
 
 
 def fit_keypoints(clip, frames, keypoints, camera: Camera, config: CorrectConfig | None = None):
     """The clip with `frames` ([T] bool, or segments [(start, end)]) fitted to the 2D keypoints
     [T, 17, 3] seen by `camera` (module docstring); every other frame unchanged. Returns
     (clip, info) with info: frames fitted, the loss at the first and at the last step (the clip
-    itself when nothing is fitted). Many clips: `fit_keypoints_many`."""
+    itself when nothing is fitted). Many clips, and masks: `fit_to_video_many`."""
     return fit_keypoints_many([clip], [frames], [keypoints], [camera], config)[0]
+
+
+def fit_to_video(clip, frames, keypoints, masks, camera: Camera,
+                 config: CorrectConfig | None = None):
+    """`fit_keypoints` with masks [T, H, W] too (either may be None): `fit_to_video_many`."""
+    return fit_to_video_many([clip], [frames], [keypoints], [masks], [camera], config)[0]
