@@ -219,7 +219,7 @@ def test_batched_fit_of_several_clips_equals_fitting_each_alone(scene):
         assert err[2] < err[0] and abs(err[2] - err[1]) < 5e-4, err  # measured: <= 0.24 mm
         np.testing.assert_array_equal(np.asarray(out.local_rot)[:s - 2],
                                       np.asarray(clips[i].local_rot)[:s - 2])
-    with pytest.raises(ValueError, match="as many frame masks, keypoint arrays and cameras"):
+    with pytest.raises(ValueError, match="as many frame masks, keypoint arrays, masks and cameras"):
         fit_keypoints_many(clips, frames[:3], kps, cams)
 
 

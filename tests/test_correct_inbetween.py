@@ -627,13 +627,14 @@ def test_shipped_model_repairs_a_tipped_pelvis(clips):
     clip = clips[1]  # the run: 25 frames
     bad, masks, cam, _ = tipped_pelvis(clip, 9, 15, 128, 96)
     local = np.asarray(bad.local_rot)
-    out, report = correct_with_report(bad, masks=masks, camera=cam,
-                                      config=CorrectConfig(align_window=0, blend_frames=2))
+    # The fit to the masks off: this is about the model (the fit has its own tests).
+    no_fit = dict(align_window=0, blend_frames=2, fit_mask_weight=0.0)
+    out, report = correct_with_report(bad, masks=masks, camera=cam, config=CorrectConfig(**no_fit))
     assert report.method == "diffusion" and report.detection.flags[9:15].all()
     ref, before, after = (np.asarray(joint_positions(c)) for c in (clip, bad, out))
     err = lambda p: np.linalg.norm(p[9:15] - ref[9:15], axis=-1).mean()  # noqa: E731
-    slerp, _ = correct_with_report(bad, masks=masks, camera=cam, config=CorrectConfig(
-        align_window=0, blend_frames=2, method="interpolate"))
+    slerp, _ = correct_with_report(bad, masks=masks, camera=cam,
+                                   config=CorrectConfig(**no_fit, method="interpolate"))
     # The tipped pelvis puts the joints 0.53 m off; the repair brings them to 69 mm, on par with
     # slerp across the gap (71 mm: this 25-frame run cycle is fast).
     assert err(before) > 0.3 and err(after) < 0.2 * err(before)
