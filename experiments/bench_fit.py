@@ -90,19 +90,29 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_problem_args(ap: argparse.ArgumentParser) -> None:
+    """The arguments of the degraded-clip set and the batch sizes (bench_fit, bench_regen)."""
     ap.add_argument("--clips", default=DEFAULT_CLIPS, help="comma-separated glob patterns")
     ap.add_argument("--frames", type=int, default=300, help="each clip cut to this many frames")
     ap.add_argument("--batches", default="1,4,16", help="comma-separated batch sizes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--copies", type=int, default=2, help="degraded copies of each clip")
     ap.add_argument("--out", default="", help="JSON file for the rows")
-    args = ap.parse_args(argv)
-    cfg = CorrectConfig()
+
+
+def problems_of(args, who: str) -> list[Problem]:
     probs = problems(args.clips, args.frames, args.seed, args.copies)
     if not probs:
-        raise SystemExit(f"bench_fit: no clip of {args.clips} got a burst")
+        raise SystemExit(f"{who}: no clip of {args.clips} got a burst")
+    return probs
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_problem_args(ap)
+    args = ap.parse_args(argv)
+    cfg = CorrectConfig()
+    probs = problems_of(args, "bench_fit")
     device = jax.devices()[0].device_kind
     print(f"bench_fit: {len(probs)} degraded clips with bursts on {device}, {cfg.fit_steps} Adam "
           "steps", flush=True)

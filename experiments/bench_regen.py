@@ -28,7 +28,7 @@ for _p in (REPO, REPO / "experiments"):  # run from a checkout without installin
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bench_fit import DEFAULT_CLIPS, joint_error_mm, problems  # noqa: E402
+from bench_fit import add_problem_args, joint_error_mm, problems_of  # noqa: E402
 from mjxrestore.correct import (CorrectConfig, InbetweenModel, crop_masks,  # noqa: E402
                                 regenerate, regenerate_many)
 from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR, piece_length  # noqa: E402
@@ -56,18 +56,11 @@ def timed(fn):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(DEFAULT_MODEL_DIR), help="in-betweener model folder")
-    ap.add_argument("--clips", default=DEFAULT_CLIPS, help="comma-separated glob patterns")
-    ap.add_argument("--frames", type=int, default=300, help="each clip cut to this many frames")
-    ap.add_argument("--batches", default="1,4,16", help="comma-separated batch sizes")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--copies", type=int, default=2, help="degraded copies of each clip")
-    ap.add_argument("--out", default="", help="JSON file for the rows")
+    add_problem_args(ap)
     args = ap.parse_args(argv)
     cfg = CorrectConfig()
     net = InbetweenModel.load(args.model)
-    probs = problems(args.clips, args.frames, args.seed, args.copies)
-    if not probs:
-        raise SystemExit(f"bench_regen: no clip of {args.clips} got a burst")
+    probs = problems_of(args, "bench_regen")
     device = jax.devices()[0].device_kind
     mc = net.config
     print(f"bench_regen: {len(probs)} degraded clips with bursts on {device}; model window "
