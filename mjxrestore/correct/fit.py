@@ -280,8 +280,9 @@ class _Problem(NamedTuple):
 
 
 def _check_and_gather(clip, frames, keypoints, masks):
-    """Validate one clip's inputs; (frame mask [T], keypoints [T, 17, 3] float32 (zeros when
-    none are given), masks [T, H, W] bool or None, _Problem or None when nothing is fitted)."""
+    """Validate one clip's inputs (keypoints, masks or both); (frame mask [T], keypoints
+    [T, 17, 3] float32 (zeros when none are given), masks [T, H, W] bool or None, _Problem or
+    None when nothing is fitted)."""
     T = clip.num_frames
     if not isinstance(frames, np.ndarray):
         mask = np.zeros(T, bool)
@@ -292,8 +293,6 @@ def _check_and_gather(clip, frames, keypoints, masks):
     if frames.shape != (T,):
         raise ValueError(f"{clip.name}: fit_keypoints: expected a [{T}] frame mask, got "
                          f"{list(frames.shape)}")
-    if keypoints is None and masks is None:
-        raise ValueError(f"{clip.name}: fit: neither keypoints nor masks given: nothing to fit to")
     kp = np.zeros((T, 17, 3), np.float32) if keypoints is None else np.asarray(keypoints,
                                                                                 np.float32)
     if kp.shape != (T, 17, 3):
@@ -395,18 +394,15 @@ def fit_to_video_many(clips, frames, keypoints, masks, cameras,
         arrays["t"].append(np.broadcast_to(np.asarray(cam.t, np.float32), (T, 3))[idx])
         arrays["fps"].append(np.float32(clip.fps))
     stacked = {k: jnp.asarray(np.stack(arrays[k])) for k in keys}
-    sides = [_mask_side(None, gathered[i][3], n, cfg.fit_mask_samples, None, None)
-             for i in order]
-    with_masks = [b for b, i in enumerate(order) if gathered[i][2] is not None]
+    # Padding rows score nothing: they get no masks.
+    masks_of = [gathered[i][2] if b < len(todo) else None for b, i in enumerate(order)]
+    with_masks = any(m is not None for m in masks_of)
+    c_proj = r_proj = [None] * B
     if with_masks:
         c_proj, r_proj = jax.device_get(_projected_axis_moments(
             stacked["root"], stacked["rot"], stacked["K"], stacked["R"], stacked["t"]))
-        for b in with_masks:
-            i = order[b]
-            sides[b] = _mask_side(gathered[i][2], gathered[i][3], n, cfg.fit_mask_samples,
-                                  c_proj[b], r_proj[b])
-            if b >= len(todo):
-                sides[b]["w"][:] = 0.0
+    sides = [_mask_side(masks_of[b], gathered[i][3], n, cfg.fit_mask_samples, c_proj[b],
+                        r_proj[b]) for b, i in enumerate(order)]
     mask = MaskTarget(*(jnp.asarray(np.stack([sd[f] for sd in sides]))
                         for f in MaskTarget._fields))
     root, rot, losses = jax.device_get(fit_kernel(

@@ -324,9 +324,10 @@ def _regeneration(clip, segments, mc: InbetweenConfig, cfg: CorrectConfig, condi
 
 
 def _as_typed_key(rng):
+    """A typed key from None (key 0), a typed key, or raw uint32 key data (`PRNGKey`)."""
     if rng is None:
         return jax.random.key(0)
-    rng = jnp.asarray(rng) if not isinstance(rng, jax.Array) else rng
+    rng = jnp.asarray(rng)
     return rng if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(rng)
 
 
