@@ -20,6 +20,23 @@ job_env_bench() {
   tail -8 "${LOGS:-$OUT}/bench_env.log"
 }
 
+# bench_env_warp.json/.log, bench_env_jax.json/.log: the env issue's grid in one call. warp first
+# (floor, full, feet at 4096/8192/16384: 6/10 of `limit`), then jax with the time left (floor, feet,
+# full at 4096/8192; jax's full self-collision is slow, so it comes last and may be cut). Each
+# script rewrites its JSON after every configuration, so a cut-off run keeps what it measured.
+job_env_grid() {
+  mkdir -p "${LOGS:-$OUT}"
+  local limit=${1:-560} start=$SECONDS
+  timeout $((limit * 6 / 10)) python experiments/bench_env.py --impl warp --modes floor,full,feet \
+    --batches 4096,8192,16384 --steps 100 --out "$OUT/bench_env_warp.json" 2>&1 \
+    | _log > "${LOGS:-$OUT}/bench_env_warp.log"
+  tail -10 "${LOGS:-$OUT}/bench_env_warp.log"
+  timeout $((limit - (SECONDS - start))) python experiments/bench_env.py --impl jax \
+    --modes floor,feet,full --batches 4096,8192 --steps 100 --out "$OUT/bench_env_jax.json" 2>&1 \
+    | _log > "${LOGS:-$OUT}/bench_env_jax.log"
+  tail -8 "${LOGS:-$OUT}/bench_env_jax.log"
+}
+
 # policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
 # /root/pt when a previous call left a policy there, and leaves its own there for the next. On a
 # fresh machine /root/pt is seeded from a carried .pt/ (git-excluded: policy.msgpack(+.json) and
