@@ -1,19 +1,24 @@
-"""The keypoint fit, clip by clip (`correct.fit_keypoints`) against many clips in one batched
-kernel (`correct.fit_keypoints_many`), on the same degraded clips in the same run.
+"""The video fit, clip by clip (`correct.fit_to_video`) against many clips in one batched
+kernel (`correct.fit_to_video_many`), on the same degraded clips in the same run.
 
 Each clip (shipped motions, cut to --frames) is degraded with the `default` preset (--copies
 copies, each with its own key); its true burst segments are slerp-filled, then fitted to the
-degraded video's 2D keypoints. For each batch size B the first B degraded clips are fitted one by
-one and then all at once, each after a compile pass; reported: the warm seconds of both, their
-ratio, and the joint error of the fitted frames (both ways, to show they fit the same). Speed is
-a GPU question (a single fit's 500 sequential Adam steps are kernel-launch bound there); on a CPU
-the table shows only that the batch costs what its work does.
+degraded video's signals (--signals: the 2D keypoints, the masks' silhouette, or both; for masks
+at each --mask-samples count of sampled mask pixels per frame). For each setting and batch size B
+the first B degraded clips are fitted one by one and then all at once, each after a compile pass;
+reported: the warm seconds of both, their ratio, and the joint error of the fitted frames (both
+ways, to show they fit the same). Speed is a GPU question (a single fit's 500 sequential Adam
+steps are kernel-launch bound there); on a CPU the table shows only what the batch and the mask
+samples cost next to each other in the same run.
 
     python experiments/bench_fit.py --batches 1,4,16 --out bench_fit.json
+    python experiments/bench_fit.py --signals keypoints,masks,both --mask-samples 24,48,96 \\
+        --batches 4
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
 import json
 import pathlib
@@ -29,8 +34,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_keypoints,  # noqa: E402
-                                fit_keypoints_many, interpolate_segments, segments_from_flags)
+from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_to_video,  # noqa: E402
+                                fit_to_video_many, interpolate_segments, segments_from_flags)
 from mjxrestore.degrade import degrade, preset  # noqa: E402
 from mjxrestore.metrics.pose import mpjpe  # noqa: E402
 from mjxrestore.motion.io import load_clip  # noqa: E402
@@ -107,50 +112,77 @@ def problems_of(args, who: str) -> list[Problem]:
     return probs
 
 
+def settings(signals: str, mask_samples: str) -> list[tuple[str, int]]:
+    """(signals, mask samples) pairs to run: keypoints once, masks and both at each sample count."""
+    out = []
+    for sig in signals.split(","):
+        if sig not in ("keypoints", "masks", "both"):
+            raise SystemExit(f"bench_fit: --signals: expected keypoints, masks or both, "
+                             f"got {sig!r}")
+        counts = [0] if sig == "keypoints" else [int(n) for n in mask_samples.split(",")]
+        out += [(sig, n) for n in counts]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_problem_args(ap)
+    ap.add_argument("--signals", default="keypoints",
+                    help="comma-separated: keypoints, masks, both")
+    ap.add_argument("--mask-samples", default=str(CorrectConfig().fit_mask_samples),
+                    help="comma-separated mask pixel sample counts (rows with masks)")
     args = ap.parse_args(argv)
-    cfg = CorrectConfig()
+    base = CorrectConfig()
+    runs = settings(args.signals, args.mask_samples)
     probs = problems_of(args, "bench_fit")
     device = jax.devices()[0].device_kind
-    print(f"bench_fit: {len(probs)} degraded clips with bursts on {device}, {cfg.fit_steps} Adam "
+    print(f"bench_fit: {len(probs)} degraded clips with bursts on {device}, {base.fit_steps} Adam "
           "steps", flush=True)
     rows = []
-    print("| clips | fitted frames | one by one s | batched s | ratio | compile s (batched) | "
-          "error mm: filled / one by one / batched |\n|---|---|---|---|---|---|---|")
-    for B in (int(b) for b in args.batches.split(",")):
-        if B > len(probs):
-            print(f"bench_fit: batch {B} skipped: only {len(probs)} clips", flush=True)
-            continue
-        sel = probs[:B]
-        fills, segs = [p.filled for p in sel], [p.segments for p in sel]
-        kps, cams = [p.keypoints for p in sel], [p.camera for p in sel]
+    print("| signals | mask samples | clips | fitted frames | one by one s | batched s | ratio | "
+          "compile s (batched) | error mm: filled / one by one / batched |\n"
+          "|---|---|---|---|---|---|---|---|---|")
+    for sig, n_samples in runs:
+        weight = 0.0 if sig == "keypoints" else base.fit_mask_weight
+        cfg = dataclasses.replace(base, fit_keypoints=sig != "masks", fit_mask_weight=weight,
+                                  fit_mask_samples=n_samples or base.fit_mask_samples)
+        for B in (int(b) for b in args.batches.split(",")):
+            if B > len(probs):
+                print(f"bench_fit: batch {B} skipped: only {len(probs)} clips", flush=True)
+                continue
+            sel = probs[:B]
+            fills, segs = [p.filled for p in sel], [p.segments for p in sel]
+            kps = [p.keypoints if sig != "masks" else None for p in sel]
+            masks = [p.masks if sig != "keypoints" else None for p in sel]
+            cams = [p.camera for p in sel]
 
-        def one_by_one():
-            return [fit_keypoints(c, s, k, m, cfg) for c, s, k, m in zip(fills, segs, kps, cams)]
+            def one_by_one():
+                return [fit_to_video(c, s, k, m, cam, cfg)
+                        for c, s, k, m, cam in zip(fills, segs, kps, masks, cams)]
 
-        def batched():
-            return fit_keypoints_many(fills, segs, kps, cams, cfg)
+            def batched():
+                return fit_to_video_many(fills, segs, kps, masks, cams, cfg)
 
-        one_by_one()  # compiles (one per bucketed length)
-        seq, seq_s = timed(one_by_one)
-        _, compile_s = timed(batched)
-        bat, bat_s = timed(batched)
-        err = [float(np.mean([joint_error_mm(out[i][0] if out else fills[i], sel[i].clean,
-                                             segs[i]) for i in range(B)]))
-               for out in (None, seq, bat)]
-        row = dict(clips=B, fitted_frames=int(sum(e - s for sg in segs for s, e in sg)),
-                   one_by_one_s=seq_s, batched_s=bat_s, ratio=seq_s / bat_s,
-                   batched_compile_s=compile_s, error_filled_mm=err[0],
-                   error_one_by_one_mm=err[1], error_batched_mm=err[2])
-        rows.append(row)
-        print(f"| {B} | {row['fitted_frames']} | {seq_s:.2f} | {bat_s:.2f} | {seq_s / bat_s:.1f} "
-              f"| {compile_s:.1f} | {err[0]:.1f} / {err[1]:.1f} / {err[2]:.1f} |", flush=True)
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(dict(device=device, fit_steps=cfg.fit_steps, frames=args.frames, rows=rows),
-                      f, indent=1)
+            one_by_one()  # compiles (one per bucketed length)
+            seq, seq_s = timed(one_by_one)
+            _, compile_s = timed(batched)
+            bat, bat_s = timed(batched)
+            err = [float(np.mean([joint_error_mm(out[i][0] if out else fills[i], sel[i].clean,
+                                                 segs[i]) for i in range(B)]))
+                   for out in (None, seq, bat)]
+            row = dict(signals=sig, mask_samples=n_samples, clips=B,
+                       fitted_frames=int(sum(e - s for sg in segs for s, e in sg)),
+                       one_by_one_s=seq_s, batched_s=bat_s, ratio=seq_s / bat_s,
+                       batched_compile_s=compile_s, error_filled_mm=err[0],
+                       error_one_by_one_mm=err[1], error_batched_mm=err[2])
+            rows.append(row)
+            print(f"| {sig} | {n_samples or '-'} | {B} | {row['fitted_frames']} | {seq_s:.2f} | "
+                  f"{bat_s:.2f} | {seq_s / bat_s:.1f} | {compile_s:.1f} | "
+                  f"{err[0]:.1f} / {err[1]:.1f} / {err[2]:.1f} |", flush=True)
+            if args.out:
+                with open(args.out, "w") as f:
+                    json.dump(dict(device=device, fit_steps=base.fit_steps, frames=args.frames,
+                                   rows=rows), f, indent=1)
     return 0
 
 

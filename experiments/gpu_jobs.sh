@@ -82,10 +82,12 @@ job_inbetween() {
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
 
-# bench_fit.json, bench_fit.log: the keypoint fit clip by clip vs batched (fit_keypoints_many).
+# bench_fit.json, bench_fit.log: the video fit clip by clip vs batched (fit_to_video_many), to
+# the keypoints, the masks and both (the JSON is rewritten after every row).
 job_fit_bench() {
   timeout "${1:-150}" python experiments/bench_fit.py --batches "${2:-1,4,16}" \
-    --out "$OUT/bench_fit.json" 2>&1 | _log > "$OUT/bench_fit.log"
+    --signals "${3:-keypoints,masks,both}" --out "$OUT/bench_fit.json" 2>&1 \
+    | _log > "$OUT/bench_fit.log"
   tail -6 "$OUT/bench_fit.log"
 }
 
