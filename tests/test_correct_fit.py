@@ -14,7 +14,7 @@ from mjxrestore.correct import (CorrectConfig, correct_many_with_report, correct
                                 fit_keypoints)
 from mjxrestore.correct import interpolate_segments
 from mjxrestore.correct.fit import (MIN_VISIBLE, MaskTarget, capsule_image, fit_keypoints_many,
-                                   fit_to_video, mask_error, shape_error)
+                                   fit_to_video, mask_error, shape_error, spread_samples)
 from mjxrestore.degrade.video import render_masks
 from mjxrestore.correct.inputs import Camera
 from mjxrestore.humanoid.skeleton import JOINT_INDEX
@@ -154,6 +154,36 @@ def test_mask_error_is_small_for_the_pose_the_mask_shows_and_large_for_another(s
     # (median 3.2e-3, mean 3.0e-3).
     assert np.median(same) < 1e-4 and np.median(flipped) > 20 * np.median(same), (same, flipped)
     assert flipped.mean() > 5 * same.mean()
+
+
+def test_spread_samples_cover_the_mask_better_than_independent_draws():
+    # A torso block with one thin limb (560 of 8,560 pixels): count pixels of the mask, each at
+    # most once, which leave smaller unsampled gaps than as many independent draws do, and
+    # which reach the limb.
+    m = np.zeros((200, 200), bool)
+    m[20:120, 60:140] = True
+    m[120:190, 95:103] = True
+    v, u = np.nonzero(m)
+    px = np.stack([u, v], -1).astype(np.float32)
+
+    def widest_gap(q):  # the farthest any mask pixel is from its nearest sample (pixels)
+        return np.sqrt(((px[:, None] - q[None]) ** 2).sum(-1).min(1)).max()
+
+    for count in (24, 96):
+        gaps = {"spread": [], "iid": []}
+        for seed in range(5):
+            q = spread_samples(px, count, np.random.default_rng(seed))
+            assert q.shape == (count, 2) and len(np.unique(q, axis=0)) == count
+            assert m[q[:, 1].astype(int), q[:, 0].astype(int)].all()
+            assert (q[:, 1] >= 120).sum() >= 2  # the limb is sampled
+            gaps["spread"].append(widest_gap(q))
+            iid = px[np.random.default_rng(seed).choice(len(px), count, replace=False)]
+            gaps["iid"].append(widest_gap(iid))
+        assert np.mean(gaps["spread"]) < 0.8 * np.mean(gaps["iid"]), gaps
+    # Fewer pixels than samples: all of them, repeated.
+    few = px[:10]
+    got = spread_samples(few, 16, np.random.default_rng(0))
+    assert len(got) == 16 and set(map(tuple, got)) == set(map(tuple, few))
 
 
 def test_masks_alone_pull_a_slerp_filled_gap_towards_the_clean_motion(scene, scene_masks):

@@ -59,9 +59,10 @@ class CorrectConfig:
     fit_prior: float = 1e-3  # weight of the squared offsets from the repaired motion (rad^2, m^2)
     fit_smooth: float = 1e-5  # weight of the squared joint accelerations ((m/s^2)^2)
     # Silhouette term of the same fit (used when masks are given, with or without keypoints):
-    # weight of the mask chamfer (0 = masks not fitted), mask pixels sampled per frame.
+    # weight of the mask chamfer (0 = masks not fitted), mask pixels sampled per frame (spread
+    # over the silhouette, `fit.spread_samples`; held out, 48 fit as well as 96 and cost half).
     fit_mask_weight: float = 1.0
-    fit_mask_samples: int = 96
+    fit_mask_samples: int = 48
 
     def __post_init__(self):
         n = "CorrectConfig"

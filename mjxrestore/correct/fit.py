@@ -29,8 +29,9 @@ chamfer, so that masks alone (no keypoints) still correct a pose:
   mask = cover + inside, over the projected capsules (ends and pixel radius, as a video mask
     draws them), placed by a similarity (scale, offset) taken from the clean frames next to the
     segment and interpolated across it (the drift of the capture, as for the keypoint shape);
-  cover: `fit_mask_samples` mask pixels each pay its squared distance (beyond the radius) to the
-    nearest capsule; inside: points along the capsule axes each pay their squared distance to
+  cover: `fit_mask_samples` mask pixels, spread over the mask (one per cell of a grid:
+    `spread_samples`), each pay its squared distance (beyond the radius) to the nearest
+    capsule; inside: points along the capsule axes each pay their squared distance to
     the nearest sampled mask pixel beyond the samples' spacing (points beyond the image border
     are left out); both divided by the mask's squared RMS radius (unitless, like the shape term).
 
@@ -314,6 +315,33 @@ def _check_and_gather(clip, frames, keypoints, masks):
     return frames, kp, masks, _Problem(idx, frames[idx], adjacent)
 
 
+def spread_samples(px, count: int, rng: np.random.Generator):
+    """`count` rows of the mask pixels px [P, 2] spread over the silhouette: one pixel from each
+    cell of a square grid sized so that about `count` cells are occupied (stratified sampling),
+    topped up or thinned at random to exactly `count`. Independent draws leave parts of a limb
+    unsampled by chance, and the silhouette term then cannot see them."""
+    P = len(px)
+    if P <= count:  # every pixel, the rest repeated at random
+        return px[np.concatenate([np.arange(P), rng.choice(P, count - P)])]
+    side, origin = np.sqrt(P / count), rng.uniform(0.0, 1.0, 2)
+    for _ in range(4):  # boundary cells are partly empty: grow the cells until ~count are occupied
+        cell = np.floor(px / side + origin).astype(np.int64)
+        ids = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]
+        occupied = len(np.unique(ids))
+        if occupied <= 1.1 * count:
+            break
+        side *= np.sqrt(occupied / count)
+    perm = rng.permutation(P)
+    _, first = np.unique(ids[perm], return_index=True)
+    pick = perm[first]  # one random pixel per occupied cell
+    if len(pick) > count:
+        pick = rng.choice(pick, count, replace=False)
+    elif len(pick) < count:
+        rest = np.setdiff1d(np.arange(P), pick)
+        pick = np.concatenate([pick, rng.choice(rest, count - len(pick), replace=False)])
+    return px[pick]
+
+
 def _mask_side(masks, prob: _Problem, n: int, samples: int, c_proj, r_proj):
     """The `MaskTarget` arrays (numpy) of one clip's n gathered (padded) frames. The similarity
     is measured at the gathered clean frames with a mask (projected axis-point moments c_proj
@@ -339,7 +367,7 @@ def _mask_side(masks, prob: _Problem, n: int, samples: int, c_proj, r_proj):
         centre[k] = px.mean(0)
         out["radius"][k] = np.sqrt(np.mean(np.sum((px - centre[k]) ** 2, -1)))
         out["spacing"][k] = np.sqrt(len(u) / samples)
-        out["samples"][k] = px[rng.choice(len(u), samples, replace=len(u) < samples)]
+        out["samples"][k] = spread_samples(px, samples, rng)
     scale = out["radius"][:m] / np.maximum(r_proj[:m], 1e-6)
     offset = centre[:m] - scale[:, None] * c_proj[:m]
     ref = has[:m] & ~prob.fitted
