@@ -21,13 +21,13 @@ job_env_bench() {
 }
 
 # bench_env_warp.json/.log, bench_env_jax.json/.log: the env issue's grid in one call. warp first
-# (floor, full, feet at 4096/8192/16384: 6/10 of `limit`), then jax with the time left (floor, feet,
+# (floor, full, feet at 4096/8192/16384: 3/4 of `limit`), then jax with the time left (floor, feet,
 # full at 4096/8192; jax's full self-collision is slow, so it comes last and may be cut). Each
 # script rewrites its JSON after every configuration, so a cut-off run keeps what it measured.
 job_env_grid() {
   mkdir -p "${LOGS:-$OUT}"
   local limit=${1:-560} start=$SECONDS
-  timeout $((limit * 6 / 10)) python experiments/bench_env.py --impl warp --modes floor,full,feet \
+  timeout $((limit * 3 / 4)) python experiments/bench_env.py --impl warp --modes floor,full,feet \
     --batches 4096,8192,16384 --steps 100 --out "$OUT/bench_env_warp.json" 2>&1 \
     | _log > "${LOGS:-$OUT}/bench_env_warp.log"
   tail -10 "${LOGS:-$OUT}/bench_env_warp.log"
