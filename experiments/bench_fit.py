@@ -143,9 +143,8 @@ def main(argv=None) -> int:
           "compile s (batched) | error mm: filled / one by one / batched |\n"
           "|---|---|---|---|---|---|---|---|---|")
     for sig, n_samples in runs:
-        weight = 0.0 if sig == "keypoints" else base.fit_mask_weight
-        cfg = dataclasses.replace(base, fit_keypoints=sig != "masks", fit_mask_weight=weight,
-                                  fit_mask_samples=n_samples or base.fit_mask_samples)
+        # The signals left out are passed as None; the config only sets the sample count.
+        cfg = dataclasses.replace(base, fit_mask_samples=n_samples or base.fit_mask_samples)
         for B in (int(b) for b in args.batches.split(",")):
             if B > len(probs):
                 print(f"bench_fit: batch {B} skipped: only {len(probs)} clips", flush=True)

@@ -292,7 +292,7 @@ def _check_and_gather(clip, frames, keypoints, masks):
         frames = mask
     frames = np.asarray(frames, bool)
     if frames.shape != (T,):
-        raise ValueError(f"{clip.name}: fit_keypoints: expected a [{T}] frame mask, got "
+        raise ValueError(f"{clip.name}: fit: expected a [{T}] frame mask, got "
                          f"{list(frames.shape)}")
     kp = np.zeros((T, 17, 3), np.float32) if keypoints is None else np.asarray(keypoints,
                                                                                 np.float32)
