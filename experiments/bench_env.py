@@ -24,6 +24,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.humanoid.mjcf import HumanoidConfig
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
+from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.motion.library import build_library
 
 CLIPS = os.path.join(os.path.dirname(__file__), "..", "mjxrestore", "data", "motions", "deepmimic")
@@ -124,8 +125,8 @@ def main():
                       f"{r['peak_bytes_per_env'] / 1e6:>7.2f} {r['nonfinite_in_rollout']:>4}",
                       flush=True)
             results.append(r)
-            with open(args.out, "w") as f:
-                json.dump(results, f, indent=2)
+            # rewritten whole after every row, atomically: a killed call keeps the rows done
+            atomic_write_text(args.out, json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_to_video,  
                                 fit_to_video_many, interpolate_segments, segments_from_flags)
 from mjxrestore.degrade import degrade, preset  # noqa: E402
 from mjxrestore.metrics.pose import mpjpe  # noqa: E402
+from mjxrestore.motion.clip import atomic_write_text  # noqa: E402
 from mjxrestore.motion.io import load_clip  # noqa: E402
 from mjxrestore.motion.kinematics import forward_kinematics  # noqa: E402
 
@@ -179,9 +180,9 @@ def main(argv=None) -> int:
                   f"{bat_s:.2f} | {seq_s / bat_s:.1f} | {compile_s:.1f} | "
                   f"{err[0]:.1f} / {err[1]:.1f} / {err[2]:.1f} |", flush=True)
             if args.out:
-                with open(args.out, "w") as f:
-                    json.dump(dict(device=device, fit_steps=base.fit_steps, frames=args.frames,
-                                   rows=rows), f, indent=1)
+                atomic_write_text(args.out, json.dumps(dict(
+                    device=device, fit_steps=base.fit_steps, frames=args.frames, rows=rows),
+                    indent=1))  # a killed call keeps the rows done
     return 0
 
 

@@ -33,6 +33,7 @@ from mjxrestore.correct import (CorrectConfig, InbetweenModel, crop_masks,  # no
                                 regenerate, regenerate_many)
 from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR, piece_length  # noqa: E402
 from mjxrestore.correct.masks import view_directions  # noqa: E402
+from mjxrestore.motion.clip import atomic_write_text  # noqa: E402
 
 
 def conditions(probs, net: InbetweenModel):
@@ -103,9 +104,9 @@ def main(argv=None) -> int:
               f"{seq_s:.2f} | {bat_s:.2f} | {seq_s / bat_s:.1f} | {compile_s:.1f} | "
               f"{err[0]:.1f} / {err[1]:.1f} |", flush=True)
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(dict(device=device, model=args.model, ddim_steps=mc.ddim_steps,
-                           frames=args.frames, rows=rows), f, indent=1)
+        atomic_write_text(args.out, json.dumps(dict(
+            device=device, model=args.model, ddim_steps=mc.ddim_steps, frames=args.frames,
+            rows=rows), indent=1))
     return 0
 
 

@@ -18,6 +18,7 @@ import time
 import jax
 
 from mjxrestore.config import load_config
+from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.rl.run import build
 
 
@@ -63,8 +64,7 @@ def main():
         rows.append(r)
         print(f"{n:>6} {r['train_steps_per_s']:>14,.0f} {r['rollout_steps_per_s']:>16,.0f} "
               f"{r['train_over_rollout']:>13.2f} {compile_s:>9.1f}", flush=True)
-        with open(args.out, "w") as f:
-            json.dump(rows, f, indent=2)
+        atomic_write_text(args.out, json.dumps(rows, indent=2))  # a killed call keeps the rows
 
 
 if __name__ == "__main__":
