@@ -56,12 +56,20 @@ def exported(state):
             "obs_stats": state.obs_stats._asdict()}
 
 
+# The policy mean after the second iteration's update: on this tiny config that update runs at
+# an approximate KL of ~8 (lr 1e-3), so many probability ratios sit at PPO's clip boundary and the
+# rounding of batching decides which samples are clipped. Measured on an AMD EPYC (2026-12-21):
+# up to 3.9e-4 (weights of scale 0.29), while the value function, the observation statistics and
+# every logged metric agree to ~1e-6 and the two seeds' parameters differ by > 1e-2.
+POLICY_ATOL = 1e-3
+
+
 def assert_same_params(actual, expected):
     """Equal up to float rounding, except the first-layer weights of observation features that
     are zero by construction (variance ~1e-16, e.g. a heading-frame rotation component): their
     gradients are rounding noise (~1e-8) that Adam's g / (|g| + eps) turns into steps of up to
     +-lr, so any change of rounding (here, batching) moves them by up to lr per update. Those
-    rows are only held to that bound."""
+    rows are only held to that bound, and the policy mean to POLICY_ATOL (see there)."""
     stats = expected["obs_stats"]
     var = np.asarray(stats["m2"]) / max(float(stats["count"]), 1.0)
     quiet = var < 1e-10
@@ -75,7 +83,8 @@ def assert_same_params(actual, expected):
         if x.ndim == 2 and x.shape[0] == quiet.size:
             assert np.abs(x[quiet] - y[quiet]).max() <= bound, name
             x, y = x[~quiet], y[~quiet]
-        np.testing.assert_allclose(x, y, rtol=2e-4, atol=2e-6, err_msg=name)
+        atol = POLICY_ATOL if name.startswith("['policy']['params']['mean']") else 2e-6
+        np.testing.assert_allclose(x, y, rtol=2e-4, atol=atol, err_msg=name)
 
 
 def assert_same_metrics(log_rows, history):
@@ -104,7 +113,7 @@ def test_two_seeds_in_one_program_equal_two_single_runs(single, motions_dir, tmp
     refs = {s: o[0] for s, o in out.items()}
     moved = [float(np.abs(np.asarray(a) - np.asarray(b)).max()) for a, b in zip(
         jax.tree_util.tree_leaves(refs[3].params), jax.tree_util.tree_leaves(refs[4].params))]
-    assert max(moved) > 1e-2  # the two seeds really are different trainings
+    assert max(moved) > 10 * POLICY_ATOL  # the two seeds really are different trainings
     for s in (3, 4):
         params, header = load_policy_export(run_dir / f"policy_seed{s}.msgpack")
         assert header["seed"] == s and header["config"]["seed"] == s
@@ -156,7 +165,7 @@ def test_learning_rate_sweep_in_one_program_equals_separate_runs(single, motions
             run_single(trainer, compiled, 0, ITERS, env_trainer=other)]
     diff = [float(np.abs(np.asarray(a) - np.asarray(b)).max()) for a, b in zip(
         jax.tree_util.tree_leaves(refs[0][0].params), jax.tree_util.tree_leaves(refs[1][0].params))]
-    assert max(diff) > 1e-3  # the learning rate matters
+    assert max(diff) > 1e-3  # the learning rate matters (and is checked in the logged ppo/lr)
     for p, (path, (ref, history)) in enumerate(zip(paths, refs)):
         params, header = load_policy_export(path)
         assert header["config"]["ppo"]["learning_rate"] == [1e-3, 3e-3][p]
