@@ -263,6 +263,10 @@ def test_fit_input_errors_and_no_op(scene):
     nan[3, 4, 0] = np.nan
     with pytest.raises(ValueError, match="field 'keypoints': contains NaN"):
         fit_keypoints(clip, [GAP], nan, cam)
+    nan_masks = np.ones((clip.num_frames, 8, 8), np.float32)
+    nan_masks[5, 2, 2] = np.nan  # not thresholded to False silently
+    with pytest.raises(ValueError, match="field 'masks': contains NaN"):
+        fit_to_video(clip, [GAP], kp, nan_masks, cam)
     same, info = fit_keypoints(clip, [], kp, cam)
     assert same is clip and info["frames"] == 0
     with pytest.raises(ValueError, match="CorrectConfig: field 'fit_smooth'"):

@@ -307,7 +307,11 @@ def _check_and_gather(clip, frames, keypoints, masks):
         if masks.ndim != 3 or masks.shape[0] != T:
             raise ValueError(f"{clip.name}: field 'masks': expected [{T}, H, W] (one mask per "
                              f"frame), got {list(masks.shape)}")
-        masks = masks > 0.5 if masks.dtype != bool else masks
+        if masks.dtype != bool:
+            if not np.all(np.isfinite(masks)):
+                raise ValueError(f"{clip.name}: field 'masks': contains NaN/inf (expected 0/1 or "
+                                 "probabilities, > 0.5 = human)")
+            masks = masks > 0.5
     if not frames.any():
         return frames, kp, masks, None
     idx = np.flatnonzero(np.convolve(frames, np.ones(5), "same") > 0)
