@@ -60,9 +60,8 @@ def exported(state):
 # an approximate KL of ~8 (lr 1e-3), so many probability ratios sit at PPO's clip boundary and the
 # rounding of batching can decide which samples are clipped (our reading: after one iteration the
 # policy matches to rounding; the second update is where it parts). Measured on an AMD EPYC
-# (2026-12-21):
-# up to 3.9e-4 (weights of scale 0.29), while the value function, the observation statistics and
-# every logged metric agree to ~1e-6 and the two seeds' parameters differ by > 1e-2.
+# (2026-12-21): up to 3.9e-4 (weights of scale 0.29), while the value function, the observation
+# statistics and every logged metric agree to ~1e-6 and the two seeds' parameters differ by > 1e-2.
 POLICY_ATOL = 1e-3
 
 

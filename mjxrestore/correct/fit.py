@@ -55,7 +55,7 @@ import optax
 
 from mjxrestore.correct.config import CorrectConfig
 from mjxrestore.correct.detect import bucket
-from mjxrestore.correct.inputs import Camera
+from mjxrestore.correct.inputs import Camera, load_masks
 from mjxrestore.correct.masks import COVER_PX
 from mjxrestore.metrics import body, camera
 from mjxrestore.metrics import keypoints as KP
@@ -307,11 +307,7 @@ def _check_and_gather(clip, frames, keypoints, masks):
         if masks.ndim != 3 or masks.shape[0] != T:
             raise ValueError(f"{clip.name}: field 'masks': expected [{T}, H, W] (one mask per "
                              f"frame), got {list(masks.shape)}")
-        if masks.dtype != bool:
-            if not np.all(np.isfinite(masks)):
-                raise ValueError(f"{clip.name}: field 'masks': contains NaN/inf (expected 0/1 or "
-                                 "probabilities, > 0.5 = human)")
-            masks = masks > 0.5
+        masks = load_masks(masks, T, source=clip.name)  # bool; NaN and bad dtypes refused
     if not frames.any():
         return frames, kp, masks, None
     idx = np.flatnonzero(np.convolve(frames, np.ones(5), "same") > 0)

@@ -104,16 +104,16 @@ def _read_image_mask(path: str) -> np.ndarray:
         raise ClipError(f"{path}: field 'mask': cannot read image: {e}") from e
 
 
-def load_masks(masks, num_frames: int | None = None, size: tuple[int, int] | None = None
-               ) -> np.ndarray:
+def load_masks(masks, num_frames: int | None = None, size: tuple[int, int] | None = None,
+               source: str = "<masks>") -> np.ndarray:
     """Human masks [T, H, W] bool from a folder of images, an npz, or an array.
 
     Args:
       masks: folder path, .npz path, or array [T, H, W].
       num_frames: the clip's T (checked when given).
       size: (height, width) the masks must have (e.g. the camera's image), checked when given.
+      source: what errors about an array name (a path names itself).
     """
-    source = "<masks>"
     if isinstance(masks, (str, os.PathLike)):
         source = os.fspath(masks)
         if os.path.isdir(source):
