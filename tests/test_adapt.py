@@ -47,10 +47,20 @@ def offset_controller(cfg):
             "obs_stats": stats}, header
 
 
+# Training runs in one program, the two-clip one (`adapt_many` of two clips padded to one bucket):
+# every test that trains shares it, and the one-clip `adapt` (the same code with a clip axis of
+# 1) is run with adapt.max_iters=0, which compiles only its evaluation. Each MJX program takes
+# minutes to compile on this CPU; a one-clip training program would add one more.
+def two_clips(walk):
+    return [walk, walk.slice(4, 24)]
+
+
 @pytest.fixture(scope="module")
 def result(degraded_walk):
+    """The walk's result from 12 iterations of `adapt_many` on the walk and a part of it."""
     cfg = load_config(overrides=OVERRIDES)
-    return adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
+    return adapt_many(two_clips(degraded_walk), policy=offset_controller(cfg), config=cfg,
+                      progress=False)[0]
 
 
 def test_result_is_a_valid_clip_of_the_input(result, degraded_walk, tmp_path):
@@ -160,7 +170,7 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     from mjxrestore.cli import main
     from mjxrestore.rl.checkpoint import save_policy
 
-    overrides = OVERRIDES + ["adapt.max_iters=2", "adapt.eval_every=1"]
+    overrides = OVERRIDES + ["adapt.max_iters=0"]  # training is tested above (see two_clips)
     params, header = offset_controller(load_config(overrides=overrides))
     policy = save_policy(tmp_path / "policy.msgpack", params, header)
     clip_file = tmp_path / "walk.npz"
@@ -261,7 +271,8 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
 def test_critic_warmup_skips_evaluating_the_unchanged_controller(degraded_walk):
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
                                              "adapt.critic_warmup=2"])
-    res = adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
+    res = adapt_many(two_clips(degraded_walk), policy=offset_controller(cfg), config=cfg,
+                     progress=False)[0]
     assert [e["iteration"] for e in res.evaluations] == [0, 3]
     assert res.iterations == 3 and len(res.history) == 3
     # The warm-up iterations moved the value function only; the third trained the policy too.
