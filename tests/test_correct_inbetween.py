@@ -130,13 +130,14 @@ def test_joint_position_loss_by_hand_and_from_features(clips):
     on = TR.eval_loss(TINY.replace(w_fk=10.0), init, data, mean, std, key)
     assert "fk" not in off and float(on["fk"]) > 0
     np.testing.assert_allclose(on["total"], off["total"] + 10.0 * on["fk"], rtol=1e-5)
-    # Its gradient reaches the network: a small step against it lowers the term.
-    fk_only = TINY.replace(w_fk=1.0, w_root=0.0, w_rot=0.0)
-    grad = jax.grad(lambda p: TR.eval_loss(fk_only, p, data, mean, std, key)["total"])(init)
+    # Its gradient reaches the network: a small step against it lowers the term (evaluated by
+    # the program compiled for `on` above: each loss program takes a while to compile here).
+    with_fk = TINY.replace(w_fk=10.0)
+    grad = jax.grad(lambda p: TR.eval_loss(with_fk, p, data, mean, std, key)["fk"])(init)
     norm = float(jnp.sqrt(sum(jnp.sum(g ** 2) for g in jax.tree.leaves(grad))))
     assert np.isfinite(norm) and norm > 0
     stepped = jax.tree.map(lambda p, g: p - 0.01 / norm * g, init, grad)
-    assert float(TR.eval_loss(fk_only, stepped, data, mean, std, key)["fk"]) < float(on["fk"])
+    assert float(TR.eval_loss(with_fk, stepped, data, mean, std, key)["fk"]) < float(on["fk"])
 
 
 def test_rendered_crops_match_cropped_video_masks(clips):

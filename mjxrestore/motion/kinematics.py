@@ -2,8 +2,8 @@
 
 This is the one place where derived quantities come from: global joint positions and rotations,
 their velocities, and the MuJoCo humanoid's qpos/qvel. It matches MuJoCo's kinematics of the
-generated model exactly: body k of the model is SMPL joint `MJCF_ORDER[k]`, placed at its rest offset
-from the parent and rotated by three hinges x, y, z (see `rotations.quat_to_hinge_xyz`).
+generated model exactly: body k of the model is SMPL joint `MJCF_ORDER[k]`, placed at its rest
+offset from the parent and rotated by three hinges x, y, z (see `rotations.quat_to_hinge_xyz`).
 
 Layouts:
   qpos [..., 76] = pelvis position (3), pelvis quaternion (4), then 3 hinge angles for each non-root
@@ -13,6 +13,8 @@ Layouts:
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +26,31 @@ from mjxrestore.motion import rotations as R
 NQ = 7 + 3 * (NUM_JOINTS - 1)
 NV = 6 + 3 * (NUM_JOINTS - 1)
 _HINGE_JOINTS = np.asarray(MJCF_ORDER[1:])  # SMPL joint of each hinge triple, in qpos order
+
+
+@functools.lru_cache(maxsize=16)
+def tree_levels(parents: tuple[int, ...]):
+    """The skeleton's joints by depth, for kinematics one tree level at a time: a tuple of
+    (joints of the level, positions of their parents in the concatenation of the levels before)
+    and the permutation from that concatenation (root first, then level by level) back to joint
+    order. One batched step per level (8 for SMPL-24) instead of one per joint (23) gives XLA a
+    program a third the size: it compiles faster and runs as fewer kernels."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        if not 0 <= parents[j] < j:
+            raise ValueError(f"kinematics: joint {j}'s parent {parents[j]} must come before it")
+        depth[j] = depth[parents[j]] + 1
+    order, levels = [0], []
+    for d in range(1, max(depth) + 1):
+        joints = [j for j in range(len(parents)) if depth[j] == d]
+        slot = {j: k for k, j in enumerate(order)}
+        levels.append((np.asarray(joints), np.asarray([slot[parents[j]] for j in joints])))
+        order += joints
+    return tuple(levels), np.argsort(order)
+
+
+def _levels(parents):
+    return tree_levels(tuple(int(p) for p in parents))
 
 
 def forward_kinematics(root_pos, local_rot, offsets=REST_OFFSETS, parents=PARENTS):
@@ -38,13 +65,16 @@ def forward_kinematics(root_pos, local_rot, offsets=REST_OFFSETS, parents=PARENT
     """
     local_rot = jnp.asarray(local_rot)
     offsets = jnp.asarray(offsets, dtype=local_rot.dtype)
-    pos = [jnp.asarray(root_pos, dtype=local_rot.dtype)]
-    rot = [local_rot[..., 0, :]]
-    for j in range(1, len(parents)):
-        p = parents[j]
-        pos.append(pos[p] + R.quat_rotate(rot[p], jnp.broadcast_to(offsets[j], pos[p].shape)))
-        rot.append(R.quat_mul(rot[p], local_rot[..., j, :]))
-    return jnp.stack(pos, axis=-2), jnp.stack(rot, axis=-2)
+    levels, to_joint_order = _levels(parents)
+    pos = jnp.asarray(root_pos, dtype=local_rot.dtype)[..., None, :]
+    rot = local_rot[..., :1, :]
+    for joints, par in levels:  # pos/rot hold the levels so far, root first
+        p_rot, p_pos = rot[..., par, :], pos[..., par, :]
+        pos = jnp.concatenate(
+            [pos, p_pos + R.quat_rotate(p_rot, jnp.broadcast_to(offsets[joints], p_pos.shape))],
+            axis=-2)
+        rot = jnp.concatenate([rot, R.quat_mul(p_rot, local_rot[..., joints, :])], axis=-2)
+    return pos[..., to_joint_order, :], rot[..., to_joint_order, :]
 
 
 def finite_difference_velocities(positions, rotations, fps):
@@ -128,14 +158,23 @@ def body_velocities(qpos, qvel, offsets=REST_OFFSETS, parents=PARENTS):
     ey = R.quat_rotate(qx, jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], qpos.dtype), rates.shape))
     ez = R.quat_rotate(qxy, jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], qpos.dtype), rates.shape))
     w_rel = rates[..., 0:1] * ex + rates[..., 1:2] * ey + rates[..., 2:3] * ez  # [..., 23, 3]
-    slot = {int(j): k for k, j in enumerate(_HINGE_JOINTS)}
-    lin = [qvel[..., 0:3]]
-    ang = [R.quat_rotate(rot[..., 0, :], qvel[..., 3:6])]
-    for j in range(1, len(parents)):
-        p = parents[j]
-        ang.append(ang[p] + R.quat_rotate(rot[..., p, :], w_rel[..., slot[j], :]))
-        lin.append(lin[p] + jnp.cross(ang[p], pos[..., j, :] - pos[..., p, :]))
-    return pos, rot, jnp.stack(lin, axis=-2), jnp.stack(ang, axis=-2)
+    # Each joint's angular velocity relative to its parent, in the world frame (its parent's
+    # rotation applied), for joints 1..J-1; the world rates then add up one tree level at a time.
+    hinge_of = np.argsort(_HINGE_JOINTS)  # hinge triple of SMPL joints 1..J-1
+    par = np.asarray([int(p) for p in parents[1:]])
+    dw = R.quat_rotate(rot[..., par, :], w_rel[..., hinge_of, :])  # [..., J-1, 3]
+    levels, to_joint_order = _levels(parents)
+    ang = R.quat_rotate(rot[..., 0, :], qvel[..., 3:6])[..., None, :]
+    lin = qvel[..., None, 0:3]
+    done = [0]  # joints of `ang`/`lin` so far, in their order
+    for joints, p_slot in levels:
+        p_ang, p_lin = ang[..., p_slot, :], lin[..., p_slot, :]
+        p_pos = pos[..., [done[k] for k in p_slot], :]
+        ang = jnp.concatenate([ang, p_ang + dw[..., joints - 1, :]], axis=-2)
+        lin = jnp.concatenate([lin, p_lin + jnp.cross(p_ang, pos[..., joints, :] - p_pos)],
+                              axis=-2)
+        done += [int(j) for j in joints]
+    return pos, rot, lin[..., to_joint_order, :], ang[..., to_joint_order, :]
 
 
 def trajectory_kinematics(root_pos, local_rot, fps, offsets=REST_OFFSETS):
