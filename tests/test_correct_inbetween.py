@@ -127,12 +127,12 @@ def test_joint_position_loss_by_hand_and_from_features(clips):
     mean, std = TR.feature_stats(data, TINY, jax.random.key(2), num_windows=16)
     key = jax.random.key(3)
     off = TR.eval_loss(TINY, init, data, mean, std, key)
-    on = TR.eval_loss(TINY.replace(w_fk=10.0), init, data, mean, std, key)
+    with_fk = TINY.replace(w_fk=10.0)
+    on = TR.eval_loss(with_fk, init, data, mean, std, key)
     assert "fk" not in off and float(on["fk"]) > 0
     np.testing.assert_allclose(on["total"], off["total"] + 10.0 * on["fk"], rtol=1e-5)
     # Its gradient reaches the network: a small step against it lowers the term (evaluated by
     # the program compiled for `on` above: each loss program takes a while to compile here).
-    with_fk = TINY.replace(w_fk=10.0)
     grad = jax.grad(lambda p: TR.eval_loss(with_fk, p, data, mean, std, key)["fk"])(init)
     norm = float(jnp.sqrt(sum(jnp.sum(g ** 2) for g in jax.tree.leaves(grad))))
     assert np.isfinite(norm) and norm > 0

@@ -26,6 +26,7 @@ from mjxrestore.motion import rotations as R
 NQ = 7 + 3 * (NUM_JOINTS - 1)
 NV = 6 + 3 * (NUM_JOINTS - 1)
 _HINGE_JOINTS = np.asarray(MJCF_ORDER[1:])  # SMPL joint of each hinge triple, in qpos order
+_HINGE_OF_JOINT = np.argsort(_HINGE_JOINTS)  # hinge triple of each SMPL joint 1..J-1
 
 
 @functools.lru_cache(maxsize=16)
@@ -160,20 +161,16 @@ def body_velocities(qpos, qvel, offsets=REST_OFFSETS, parents=PARENTS):
     w_rel = rates[..., 0:1] * ex + rates[..., 1:2] * ey + rates[..., 2:3] * ez  # [..., 23, 3]
     # Each joint's angular velocity relative to its parent, in the world frame (its parent's
     # rotation applied), for joints 1..J-1; the world rates then add up one tree level at a time.
-    hinge_of = np.argsort(_HINGE_JOINTS)  # hinge triple of SMPL joints 1..J-1
-    par = np.asarray([int(p) for p in parents[1:]])
-    dw = R.quat_rotate(rot[..., par, :], w_rel[..., hinge_of, :])  # [..., J-1, 3]
+    par = np.asarray([int(p) for p in parents])
+    dw = R.quat_rotate(rot[..., par[1:], :], w_rel[..., _HINGE_OF_JOINT, :])  # [..., J-1, 3]
     levels, to_joint_order = _levels(parents)
     ang = R.quat_rotate(rot[..., 0, :], qvel[..., 3:6])[..., None, :]
     lin = qvel[..., None, 0:3]
-    done = [0]  # joints of `ang`/`lin` so far, in their order
-    for joints, p_slot in levels:
+    for joints, p_slot in levels:  # ang/lin hold the levels so far, root first
         p_ang, p_lin = ang[..., p_slot, :], lin[..., p_slot, :]
-        p_pos = pos[..., [done[k] for k in p_slot], :]
+        arm = pos[..., joints, :] - pos[..., par[joints], :]
         ang = jnp.concatenate([ang, p_ang + dw[..., joints - 1, :]], axis=-2)
-        lin = jnp.concatenate([lin, p_lin + jnp.cross(p_ang, pos[..., joints, :] - p_pos)],
-                              axis=-2)
-        done += [int(j) for j in joints]
+        lin = jnp.concatenate([lin, p_lin + jnp.cross(p_ang, arm)], axis=-2)
     return pos, rot, lin[..., to_joint_order, :], ang[..., to_joint_order, :]
 
 
