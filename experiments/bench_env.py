@@ -36,20 +36,20 @@ def peak_memory() -> int:
 
 
 def timed(fn, *args, repeats=2):
-    """(compile seconds, best run seconds) of a jitted fn."""
+    """(compile seconds, best run seconds, the warm-up run's output) of a jitted fn."""
     t0 = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))  # warm-up
+    warm = jax.block_until_ready(compiled(*args))
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         best = min(best, time.perf_counter() - t0)
-    return compile_s, best
+    return compile_s, best, warm
 
 
-def bench_one(lib, impl, mode, batch, steps, seed=0):
+def bench_one(lib, impl, mode, batch, steps, seed=0, repeats=2):
     cfg = EnvConfig(num_envs=batch, impl=impl)
     params = E.make_params(cfg, lib, HumanoidConfig(contact_mode=mode))
     sub = params.static.substeps
@@ -80,10 +80,13 @@ def bench_one(lib, impl, mode, batch, steps, seed=0):
         d, _ = jax.lax.scan(body, data, jax.random.split(key, steps * sub))
         return d.qpos.sum()
 
-    env_compile, env_s = timed(env_rollout, params, state, jax.random.PRNGKey(1))
+    # the warm-up rollout's non-finite count: no extra rollout (one of jax's full-contact rows at
+    # 8192 envs runs about a minute)
+    env_compile, env_s, (_, _, nonfinite) = timed(env_rollout, params, state,
+                                                 jax.random.PRNGKey(1), repeats=repeats)
     env_mem = peak_memory()
-    raw_compile, raw_s = timed(raw_rollout, params.model, state.data, jax.random.PRNGKey(2))
-    _, _, nonfinite = env_rollout(params, state, jax.random.PRNGKey(3))
+    raw_compile, raw_s, _ = timed(raw_rollout, params.model, state.data, jax.random.PRNGKey(2),
+                                  repeats=repeats)
     env_sps = batch * steps / env_s
     raw_phys = batch * steps * sub / raw_s
     return {
@@ -102,9 +105,12 @@ def main():
     ap.add_argument("--modes", default="feet,floor,full")
     ap.add_argument("--batches", default="4096,8192,16384")
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="timed runs after the warm-up (best is kept); 1 for jax's slow full mode")
     ap.add_argument("--out", default=os.path.join(os.environ.get("OUT", "."), "bench_env.json"))
     args = ap.parse_args()
-    clips = [load_deepmimic(p, fps=30) for p in sorted(glob.glob(os.path.join(CLIPS, "humanoid3d_*.txt")))]
+    paths = sorted(glob.glob(os.path.join(CLIPS, "humanoid3d_*.txt")))
+    clips = [load_deepmimic(p, fps=30) for p in paths]
     lib = build_library(clips, fps=30)
     print(f"device {jax.devices()[0].device_kind}, jax {jax.__version__}, {len(clips)} clips")
     header = (f"{'impl':5} {'mode':5} {'batch':>6} {'env steps/s':>12} {'env phys/s':>11} "
@@ -114,13 +120,14 @@ def main():
     for mode in args.modes.split(","):
         for batch in (int(b) for b in args.batches.split(",")):
             try:
-                r = bench_one(lib, args.impl, mode, batch, args.steps)
+                r = bench_one(lib, args.impl, mode, batch, args.steps, repeats=args.repeats)
             except Exception as e:  # noqa: BLE001 - record the failure and go on
                 r = {"impl": args.impl, "mode": mode, "batch": batch, "error": repr(e)[:500]}
                 print(f"{args.impl:5} {mode:5} {batch:>6} FAILED: {r['error']}", flush=True)
             else:
                 print(f"{r['impl']:5} {mode:5} {batch:>6} {r['env_steps_per_s']:>12,.0f} "
-                      f"{r['env_physics_steps_per_s']:>11,.0f} {r['raw_physics_steps_per_s']:>11,.0f} "
+                      f"{r['env_physics_steps_per_s']:>11,.0f} "
+                      f"{r['raw_physics_steps_per_s']:>11,.0f} "
                       f"{r['env_over_raw']:>7.2f} {r['env_compile_s']:>9.1f} "
                       f"{r['peak_bytes_per_env'] / 1e6:>7.2f} {r['nonfinite_in_rollout']:>4}",
                       flush=True)
