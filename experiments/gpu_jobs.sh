@@ -82,6 +82,22 @@ job_inbetween() {
   [ -d /root/ib/model ] && tar czf "$OUT/ib_model.tgz" -C /root/ib model && ls -la "$OUT/ib_model.tgz"
 }
 
+# Both trainings on one card, side by side: the held-out in-betweener (every shipped clip but CMU
+# 01_01, 30 % of the GPU's memory) in the background and pre-training (55 %) in front; returns when
+# both have ended. `IB_MIN IB_LIMIT PT_MIN PT_LIMIT`, then pre-training overrides. Waits on the
+# background job's pid: a `pgrep -f train-inbetween` loop (used until 2026-12-21) also matches the
+# call's own shell, whose command line names the job, and never ends.
+job_train_both() {
+  local ib_min=${1:-7} ib_limit=${2:-520} pt_min=${3:-9} pt_limit=${4:-560}
+  if [ $# -ge 4 ]; then shift 4; else shift $#; fi
+  XLA_PYTHON_CLIENT_MEM_FRACTION=.3 job_inbetween "$ib_min" "$ib_limit" \
+    "inbetween.clips=[mjxrestore/data/motions/deepmimic/humanoid3d_*.txt,mjxrestore/data/motions/cmu/01_03.bvh]" \
+    > /root/ibjob.txt 2>&1 &  # not in $OUT: a call returns 8 files, the two jobs write 8
+  local ib_pid=$!
+  XLA_PYTHON_CLIENT_MEM_FRACTION=.55 job_pretrain "$pt_min" "$pt_limit" "$@"
+  wait "$ib_pid"; cat /root/ibjob.txt
+}
+
 # bench_fit.json, bench_fit.log: the video fit clip by clip vs batched (fit_to_video_many), to
 # the keypoints, the masks and both (the JSON is rewritten after every row).
 job_fit_bench() {
