@@ -482,6 +482,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Commands that compile MJX or network programs: they run with JAX's persistent compilation
+# cache on (mjxrestore.compile_cache), so a second run of the same settings skips most compiling.
+COMPILING_COMMANDS = ("benchmark", "pretrain", "eval-policy", "adapt", "train-inbetween",
+                      "restore", "correct")
+
+
+def _compile_cache() -> None:
+    from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache
+
+    try:
+        enable_compilation_cache()
+    except OSError as e:  # an unwritable cache directory costs speed, not the run
+        print(f"mjxrestore: compilation cache off ({e}; set {ENV_VAR} to a writable "
+              f"directory, or to '' to silence this)", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     # Overrides may come after options (`restore clip --out o adapt.num_envs=8`); argparse leaves
@@ -495,6 +511,8 @@ def main(argv=None) -> int:
     from mjxrestore.config import ConfigError
     from mjxrestore.motion.clip import ClipError
 
+    if args.command in COMPILING_COMMANDS:
+        _compile_cache()
     try:
         return args.func(args)
     # Bad input (ClipError is a ValueError; `correct` raises ValueError naming the clip and
