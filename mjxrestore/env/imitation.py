@@ -264,7 +264,7 @@ def reset_to(params: EnvParams, rng, clip_id, time) -> EnvState:
 def _initial_state(params: EnvParams, rng, clip_id, time, data) -> EnvState:
     sim = body_state(data.qpos, data.qvel)
     obs = _observe(params, sim, clip_id, time)
-    amp = amp_features(data.qpos, data.qvel).astype(jnp.float32)
+    amp = amp_features(data.qpos, data.qvel, sim).astype(jnp.float32)
     zero = jnp.zeros((), jnp.float32)
     return EnvState(
         data=data, obs=obs, reward=zero, done=zero, terminated=zero, truncated=zero,
@@ -349,7 +349,7 @@ def step(params: EnvParams, state: EnvState, action) -> EnvState:
                     "err/pos": jnp.sqrt(errors["pos"]).astype(jnp.float32),
                     "err/rot": jnp.sqrt(errors["rot"]).astype(jnp.float32)})
     data = data.replace(qpos=qpos, qvel=qvel)
-    amp = amp_features(qpos, qvel).astype(jnp.float32)
+    amp = amp_features(qpos, qvel, sim).astype(jnp.float32)
     rng, r_reset = jax.random.split(state.rng)
     new = EnvState(
         data=data, obs=obs, reward=reward, done=done.astype(jnp.float32),
@@ -382,4 +382,4 @@ def _auto_reset(params: EnvParams, state: EnvState, rng) -> EnvState:
         data=data, obs=obs, clip_id=clip_id, time=time,
         steps=jnp.where(done, 0, state.steps).astype(jnp.int32),
         prev_action=jnp.where(done, 0.0, state.prev_action),
-        amp_obs=pick(amp_features(data.qpos, data.qvel).astype(jnp.float32), state.amp_obs))
+        amp_obs=pick(amp_features(data.qpos, data.qvel, sim).astype(jnp.float32), state.amp_obs))

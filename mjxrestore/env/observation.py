@@ -102,9 +102,11 @@ def observation(sim: BodyState, refs: BodyState) -> jax.Array:
     return jnp.concatenate([self_observation(sim)] + goals, axis=-1)
 
 
-def amp_features(qpos, qvel) -> jax.Array:
-    """[.., AMP_DIM] features of one humanoid state for the AMP discriminator."""
-    pos, rot, _, _ = body_velocities(qpos, qvel)
+def amp_features(qpos, qvel, bodies: BodyState | None = None) -> jax.Array:
+    """[.., AMP_DIM] features of one humanoid state for the AMP discriminator. `bodies`: the
+    state's body_state when the caller has it already (the env step), so its forward kinematics
+    is not traced and compiled a second time."""
+    pos, rot = (bodies.pos, bodies.rot) if bodies is not None else body_velocities(qpos, qvel)[:2]
     root_rot = rot[..., 0, :]
     h = _heading_inv(root_rot)
     tilt = R.quat_to_6d(R.quat_mul(h, root_rot))
