@@ -80,8 +80,8 @@ def bench_one(lib, impl, mode, batch, steps, seed=0, repeats=2):
         d, _ = jax.lax.scan(body, data, jax.random.split(key, steps * sub))
         return d.qpos.sum()
 
-    # the warm-up rollout's non-finite count: no extra rollout (one of jax's full-contact rows at
-    # 8192 envs runs about a minute)
+    # the warm-up rollout's non-finite count: no extra rollout (one 100-step rollout of jax's
+    # full-contact mode takes about a minute at 4096 envs)
     env_compile, env_s, (_, _, nonfinite) = timed(env_rollout, params, state,
                                                  jax.random.PRNGKey(1), repeats=repeats)
     env_mem = peak_memory()
