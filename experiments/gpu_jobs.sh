@@ -44,20 +44,23 @@ job_env_grid() {
 # default controller, mjxrestore/data/policies/default.msgpack(+.json), and its discriminator,
 # experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without
 # a carry (ignored folders do not outlive a session's checkout). PRETRAIN_FRESH=1: start anew.
+# /root/pt (the training state a call leaves for the next) seeded on a fresh machine from a
+# carried .pt/, else from the committed training state; nothing when neither is there.
+_seed_pt() {
+  local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
+  [ -f /root/pt/policy.msgpack ] && return
+  mkdir -p /root/pt
+  if [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
+    cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
+  elif [ -f "$shipped" ] && [ -f "$disc" ]; then
+    cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
+      && cp "$disc" /root/pt/
+  fi
+}
+
 job_pretrain() {
   local minutes=${1:-4.5} limit=${2:-440}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
-  local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
-  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then
-    rm -rf /root/pt
-  elif [ ! -f /root/pt/policy.msgpack ]; then
-    mkdir -p /root/pt
-    if [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
-      cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
-    elif [ -f "$shipped" ] && [ -f "$disc" ]; then
-      cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
-        && cp "$disc" /root/pt/
-    fi
-  fi
+  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then rm -rf /root/pt; else _seed_pt; fi
   local resume=()
   [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
   # --deadline: training stops in time for the final export and eval (imports take ~15 s more).
@@ -126,9 +129,12 @@ job_correct_bench() {
   tail -30 "$OUT/bench_correct.log"
 }
 
-# bench_adapt.json (+ .md), bench_adapt.log: needs /root/pt/policy.msgpack.
+# bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (seeded from a
+# carried .pt/ on a fresh machine).
 job_adapt_bench() {
   local minutes=${1:-4} limit=${2:-330}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
+  _seed_pt
+  [ -f /root/pt/policy.msgpack ] || { echo "job_adapt_bench: no policy (carry .pt)"; return 1; }
   timeout "$limit" python experiments/bench_adapt.py --policy /root/pt/policy.msgpack \
     --rows none,+tta,+rr --minutes "$minutes" --out "$OUT" env.impl=warp adapt.num_envs=1024 \
     adapt.max_iters=100 "$@" 2>&1 | _log > "$OUT/bench_adapt.log"
