@@ -34,6 +34,7 @@ def test_compiling_commands_turn_the_cache_on_and_others_do_not(monkeypatch, tmp
     assert calls == []
     assert cli.main(["restore", missing, "--out", str(tmp_path / "out")]) == 2
     assert calls == [1]
+    assert not (tmp_path / "out").exists()  # the missing input is refused before any output
 
 
 def _fresh_process(code, cache):
