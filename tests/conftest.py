@@ -10,13 +10,14 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-_CACHE = pathlib.Path(os.environ.get("MJXRESTORE_JAX_CACHE",
-                                     pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"))
-jax.config.update("jax_compilation_cache_dir", str(_CACHE))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
+# The suite's cache lives in the checkout (.jax_cache/) unless MJXRESTORE_JAX_CACHE says
+# otherwise (empty: off), with the command line's settings.
+_CACHE = os.environ.get(ENV_VAR, str(REPO / ".jax_cache"))
+if _CACHE:
+    enable_compilation_cache(_CACHE)
 SHARED_MOTIONS = REPO.parent / "shared" / "data" / "motions"
 
 

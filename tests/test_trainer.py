@@ -103,7 +103,9 @@ SHARDED = textwrap.dedent("""
     os.environ["JAX_PLATFORMS"] = "cpu"
     import jax, numpy as np
     from jax.sharding import NamedSharding, PartitionSpec as P
-    jax.config.update("jax_compilation_cache_dir", sys.argv[2])
+    from mjxrestore.compile_cache import enable_compilation_cache
+    if sys.argv[2]:
+        enable_compilation_cache(sys.argv[2])
     sys.path[:0] = [sys.argv[3], str(pathlib.Path(sys.argv[3]).parent)]
     from tiny_training import tiny_trainer
     from mjxrestore.rl.trainer import AXIS
@@ -144,7 +146,7 @@ def test_two_devices_give_the_same_parameters_as_one(motions_dir, tmp_path):
     script = tmp_path / "sharded.py"
     script.write_text(SHARDED)
     tests = pathlib.Path(__file__).resolve().parent
-    cache = os.environ.get("MJXRESTORE_JAX_CACHE", str(tests.parent / ".jax_cache"))
+    cache = jax.config.jax_compilation_cache_dir or ""  # the session's (conftest)
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     r = subprocess.run([sys.executable, str(script), str(motions_dir), cache, str(tests)],
                        capture_output=True, text=True, timeout=900, env=env)
