@@ -76,6 +76,17 @@ def test_result_is_a_valid_clip_of_the_input(result, degraded_walk, tmp_path):
                                atol=1e-3)
 
 
+def test_training_step_compiles_once_and_its_compile_time_is_counted(result):
+    """The 12 iterations ran one compiled training step: the initial states and the step's own
+    outputs reach it placed alike. Its compile time (the first call less a later one) is in
+    compile_time_s, not in the adaptation time."""
+    from mjxrestore.adapt import core
+
+    assert core._step._cache_size() == 1
+    assert result.compile_time_s > 0.0 and result.wall_time_s > 0.0
+    assert result.compile_time_s > result.wall_time_s / result.iterations
+
+
 def test_adaptation_improves_tracking(result):
     """Over the controller it started from: a higher tracking reward in the training rollouts
     (averaged over envs and steps), and a result never worse than the start: without success

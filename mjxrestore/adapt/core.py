@@ -299,10 +299,6 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             params=states.params._replace(policy=fitted["policy"], value=fitted["value"]),
             obs_stats=N.RunningStats(**fitted["obs_stats"])))
 
-    step = None
-    if a.max_iters > 0:  # max_iters=0: evaluate the starting controllers only
-        step = _step.lower(spec, env_params, stacked, states, jnp.zeros((C,), bool),
-                           jnp.zeros((), bool)).compile()
     warmup = min(a.critic_warmup, a.max_iters)
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
@@ -332,11 +328,23 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     success = np.array([b["success"] for b in best])
     t1 = time.perf_counter()
     it = 0
+    # The training step is the plain jitted `_step`, compiled by its first call (an ahead-of-time
+    # `lower().compile()` of it failed on JAX 0.11.2 with MuJoCo Warp: "Computation compiled for
+    # 1339 inputs but called with 668", its closed-over constants not passed). Its compile time
+    # is the first call's time less a later call's. Its inputs are placed on the device the same
+    # way every call (as for the evaluation), so that the initial states and the step's own
+    # outputs hit one compiled program.
+    step_s: list[float] = []
     while not success.all() and it < a.max_iters:
-        states, m = step(env_params, stacked, states, jnp.asarray(success),
-                         jnp.asarray(it < warmup))
+        ts = time.perf_counter()
+        states, m = _step(spec, env_params, stacked, jax.device_put(states, device),
+                          jnp.asarray(success), jnp.asarray(it < warmup))
         it += 1
-        host_m = to_host(m)
+        host_m = to_host(m)  # waits for the step
+        step_s.append(time.perf_counter() - ts)
+        if it == 1 and progress:
+            print(f"{where}: first iteration (compiles the training step) took {step_s[0]:.1f} s",
+                  flush=True)
         for c in range(C):
             if not success[c]:
                 iters[c] = it
@@ -363,7 +371,11 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             if progress:
                 print(_progress_line(it, a.max_iters, latest, success,
                                      np.asarray(host_m["reward/total"])), flush=True)
-    wall = time.perf_counter() - t1
+    step_compile = step_s[0] - float(np.median(step_s[1:])) if len(step_s) > 1 else \
+        (step_s[0] if step_s else 0.0)
+    step_compile = max(step_compile, 0.0)
+    compile_s += step_compile
+    wall = time.perf_counter() - t1 - step_compile
     results = []
     for c, (clip, src) in enumerate(zip(clips, sources)):
         b = best[c]
