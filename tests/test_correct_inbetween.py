@@ -128,16 +128,19 @@ def test_joint_position_loss_by_hand_and_from_features(clips):
     key = jax.random.key(3)
     off = TR.eval_loss(TINY, init, data, mean, std, key)
     with_fk = TINY.replace(w_fk=10.0)
-    on = TR.eval_loss(with_fk, init, data, mean, std, key)
+    # The terms and the fk term's gradient in one program (each loss program takes a while to
+    # compile here), evaluated again after the step below.
+    fk_and_grad = jax.jit(jax.value_and_grad(
+        lambda p: (lambda t: (t["fk"], t))(TR.eval_loss(with_fk, p, data, mean, std, key)),
+        has_aux=True))
+    (_, on), grad = fk_and_grad(init)
     assert "fk" not in off and float(on["fk"]) > 0
     np.testing.assert_allclose(on["total"], off["total"] + 10.0 * on["fk"], rtol=1e-5)
-    # Its gradient reaches the network: a small step against it lowers the term (evaluated by
-    # the program compiled for `on` above: each loss program takes a while to compile here).
-    grad = jax.grad(lambda p: TR.eval_loss(with_fk, p, data, mean, std, key)["fk"])(init)
+    # Its gradient reaches the network: a small step against it lowers the term.
     norm = float(jnp.sqrt(sum(jnp.sum(g ** 2) for g in jax.tree.leaves(grad))))
     assert np.isfinite(norm) and norm > 0
     stepped = jax.tree.map(lambda p, g: p - 0.01 / norm * g, init, grad)
-    assert float(TR.eval_loss(with_fk, stepped, data, mean, std, key)["fk"]) < float(on["fk"])
+    assert float(fk_and_grad(stepped)[0][0]) < float(on["fk"])
 
 
 def test_rendered_crops_match_cropped_video_masks(clips):
