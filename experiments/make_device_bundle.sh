@@ -5,9 +5,10 @@
 # plain folders), drops what the GPU run never loads (warp's CPU compiler, examples, tests, MuJoCo's
 # studio, MJX's test data), compresses with xz (the deflate wheels come to 176 MiB, this to ~86 MiB)
 # and splits into PARTS parts (default 4) small enough to travel beside the working tree (64 MiB a
-# call, the tree included: with the shipped in-betweener the tree is ~23 MiB, so halves of the
-# ~86 MiB bundle no longer fit, and a quarter leaves room for a carried pre-training state, .pt/,
-# of ~16 MiB). Part i of N is .d<i+1>/dpart<i>of<N>.
+# call, the tree included: with the shipped in-betweener and controller the tree is ~35 MiB, so a
+# third of the ~86 MiB bundle only just fits beside it and a quarter (~22 MiB) is the most that
+# does with room to spare; carry a pre-training state, .pt/ of ~16 MiB, in a call of its own).
+# Part i of N is .d<i+1>/dpart<i>of<N>.
 set -euo pipefail
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
