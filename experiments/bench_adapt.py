@@ -62,7 +62,7 @@ from mjxrestore.degrade import degrade, preset
 from mjxrestore.env import imitation as E
 from mjxrestore.env.observation import BodyState
 from mjxrestore.env.termination import termination_terms
-from mjxrestore.metrics.imitation import imitation_metrics
+from mjxrestore.metrics.imitation import imitation_metrics, tracked_share
 from mjxrestore.motion.clip import ClipError, atomic_write_text
 from mjxrestore.motion.io import detect_format, load_clip
 from mjxrestore.motion.kinematics import forward_kinematics
@@ -221,7 +221,7 @@ def tracking(out_clip, ref_clip, cfg, bucket: int) -> dict:
     m = {k: float(v) for k, v in jax.device_get(m).items()}
     m["fail_frame"] = min(m["fail_frame"], T)
     m["term_frame"] = min(m["term_frame"], T)
-    m["tracked"] = min(1.0, m["fail_frame"] / max(T - 1, 1))
+    m["tracked"] = tracked_share(int(m["fail_frame"]), T)
     return m
 
 

@@ -312,6 +312,13 @@ def test_imitation_metrics_and_to_host():
     masked = M.to_host(M.imitation_metrics(bad_sim, ref, mask=np.arange(6) != 4))
     assert masked["success"] == 1.0
     assert all(type(v) is float for v in ok.values())
+    # Tracked share of the simulated frames 1..5: frames 1-3 before the failure at 4 -> 3/5;
+    # failing at the last frame is not the whole clip; no failure is.
+    from mjxrestore.metrics.imitation import tracked_share
+
+    assert tracked_share(int(bad["fail_frame"]), 6) == pytest.approx(3 / 5)
+    assert tracked_share(5, 6) == pytest.approx(4 / 5) and tracked_share(1, 6) == 0.0
+    assert tracked_share(int(ok["fail_frame"]), 6) == 1.0 and tracked_share(64, 6) == 1.0
     batched = M.to_host(jax.vmap(M.imitation_metrics)(jnp.stack([ref, bad_sim]),
                                                       jnp.stack([ref, ref])))
     assert batched["success"] == [1.0, 0.0]

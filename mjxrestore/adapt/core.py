@@ -24,6 +24,7 @@ import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.env import imitation as E
+from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.kinematics import from_qpos
 from mjxrestore.motion.library import bucket_length, build_library
@@ -509,7 +510,7 @@ def _many_evaluations(m_eval, clips, iteration: int) -> list[dict]:
     fail = np.asarray(m_eval["fail_frame"])
     mpjpe = np.asarray(m_eval["mpjpe_g"])
     return [{"iteration": iteration, "success": bool(success[c]),
-             "tracked": min(1.0, float(fail[c]) / max(clip.num_frames - 1, 1)),
+             "tracked": tracked_share(int(fail[c]), clip.num_frames),
              "fail_frame": int(fail[c]), "mpjpe_g": float(mpjpe[c])}
             for c, clip in enumerate(clips)]
 

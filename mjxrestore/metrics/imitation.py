@@ -27,3 +27,12 @@ def imitation_metrics(sim_joints, ref_joints, mask=None, threshold: float = 0.5)
                 mpjpe=pose.mpjpe(sim_joints, ref_joints, mask, root=0),
                 pa_mpjpe=pose.pa_mpjpe(sim_joints, ref_joints, mask),
                 fail_frame=fail_frame)
+
+
+def tracked_share(fail_frame: int, num_frames: int) -> float:
+    """Share of a clip's simulated frames (1 .. T-1: frame 0 is the reference state a rollout
+    starts from) tracked before the first failing frame `fail_frame` (as `imitation_metrics`
+    gives it); 1.0 when no frame of the clip fails, below 1 whenever one does."""
+    if fail_frame >= num_frames:
+        return 1.0
+    return max(int(fail_frame) - 1, 0) / max(num_frames - 1, 1)
