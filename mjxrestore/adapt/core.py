@@ -372,9 +372,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             if progress:
                 print(_progress_line(it, a.max_iters, latest, success,
                                      np.asarray(host_m["reward/total"])), flush=True)
-    step_compile = step_s[0] - float(np.median(step_s[1:])) if len(step_s) > 1 else \
-        (step_s[0] if step_s else 0.0)
-    step_compile = max(step_compile, 0.0)
+    # All of a lone first call counts as compiling: there is no later call to subtract.
+    step_compile = max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
     compile_s += step_compile
     wall = time.perf_counter() - t1 - step_compile
     results = []
