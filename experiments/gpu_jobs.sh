@@ -39,13 +39,14 @@ job_env_grid() {
 
 # policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
 # /root/pt when a previous call left a policy there, and leaves its own there for the next. On a
-# fresh machine /root/pt is seeded from a carried .pt/ (git-excluded: policy.msgpack(+.json) and
-# disc.msgpack from an earlier call's $OUT), else from the committed training state (the shipped
-# default controller, mjxrestore/data/policies/default.msgpack(+.json), and its discriminator,
-# experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without
-# a carry (ignored folders do not outlive a session's checkout). PRETRAIN_FRESH=1: start anew.
-# /root/pt (the training state a call leaves for the next) seeded on a fresh machine from a
-# carried .pt/, else from the committed training state; nothing when neither is there.
+# fresh machine /root/pt is seeded by _seed_pt. PRETRAIN_FRESH=1: start anew.
+
+# /root/pt (the training state a call leaves for the next), seeded on a fresh machine from a
+# carried .pt/ (git-excluded: policy.msgpack(+.json) and disc.msgpack from an earlier call's $OUT),
+# else from the committed training state (the shipped default controller,
+# mjxrestore/data/policies/default.msgpack(+.json), and its discriminator,
+# experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without a
+# carry (ignored folders do not outlive a session's checkout); nothing when neither is there.
 _seed_pt() {
   local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
   [ -f /root/pt/policy.msgpack ] && return
