@@ -45,6 +45,11 @@ from mjxrestore.rl.ppo_loss import PPOBatch, kl_adaptive_lr, ppo_loss
 AXIS = "data"
 
 
+def _l2_norm(tree) -> jax.Array:
+    """Euclidean norm of every leaf together (optax.global_norm, deprecated in optax 0.2.9)."""
+    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
+
+
 class TrainState(NamedTuple):
     params: PPOParams
     opt_state: Any
@@ -291,7 +296,7 @@ class Trainer:
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
             params = optax.apply_updates(params, updates)
             return (params, opt_state), {**terms, "loss": loss,
-                                         "grad_norm": optax.global_norm(grads)}
+                                         "grad_norm": _l2_norm(grads)}
 
         def epoch(carry, key):
             params, opt_state = carry
