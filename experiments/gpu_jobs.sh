@@ -42,9 +42,10 @@ job_env_grid() {
 # fresh machine /root/pt is seeded by _seed_pt. PRETRAIN_FRESH=1: start anew.
 
 # /root/pt (the training state a call leaves for the next), seeded on a fresh machine from a
-# carried .pt/ (git-excluded: policy.msgpack(+.json) and disc.msgpack from an earlier call's $OUT),
-# else from the committed training state (the shipped default controller,
-# mjxrestore/data/policies/default.msgpack(+.json), and its discriminator,
+# carried .pt/ (git-excluded: policy.msgpack(+.json), disc.msgpack and eval.json from an earlier
+# call's $OUT), else from the committed training state (the shipped default controller,
+# mjxrestore/data/policies/default.msgpack(+.json, _eval.json: the clip start weights of the
+# resumed run come from that evaluation), and its discriminator,
 # experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without a
 # carry (ignored folders do not outlive a session's checkout); nothing when neither is there.
 _seed_pt() {
@@ -53,9 +54,10 @@ _seed_pt() {
   mkdir -p /root/pt
   if [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
     cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
+    if [ -f .pt/eval.json ]; then cp .pt/eval.json /root/pt/; fi
   elif [ -f "$shipped" ] && [ -f "$disc" ]; then
     cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
-      && cp "$disc" /root/pt/
+      && cp "$disc" /root/pt/ && cp "${shipped%.msgpack}_eval.json" /root/pt/eval.json
   fi
 }
 
@@ -68,9 +70,10 @@ job_pretrain() {
   timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" "${resume[@]}" --out "$OUT" \
     --deadline $((limit - 20)) \
     env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log > "$OUT/pretrain.log"
-  grep -E "compiled|resumed|saved|eval:" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
+  grep -E "compiled|resumed|saved|eval|clip start" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
   if [ -f "$OUT/policy.msgpack" ]; then
     mkdir -p /root/pt && cp "$OUT"/policy.msgpack "$OUT"/policy.msgpack.json "$OUT"/disc.msgpack /root/pt/
+    if [ -f "$OUT/eval.json" ]; then cp "$OUT/eval.json" /root/pt/; fi
     cat "$OUT/metrics.jsonl" >> /root/pt/metrics_all.jsonl 2>/dev/null
   fi
 }

@@ -25,9 +25,10 @@ from flax import serialization
 from mjxrestore.config import load_config
 from mjxrestore.metrics.host import to_host
 from mjxrestore.rl import normalization as N
+from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import load_policy_export
 from mjxrestore.rl.evaluate import evaluate
-from mjxrestore.rl.run import build, export_policy
+from mjxrestore.rl.run import build, export_policy, reweight
 from mjxrestore.stopping import GracefulStop
 
 DEFAULTS = ["ppo.policy_sizes=[1024,512,256]", "ppo.value_sizes=[1024,512,256]",
@@ -48,6 +49,10 @@ def main():
                     "training stops --eval-reserve seconds before it; 0: only --minutes")
     ap.add_argument("--eval-reserve", type=float, default=90.0,
                     help="seconds kept for the final export and the eval (compile included)")
+    ap.add_argument("--reweight-minutes", type=float, default=3.0,
+                    help="minutes between evaluations that move train.hard_clip_share of the "
+                    "episode starts to the clips the policy loses (rl.sampling; appended to "
+                    "evals.jsonl); 0: never. A resumed run starts from --resume's eval.json")
     ap.add_argument("--out", default=os.environ.get("OUT", "runs/pretrain_gpu"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
@@ -72,6 +77,20 @@ def main():
         print(f"resumed at iteration {start_iter}", flush=True)
     t0 = time.perf_counter()
     step = trainer.compile(state).lower(state).compile()
+    prev = os.path.join(args.resume, "eval.json") if args.resume else None
+    if args.reweight_minutes > 0 and prev and os.path.exists(prev):
+        with open(prev) as f:
+            last = json.load(f)
+        if last.get("names") == [c.name for c in clips]:
+            lib = trainer.env_params.lib
+            w = sampling.clip_weights(
+                np.asarray(lib.durations()), cfg.train.clip_weighting,
+                sampling.untracked_shares(last["fail_frame"], np.asarray(lib.lengths)),
+                cfg.train.hard_clip_share)
+            step = step.with_env_params(trainer.replicated_env_params(
+                sampling.with_clip_weights(trainer.env_params, w)))
+            print(f"clip start weights from {prev} (iteration {last.get('iteration')}, "
+                  f"success {last['success_rate'] * 100:.1f} %)", flush=True)
     print(f"compiled in {time.perf_counter() - t0:.1f} s; {trainer.num_envs} envs, "
           f"{len(clips)} clips, impl {trainer.env_params.static.impl}", flush=True)
     budget = args.minutes * 60.0
@@ -92,7 +111,9 @@ def main():
         os.replace(tmp, os.path.join(args.out, "disc.msgpack"))
         print(f"saved policy and discriminator at iteration {i}", flush=True)
 
-    last_save = time.perf_counter()
+    last_save = last_reweight = time.perf_counter()
+    eval_s = 0.0
+    evals_path = os.path.join(args.out, "evals.jsonl")
     with open(os.path.join(args.out, "metrics.jsonl"), "a") as log, \
             GracefulStop("pre-training") as stop:  # SIGTERM (timeout): save and evaluate
         while time.perf_counter() - t_start < budget and not stop.requested:
@@ -101,13 +122,21 @@ def main():
             if args.save_every > 0 and time.perf_counter() - last_save > args.save_every * 60:
                 save(state, i)
                 last_save = time.perf_counter()
+            if args.reweight_minutes > 0 \
+                    and time.perf_counter() - last_reweight > args.reweight_minutes * 60:
+                t_eval = time.perf_counter()
+                ep = reweight(trainer, cfg, state, clips, i, evals_path)
+                step = step.with_env_params(trainer.replicated_env_params(ep))
+                last_reweight = time.perf_counter()
+                eval_s += last_reweight - t_eval  # not training time (the budget counts it)
             if i % 10 == 0:
                 h = to_host(m)
                 el = time.perf_counter() - t_start
-                h.update(iteration=i, env_steps=i * per_iter, elapsed_s=el)
+                h.update(iteration=i, env_steps=i * per_iter, elapsed_s=el, eval_s=eval_s)
                 log.write(json.dumps(h) + "\n")
                 log.flush()
-                print(f"it {i} | {(i - start_iter) * per_iter / el:,.0f} env steps/s | task "
+                sps = (i - start_iter) * per_iter / (el - eval_s)
+                print(f"it {i} | {sps:,.0f} env steps/s | task "
                       f"{h['reward/task']:.3f} style {h['reward/style']:.3f} | ep "
                       f"{h['episode/length']:.2f}s | term {h['episode/terminated_rate']:.2f} | "
                       f"disc acc {h.get('amp/accuracy', float('nan')):.2f}", flush=True)

@@ -56,8 +56,8 @@ class Checkpointer:
         leaves, treedef = jax.tree_util.tree_flatten(jax.device_get(like))
         abstract = _payload(jax.device_get(like))
         restored = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
-        out = [restored[str(i)] if str(i) in restored else np.zeros(np.shape(x), np.asarray(x).dtype)
-               for i, x in enumerate(leaves)]
+        out = [restored[str(i)] if str(i) in restored
+               else np.zeros(np.shape(x), np.asarray(x).dtype) for i, x in enumerate(leaves)]
         return step, jax.tree_util.tree_unflatten(treedef, out)
 
     def close(self):

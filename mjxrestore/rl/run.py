@@ -28,6 +28,7 @@ import numpy as np
 
 from mjxrestore.env import imitation as E
 from mjxrestore.motion.clip import atomic_write_text
+from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import Checkpointer, save_policy
 from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
 from mjxrestore.rl.trainer import MemberHP, Trainer, TrainState, make_mesh
@@ -54,6 +55,9 @@ class TrainConfig:
     distributed: bool = False         # call jax.distributed.initialize() (multi-host launch)
     clips: list[str] = dataclasses.field(default_factory=list)  # files or globs; empty: shipped
     mirror: bool = True               # add left/right mirrored copies of every clip
+    clip_weighting: str = "uniform"   # episode starts per clip: uniform | duration (rl.sampling)
+    hard_clip_share: float = 0.5      # share of starts moved to clips the last eval lost
+    reweight_every: int = 0           # iterations between evals that reweight (0: never)
     tensorboard: bool = True
     vmap_seeds: int = 1               # N > 1: seeds seed..seed+N-1 trained in one program
     vmap_sweep: bool = False          # a numeric grid (`sweepable_keys`) as one vmapped program
@@ -66,6 +70,12 @@ class TrainConfig:
                              f"{self.checkpoint_every}")
         if not isinstance(self.vmap_seeds, int) or self.vmap_seeds < 1:
             raise ValueError(f"train.vmap_seeds must be an int >= 1, got {self.vmap_seeds!r}")
+        if self.clip_weighting not in sampling.WEIGHTINGS:
+            raise ValueError(f"train.clip_weighting must be one of {sampling.WEIGHTINGS}, got "
+                             f"{self.clip_weighting!r}")
+        if not 0.0 <= self.hard_clip_share <= 1.0 or self.reweight_every < 0:
+            raise ValueError(f"train: hard_clip_share in [0, 1] and reweight_every >= 0 "
+                             f"required, got {self.hard_clip_share}, {self.reweight_every}")
         if self.vmap_select not in SELECT:
             raise ValueError(f"train.vmap_select must be one of {SELECT}, got "
                              f"{self.vmap_select!r}")
@@ -99,7 +109,9 @@ def build(cfg, clips=None):
     from mjxrestore.motion.library import build_library
 
     clips = clips if clips is not None else load_training_clips(cfg)
-    lib = build_library(clips, fps=cfg.env.control_hz)
+    lib = build_library(clips, fps=cfg.env.control_hz,
+                        weights=sampling.base_weights([c.duration for c in clips],
+                                                      cfg.train.clip_weighting))
     env_params = E.make_params(cfg.env, lib, cfg.humanoid)
     mesh = make_mesh(cfg.train.num_devices)
     return Trainer(env_params, cfg.ppo, cfg.amp, cfg.env.num_envs, mesh), clips
@@ -183,12 +195,22 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     print(f"compiled the training iteration in {compile_s:.1f} s "
           f"({trainer.num_envs} envs x {cfg.ppo.unroll_length} steps, "
           f"{trainer.mesh.devices.size} device(s), {len(clips)} clips)", flush=True)
+    evals_path = run_dir / "evals.jsonl"
+    if start and cfg.train.reweight_every:  # go on with the start weights the last eval set
+        last = last_clip_weights(evals_path, trainer.env_params.lib.num_clips)
+        if last is not None:
+            compiled = compiled.with_env_params(trainer.replicated_env_params(
+                sampling.with_clip_weights(trainer.env_params, last)))
     writer = _tensorboard(run_dir / "tb") if cfg.train.tensorboard else None
     show = _Progress(cfg.train.iterations, trainer.num_envs * cfg.ppo.unroll_length)
     show.last_i = start
     with open(run_dir / "metrics.jsonl", "a") as log, GracefulStop("pre-training") as stop:
         for i in range(start + 1, cfg.train.iterations + 1):
             state, metrics = compiled(state)
+            if cfg.train.reweight_every and i % cfg.train.reweight_every == 0 \
+                    and not stop.requested:
+                ep = reweight(trainer, cfg, state, clips, i, evals_path, progress)
+                compiled = compiled.with_env_params(trainer.replicated_env_params(ep))
             if i % cfg.train.log_every == 0 or i == cfg.train.iterations or stop.requested:
                 m = to_host(metrics)
                 m["iteration"] = i
@@ -208,6 +230,51 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     if writer is not None:
         writer.close()
     return export_policy(run_dir / "policy.msgpack", trainer, state, cfg)
+
+
+def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
+             evals_path=None, progress: bool = True) -> E.EnvParams:
+    """Evaluate the policy on every training clip from frame 0 (`rl.evaluate`) and return the
+    trainer's env params with clip start weights that give `train.hard_clip_share` of the starts
+    to the clips it lost (`rl.sampling`); the evaluation and the weights are appended to
+    `evals_path` (a success-rate curve of the run)."""
+    from mjxrestore.rl import evaluate as EV
+
+    normalize = cfg.ppo.normalize_obs
+    res = EV.evaluate(trainer.env_params, trainer.nets, state.params.policy,
+                      state.obs_stats if normalize else None,
+                      cfg.ppo.obs_clip if normalize else None)
+    res.pop("rollout")
+    lib = trainer.env_params.lib
+    untracked = sampling.untracked_shares(res["fail_frame"], np.asarray(lib.lengths))
+    weights = sampling.clip_weights(np.asarray(lib.durations()), cfg.train.clip_weighting,
+                                    untracked, cfg.train.hard_clip_share)
+    if evals_path is not None:
+        row = {"iteration": int(iteration), "success_rate": res["success_rate"],
+               "mean_mpjpe_g": res["mean_mpjpe_g"], "names": [c.name for c in clips],
+               "success": res["success"], "fail_frame": res["fail_frame"],
+               "weights": weights.tolist()}
+        with open(evals_path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+    if progress:
+        top = np.argsort(-weights)[:3]
+        print(f"eval at iteration {iteration}: success {res['success_rate'] * 100:.1f} % of "
+              f"{len(clips)} clips, MPJPE-G {res['mean_mpjpe_g']:.0f} mm; most starts: "
+              + ", ".join(f"{clips[k].name} {weights[k] * 100:.1f} %" for k in top), flush=True)
+    return sampling.with_clip_weights(trainer.env_params, weights)
+
+
+def last_clip_weights(evals_path, num_clips: int):
+    """The start weights of the last row of an `evals.jsonl` (None when there is none, or it is
+    for another number of clips)."""
+    path = pathlib.Path(evals_path)
+    if not path.exists():
+        return None
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    if not lines:
+        return None
+    w = json.loads(lines[-1]).get("weights")
+    return np.asarray(w) if w is not None and len(w) == num_clips else None
 
 
 # --- several trainings in one program -------------------------------------------------------------

@@ -411,9 +411,11 @@ class Trainer:
     def place(self, state: TrainState) -> TrainState:
         return jax.device_put(state, self.shardings(state))
 
-    def replicated_env_params(self) -> E.EnvParams:
-        """The env params (MJX model, motion library, hyperparameters) on every device."""
-        return jax.device_put(self.env_params, NamedSharding(self.mesh, P()))
+    def replicated_env_params(self, env_params: E.EnvParams | None = None) -> E.EnvParams:
+        """The env params (MJX model, motion library, hyperparameters; default the trainer's)
+        on every device."""
+        ep = self.env_params if env_params is None else env_params
+        return jax.device_put(ep, NamedSharding(self.mesh, P()))
 
     def compile(self, state: TrainState) -> "CompiledIteration":
         """jit(iteration) with the state's shardings in and out, its buffers donated, and the
@@ -484,6 +486,11 @@ class CompiledIteration:
         if self._compiled is not None:
             return self._compiled(self._ep, state)
         return self._fn(self._ep, state)
+
+    def with_env_params(self, env_params) -> "CompiledIteration":
+        """The same program (compiled form included) bound to other env params of the same
+        shapes, placed as the bound ones are (e.g. new clip start weights: no recompile)."""
+        return CompiledIteration(self._fn, env_params, self._compiled)
 
     def lower(self, state):
         lowered = self._fn.lower(self._ep, state)
