@@ -204,6 +204,9 @@ def test_vmapped_runs_are_single_device_and_clipping_is_static(motions_dir, tmp_
     with pytest.raises(ValueError, match="ppo.max_grad_norm is 0"):
         R.pretrain_grid(overrides=overrides(motions_dir, run_dir, "train.vmap_sweep=true",
                                             "ppo.max_grad_norm=0,1"), progress=False)
+    with pytest.raises(ValueError, match="reweight_every=5.*single trainings"):
+        R.pretrain(load_config(overrides=overrides(motions_dir, run_dir, "train.vmap_seeds=2",
+                                                   "train.reweight_every=5")), progress=False)
     assert not run_dir.exists()
     with pytest.raises(ValueError, match="train.vmap_seeds"):
         load_config(overrides=["train.vmap_seeds=0"])

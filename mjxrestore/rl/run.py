@@ -484,6 +484,10 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
                          f"in one program run on a single device for now; got "
                          f"train.num_devices={tc.num_devices}, train.distributed="
                          f"{tc.distributed} (use train.num_devices=1, or one run per device)")
+    if tc.reweight_every:
+        raise ValueError(f"train.reweight_every={tc.reweight_every}: reweighting clip starts "
+                         f"by evaluation runs in single trainings only (train.vmap_seeds=1, no "
+                         f"train.vmap_sweep); set train.reweight_every=0 here")
     if len(cfgs) > 1:
         check_vmap_grid(cfgs, labels)
     run_dir = pathlib.Path(tc.run_dir)
