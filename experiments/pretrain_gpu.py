@@ -28,7 +28,7 @@ from mjxrestore.rl import normalization as N
 from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import load_policy_export
 from mjxrestore.rl.evaluate import evaluate
-from mjxrestore.rl.run import build, export_policy, reweight
+from mjxrestore.rl.run import build, export_policy, reweight, weights_from_eval
 from mjxrestore.stopping import GracefulStop
 
 DEFAULTS = ["ppo.policy_sizes=[1024,512,256]", "ppo.value_sizes=[1024,512,256]",
@@ -77,22 +77,18 @@ def main():
         print(f"resumed at iteration {start_iter}", flush=True)
     t0 = time.perf_counter()
     step = trainer.compile(state).lower(state).compile()
+    print(f"compiled in {time.perf_counter() - t0:.1f} s; {trainer.num_envs} envs, "
+          f"{len(clips)} clips, impl {trainer.env_params.static.impl}", flush=True)
     prev = os.path.join(args.resume, "eval.json") if args.resume else None
     if args.reweight_minutes > 0 and prev and os.path.exists(prev):
         with open(prev) as f:
             last = json.load(f)
         if last.get("names") == [c.name for c in clips]:
-            lib = trainer.env_params.lib
-            w = sampling.clip_weights(
-                np.asarray(lib.durations()), cfg.train.clip_weighting,
-                sampling.untracked_shares(last["fail_frame"], np.asarray(lib.lengths)),
-                cfg.train.hard_clip_share)
+            w = weights_from_eval(trainer, cfg, last["fail_frame"])
             step = step.with_env_params(trainer.replicated_env_params(
                 sampling.with_clip_weights(trainer.env_params, w)))
             print(f"clip start weights from {prev} (iteration {last.get('iteration')}, "
                   f"success {last['success_rate'] * 100:.1f} %)", flush=True)
-    print(f"compiled in {time.perf_counter() - t0:.1f} s; {trainer.num_envs} envs, "
-          f"{len(clips)} clips, impl {trainer.env_params.static.impl}", flush=True)
     budget = args.minutes * 60.0
     t_start = time.perf_counter()
     if args.deadline > 0:  # a limit cut into the eval before: stop training in time for it

@@ -245,10 +245,7 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
                       state.obs_stats if normalize else None,
                       cfg.ppo.obs_clip if normalize else None)
     res.pop("rollout")
-    lib = trainer.env_params.lib
-    untracked = sampling.untracked_shares(res["fail_frame"], np.asarray(lib.lengths))
-    weights = sampling.clip_weights(np.asarray(lib.durations()), cfg.train.clip_weighting,
-                                    untracked, cfg.train.hard_clip_share)
+    weights = weights_from_eval(trainer, cfg, res["fail_frame"])
     if evals_path is not None:
         row = {"iteration": int(iteration), "success_rate": res["success_rate"],
                "mean_mpjpe_g": res["mean_mpjpe_g"], "names": [c.name for c in clips],
@@ -262,6 +259,16 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
               f"{len(clips)} clips, MPJPE-G {res['mean_mpjpe_g']:.0f} mm; most starts: "
               + ", ".join(f"{clips[k].name} {weights[k] * 100:.1f} %" for k in top), flush=True)
     return sampling.with_clip_weights(trainer.env_params, weights)
+
+
+def weights_from_eval(trainer: Trainer, cfg, fail_frames) -> np.ndarray:
+    """Clip start weights (`rl.sampling.clip_weights`, the config's weighting and hard share)
+    from an evaluation's per-clip first failing frames on the trainer's library."""
+    lib = trainer.env_params.lib
+    return sampling.clip_weights(
+        np.asarray(lib.durations()), cfg.train.clip_weighting,
+        sampling.untracked_shares(fail_frames, np.asarray(lib.lengths)),
+        cfg.train.hard_clip_share)
 
 
 def last_clip_weights(evals_path, num_clips: int):

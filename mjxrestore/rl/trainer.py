@@ -489,7 +489,8 @@ class CompiledIteration:
 
     def with_env_params(self, env_params) -> "CompiledIteration":
         """The same program (compiled form included) bound to other env params of the same
-        shapes, placed as the bound ones are (e.g. new clip start weights: no recompile)."""
+        shapes (e.g. new clip start weights: no recompile); place them as `compile` did, with
+        `Trainer.replicated_env_params`."""
         return CompiledIteration(self._fn, env_params, self._compiled)
 
     def lower(self, state):
