@@ -12,6 +12,13 @@ rate, put on the floor and degraded by `mjxrestore.degrade` at a preset, seeded 
   +tta   + test-time adaptation iterations (PPO on the clip, full reward)
   +rr    + relative reward: the full PTM, `adapt`'s defaults
 
+and two leave-one-out rows, each the full PTM with one setting off (in the cumulative rows the
+zero-iteration rows +ret and +rf track exactly as `none` does, so only these show what relaxed
+termination and the residual force do for adaptation):
+
+  ptm-ret   the full PTM with the strict (pre-training) early termination
+  ptm-rf    the full PTM without residual force
+
 Rows without TTA run zero adaptation iterations: the deterministic rollout from frame 0 of the
 policy `adapt` would start from under that row's settings (residual outputs at their initial
 values). Rows with TTA call `adapt`. Each row's resulting motion is scored against the degraded
@@ -101,7 +108,12 @@ ROWS = (
         "adaptation iterations on (adapt.max_iters), full (absolute-position) reward"),
     Row("+rr", "+ relative reward", True, True, True, True,
         "the full PTM: adapt's defaults (relative reward, relative termination, residual force)"),
+    Row("ptm-ret", "full PTM without relaxed early termination", False, True, True, True,
+        "leave-one-out: adaptation with the strict (pre-training) termination instead"),
+    Row("ptm-rf", "full PTM without residual force", True, False, True, True,
+        "leave-one-out: adaptation with no residual outputs (plain humanoid dynamics)"),
 )
+FULL_PTM = "+rr"
 ROW_BY_NAME = {r.name: r for r in ROWS}
 PHYSICAL = ("gp", "float", "fs", "sp")
 
@@ -320,7 +332,7 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
              over_budget, out: list, write) -> None:
     """adapt_many (full PTM) over batches of `batch` clips, shortest first (less padding); one
     record per batch appended to `out`, `write()` after each."""
-    full = row_config(cfg, ROWS[-1])
+    full = row_config(cfg, ROW_BY_NAME[FULL_PTM])
     order = sorted(items, key=lambda it: it["frames"])
     batch = batch or len(order)
     for b in range(0, len(order), batch):
@@ -404,7 +416,7 @@ def summarize(records: list[dict], rows: list[str], many: list[dict]) -> dict:
     reference = {k: {m: _mean([r["reference"][k][m] for r in done])
                      for m in ("wa_mpjpe", "w_mpjpe") + PHYSICAL} for k in ("input", "clean")}
     tta = [n for n in rows if ROW_BY_NAME[n].tta]
-    final = tta[-1] if tta else None
+    final = FULL_PTM if FULL_PTM in rows else (tta[0] if tta else None)
     before_after = None
     timing = None
     if final:
@@ -650,14 +662,14 @@ def main(argv=None):
                 x, out = run_row(row, item, start, cfg, bucket, args.verbose)
             except Exception as e:  # noqa: BLE001 - record, keep going with the next row
                 rec.setdefault("errors", {})[n] = repr(e)[:1000]
-                print(f"    {n:5}: FAILED {rec['errors'][n]}", flush=True)
+                print(f"    {n:7}: FAILED {rec['errors'][n]}", flush=True)
                 write()
                 continue
             rec["rows"][n] = x
             tr, rs = x["tracking"], x["restoration"]
             timing = (f"{x['iterations']} it, compile {x['compile_s']:.1f} s, adapt "
                       f"{x['adapt_s']:.1f} s" if row.tta else f"eval {x['eval_s']:.1f} s")
-            print(f"    {n:5}: success {int(tr['success'])} (tracked {tr['tracked'] * 100:.0f}%, "
+            print(f"    {n:7}: success {int(tr['success'])} (tracked {tr['tracked'] * 100:.0f}%, "
                   f"completed {int(tr['completed'])}), MPJPE_g {tr['mpjpe_g']:.0f} mm, WA-MPJPE "
                   f"{rs['wa_mpjpe']:.0f} mm, GP {rs['gp']:.1f} Float {rs['float']:.0f} FS "
                   f"{rs['fs']:.1f} SP {rs['sp']:.1f}; {timing}", flush=True)
