@@ -134,7 +134,9 @@ job_correct_bench() {
 }
 
 # bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (seeded from a
-# carried .pt/ on a fresh machine). The first 5 s of each clip (150 frames: the adaptation
+# carried .pt/ on a fresh machine), else from a carried .pa/policy.msgpack (the policy export
+# alone, 13 MB: with the lean tree it fits beside bundle parts .d3+.d4 in one call; .pt does not).
+# The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first 5 s of each clip (150 frames: the adaptation
 # issue's clip length), everyday clips first, all padded to one length (adapt.bucket=192, the
 # bucket of 150 frames), so each row compiles once.
 ADAPT_CLIPS="deepmimic/humanoid3d_walk.txt,deepmimic/humanoid3d_run.txt,deepmimic/humanoid3d_jump.txt"
@@ -145,9 +147,12 @@ ADAPT_CLIPS+=",deepmimic/*.txt"
 job_adapt_bench() {
   local minutes=${1:-4} limit=${2:-330}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
   _seed_pt
-  [ -f /root/pt/policy.msgpack ] || { echo "job_adapt_bench: no policy (carry .pt)"; return 1; }
-  timeout "$limit" python experiments/bench_adapt.py --policy /root/pt/policy.msgpack \
+  local policy=/root/pt/policy.msgpack
+  [ -f "$policy" ] || policy=.pa/policy.msgpack
+  [ -f "$policy" ] || { echo "job_adapt_bench: no policy (carry .pt or .pa)"; return 1; }
+  timeout "$limit" python experiments/bench_adapt.py --policy "$policy" \
     --clips "$ADAPT_CLIPS" --max-frames 150 --rows none,+tta,+rr --minutes "$minutes" \
+    --many-minutes "${ADAPT_MANY_MINUTES:-1.3}" \
     --out "$OUT" env.impl=warp adapt.num_envs=1024 adapt.max_iters=100 adapt.bucket=192 "$@" 2>&1 \
     | _log > "$OUT/bench_adapt.log"
   tail -30 "$OUT/bench_adapt.log"
