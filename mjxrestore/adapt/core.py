@@ -16,6 +16,7 @@ import dataclasses
 import functools
 import pathlib
 import time
+import warnings
 from typing import Any, Sequence
 
 import jax
@@ -254,6 +255,20 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
     return out.slice(0, min(out.num_frames, src.num_frames))
 
 
+def adaptation_impl(env_cfg, where: str = "adapt"):
+    """The env settings with the MJX implementation adaptation runs on. Known fault (2026-12-22,
+    H100): the vmapped adaptation iteration on MuJoCo Warp stops at its first step with an
+    UnexpectedTracerError (most likely a contact buffer shared by all worlds escaping the vmap
+    over clips); evaluation and pre-training on warp are fine. Until it is fixed, "auto" adapts
+    with MJX-JAX (which runs on the GPU too) and says so; env.impl=warp still forces warp."""
+    if env_cfg.impl != "auto" or E.resolve_impl("auto") != "warp":
+        return env_cfg
+    warnings.warn(f"{where}: env.impl=auto would pick MuJoCo Warp, whose adaptation step fails "
+                  "under the vmap over clips (known issue); adapting with impl='jax'. Pass "
+                  "env.impl=warp to force warp.", stacklevel=3)
+    return dataclasses.replace(env_cfg, impl="jax")
+
+
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
                where: str = "adapt_many") -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over clips, each with its own
@@ -271,6 +286,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         raise ValueError(f"{where}: no clips given")
     start = resolve_policy(policy or a.policy or None)
     env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
+    env_cfg = adaptation_impl(env_cfg, where)
     sources = list(clips)
     clips = [validate_clip(c, env_cfg.control_hz, where) for c in sources]
     L = bucket_length(max(c.num_frames for c in clips), a.bucket)
