@@ -60,8 +60,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.adapt import adapt, adapt_many
-from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid, adaptation_settings,
-                                   expand_to, restored_clip, validate_clip)
+from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid, adaptation_impl,
+                                   adaptation_settings, expand_to, restored_clip, validate_clip)
 from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, json_ready, shipped_clips
 from mjxrestore.bench.harness import evaluate as score_against_clean
 from mjxrestore.config import load_config, to_dict
@@ -605,7 +605,10 @@ def main(argv=None):
     fps = adaptation_settings(cfg, cfg.adapt, header)[0].control_hz
     bucket = cfg.adapt.bucket
     mismatch = humanoid_mismatch(cfg, header)
-    impl = E.resolve_impl(cfg.env.impl)
+    # Every row on the implementation adapt itself would use (adaptation_impl: not MuJoCo Warp
+    # under env.impl=auto, for now), so one table never mixes backends.
+    impl = E.resolve_impl(adaptation_impl(cfg.env, "bench_adapt").impl)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, impl=impl))
     os.makedirs(args.out, exist_ok=True)
     json_path = os.path.join(args.out, "bench_adapt.json")
     md_path = os.path.join(args.out, "bench_adapt.md")

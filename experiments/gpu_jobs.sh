@@ -136,9 +136,11 @@ job_correct_bench() {
 # bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (seeded from a
 # carried .pt/ on a fresh machine), else from a carried .pa/policy.msgpack (the policy export
 # alone, 13 MB: with the lean tree it fits beside bundle parts .d3+.d4 in one call; .pt does not).
-# The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first 5 s of each clip (150 frames: the adaptation
-# issue's clip length), everyday clips first, all padded to one length (adapt.bucket=192, the
-# bucket of 150 frames), so each row compiles once.
+# The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first
+# 5 s of each clip (150 frames: the adaptation issue's clip length), everyday clips first, all
+# padded to one length (adapt.bucket=192, the bucket of 150 frames), so each row compiles once.
+# It passes env.impl=warp, which forces MuJoCo Warp (its adaptation step has a known fault, see
+# adapt.core.adaptation_impl); pass env.impl=jax after the other arguments for the fallback.
 ADAPT_CLIPS="deepmimic/humanoid3d_walk.txt,deepmimic/humanoid3d_run.txt,deepmimic/humanoid3d_jump.txt"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_kick.txt,deepmimic/humanoid3d_punch.txt,cmu/01_01.bvh"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_dance_a.txt,deepmimic/humanoid3d_dance_b.txt"
