@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.adapt import adapt, adapt_many
-from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid, adaptation_impl,
+from mjxrestore.adapt.core import (DEFAULT_POLICY, adaptation_humanoid,
                                    adaptation_settings, expand_to, restored_clip, validate_clip)
 from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, json_ready, shipped_clips
 from mjxrestore.bench.harness import evaluate as score_against_clean
@@ -605,9 +605,8 @@ def main(argv=None):
     fps = adaptation_settings(cfg, cfg.adapt, header)[0].control_hz
     bucket = cfg.adapt.bucket
     mismatch = humanoid_mismatch(cfg, header)
-    # Every row on the implementation adapt itself would use (adaptation_impl: not MuJoCo Warp
-    # under env.impl=auto, for now), so one table never mixes backends.
-    impl = E.resolve_impl(adaptation_impl(cfg.env, "bench_adapt").impl)
+    # One implementation for every row (resolved once), so one table never mixes backends.
+    impl = E.resolve_impl(cfg.env.impl)
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, impl=impl))
     os.makedirs(args.out, exist_ok=True)
     json_path = os.path.join(args.out, "bench_adapt.json")

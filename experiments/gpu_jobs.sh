@@ -139,8 +139,7 @@ job_correct_bench() {
 # The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first
 # 5 s of each clip (150 frames: the adaptation issue's clip length), everyday clips first, all
 # padded to one length (adapt.bucket=192, the bucket of 150 frames), so each row compiles once.
-# It passes env.impl=warp, which forces MuJoCo Warp (its adaptation step has a known fault, see
-# adapt.core.adaptation_impl); pass env.impl=jax after the other arguments for the fallback.
+# It passes env.impl=warp (MuJoCo Warp); pass env.impl=jax after the other arguments for MJX-JAX.
 ADAPT_CLIPS="deepmimic/humanoid3d_walk.txt,deepmimic/humanoid3d_run.txt,deepmimic/humanoid3d_jump.txt"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_kick.txt,deepmimic/humanoid3d_punch.txt,cmu/01_01.bvh"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_dance_a.txt,deepmimic/humanoid3d_dance_b.txt"

@@ -322,22 +322,3 @@ def test_pretrained_policy_gains_residual_outputs_that_start_at_zero():
     back = expand_to(fitted, pre)
     np.testing.assert_allclose(np.asarray(small.policy.apply(back, obs)[0]), np.asarray(mean_pre),
                                atol=1e-6)
-
-
-def test_adaptation_impl_avoids_warp_only_for_auto(monkeypatch):
-    """'auto' that would pick MuJoCo Warp adapts with MJX-JAX (the warp adaptation step has a
-    known fault) and warns; an explicit impl is kept; 'auto' resolving to jax is untouched."""
-    import dataclasses
-
-    from mjxrestore.adapt import core
-    from mjxrestore.env import imitation as E
-
-    env = load_config().env
-    assert env.impl == "auto"
-    monkeypatch.setattr(E, "resolve_impl", lambda impl: "warp" if impl == "auto" else impl)
-    with pytest.warns(UserWarning, match="known issue"):
-        assert core.adaptation_impl(env, "adapt").impl == "jax"
-    forced = dataclasses.replace(env, impl="warp")
-    assert core.adaptation_impl(forced).impl == "warp"
-    monkeypatch.setattr(E, "resolve_impl", lambda impl: "jax" if impl == "auto" else impl)
-    assert core.adaptation_impl(env).impl == "auto"

@@ -16,7 +16,6 @@ import dataclasses
 import functools
 import pathlib
 import time
-import warnings
 from typing import Any, Sequence
 
 import jax
@@ -33,7 +32,7 @@ from mjxrestore.motion.processing import np_slerp
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl.checkpoint import load_policy_export, save_policy
-from mjxrestore.rl.trainer import Trainer, make_mesh
+from mjxrestore.rl.trainer import Trainer, make_mesh, with_shared_buffers
 
 DEFAULT_POLICY = pathlib.Path(__file__).resolve().parent.parent / "data" / "policies" / \
     "default.msgpack"
@@ -255,20 +254,6 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
     return out.slice(0, min(out.num_frames, src.num_frames))
 
 
-def adaptation_impl(env_cfg, where: str = "adapt"):
-    """The env settings with the MJX implementation adaptation runs on. Known fault (2026-12-22,
-    H100): the vmapped adaptation iteration on MuJoCo Warp stops at its first step with an
-    UnexpectedTracerError (most likely a contact buffer shared by all worlds escaping the vmap
-    over clips); evaluation and pre-training on warp are fine. Until it is fixed, "auto" adapts
-    with MJX-JAX (which runs on the GPU too) and says so; env.impl=warp still forces warp."""
-    if env_cfg.impl != "auto" or E.resolve_impl("auto") != "warp":
-        return env_cfg
-    warnings.warn(f"{where}: env.impl=auto would pick MuJoCo Warp, whose adaptation step fails "
-                  "under the vmap over clips (known issue); adapting with impl='jax'. Pass "
-                  "env.impl=warp to force warp.", stacklevel=3)
-    return dataclasses.replace(env_cfg, impl="jax")
-
-
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
                where: str = "adapt_many") -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over clips, each with its own
@@ -286,7 +271,6 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         raise ValueError(f"{where}: no clips given")
     start = resolve_policy(policy or a.policy or None)
     env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
-    env_cfg = adaptation_impl(env_cfg, where)
     sources = list(clips)
     clips = [validate_clip(c, env_cfg.control_hz, where) for c in sources]
     L = bucket_length(max(c.num_frames for c in clips), a.bucket)
@@ -294,12 +278,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *libs)
     humanoid = adaptation_humanoid(cfg, a, start[1] if start else None)
     C = len(clips)
-    if env_cfg.impl != "jax":
-        # MuJoCo Warp sizes its contact buffer for every world the program steps: here clips x
-        # num_envs (the vmap over clips), so the per-env slots are scaled by the clip count.
-        per_env = env_cfg.naconmax or E.WARP_BUFFERS[humanoid.contact_mode][0]
-        env_cfg = dataclasses.replace(env_cfg, naconmax=per_env * C)
-    env_params = E.make_params(env_cfg, libs[0], humanoid)
+    env_params = E.make_params(env_cfg, libs[0], humanoid, copies=C)  # C env batches at once
     base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
     spec = _Spec(base, L - 1, a.success_threshold)
     # Every clip gets the same seed: clips are independent problems, and so a clip's result does
@@ -470,13 +449,13 @@ def _adaptation_step(base: Trainer):
 
     def step(ep, lib, state, frozen, warmup):
         new, m = base.iteration(state, ep.replace(lib=lib))
+        new = with_shared_buffers(new, ep)
         hold = lambda o, n: jnp.where(warmup, o, n)  # noqa: E731
         new = new._replace(
             params=new.params._replace(policy=jax.tree_util.tree_map(
                 hold, state.params.policy, new.params.policy)),
             obs_stats=jax.tree_util.tree_map(hold, state.obs_stats, new.obs_stats))
-        keep = lambda o, n: jnp.where(frozen, o, n)  # noqa: E731
-        new = jax.tree_util.tree_map(keep, state, new)
+        new = E.select(frozen, state, new)
         m = dict(m)
         m["adapt/policy_update"] = change(state.params.policy, new.params.policy)
         m["adapt/value_update"] = change(state.params.value, new.params.value)

@@ -144,8 +144,12 @@ def resolve_impl(impl: str) -> str:
 
 
 def make_params(cfg: EnvConfig, lib: MotionLibrary, humanoid: HumanoidConfig | None = None,
-                skeleton=None) -> EnvParams:
-    """Build the model and everything the pure functions need, once, on the host."""
+                skeleton=None, copies: int = 1) -> EnvParams:
+    """Build the model and everything the pure functions need, once, on the host.
+
+    `copies`: how many env batches one program steps together (a vmap over clips in adapt, over
+    members in a vmapped sweep). MuJoCo Warp keeps one contact buffer for every world it steps,
+    so its size is per-env slots x num_envs x copies; MJX-JAX ignores it."""
     humanoid = humanoid or HumanoidConfig()
     mj_model = build_model(humanoid, skeleton)
     index = humanoid_index(mj_model)
@@ -155,7 +159,8 @@ def make_params(cfg: EnvConfig, lib: MotionLibrary, humanoid: HumanoidConfig | N
     if impl == "warp":
         # MuJoCo Warp keeps one contact buffer for all worlds and njmax rows per world.
         per_env, rows = WARP_BUFFERS[humanoid.contact_mode]
-        kw = {"naconmax": (cfg.naconmax or per_env) * cfg.num_envs, "njmax": cfg.njmax or rows}
+        kw = {"naconmax": (cfg.naconmax or per_env) * cfg.num_envs * max(int(copies), 1),
+              "njmax": cfg.njmax or rows}
     data0 = mjx.make_data(mj_model, impl=impl, **kw)
     substeps = int(round(1.0 / (cfg.control_hz * mj_model.opt.timestep)))
     if substeps < 1 or abs(substeps * mj_model.opt.timestep * cfg.control_hz - 1.0) > 1e-3:
@@ -194,6 +199,53 @@ def make_params(cfg: EnvConfig, lib: MotionLibrary, humanoid: HumanoidConfig | N
                          f"{cfg.control_hz:g} Hz; build it at >= env.control_hz")
     return EnvParams(model=model, data0=data0, lib=lib, hp=hp, ctrl_mid=f32(mid),
                      ctrl_half=f32(half), damping_lead=f32(index.kd / index.kp), static=static)
+
+
+def select(pred, on_true, on_false):
+    """`jnp.where(pred, on_true, on_false)` over two pytrees that may hold `mjx.Data` (env
+    states, training states).
+
+    Why not a plain tree_map: MuJoCo Warp's Data keeps buffers shared by all worlds (contacts,
+    constraint rows, counters) that vmap passes through unbatched; a `where` with a batched
+    `pred` would give them a batch axis inside a vmap, and the tracer escapes it
+    (UnexpectedTracerError). `Data.where` selects only the per-world fields and takes the shared
+    ones from `on_false`: they are scratch that the next physics step rewrites."""
+    is_data = lambda x: isinstance(x, mjx.Data)  # noqa: E731
+
+    def pick(t, f):
+        if is_data(f):
+            return f.where(pred, t)
+        return jnp.where(pred, t, f)
+
+    return jax.tree_util.tree_map(pick, on_true, on_false, is_leaf=is_data)
+
+
+def shared_from(reference: mjx.Data, data: mjx.Data) -> mjx.Data:
+    """`data` with MuJoCo Warp's buffers shared by all worlds (contacts, counters) taken from
+    `reference` (e.g. `params.data0`); the per-world fields stay `data`'s. A no-op for MJX-JAX.
+
+    Why: a function vmapped over something besides worlds (adapt's clips) must not return those
+    buffers computed inside it: they come out batched over that axis, while Warp's Data passes
+    them through vmap unbatched, so the tracer escapes (UnexpectedTracerError). They are scratch
+    that every physics step rewrites (collision zeroes the contact count first), so taking them
+    from the reference loses nothing. Uses `Data.where`, which takes shared fields from `self`."""
+    if data.impl != mjx.Impl.WARP:
+        return data
+    return reference.where(jnp.ones((), bool), data)
+
+
+def stack(trees):
+    """Pytrees (e.g. training states of separate runs) stacked along a new leading axis, as a
+    vmap over them expects: MuJoCo Warp's shared buffers (see `shared_from`) are not stacked but
+    taken from the first tree, since vmap passes them through unbatched."""
+    is_data = lambda x: isinstance(x, mjx.Data)  # noqa: E731
+
+    def stacked(*xs):
+        if not is_data(xs[0]):
+            return np.stack(xs)
+        return shared_from(xs[0], jax.tree_util.tree_map(lambda *a: np.stack(a), *xs))
+
+    return jax.tree_util.tree_map(stacked, *trees, is_leaf=is_data)
 
 
 def _ref_bodies(params: EnvParams, clip_id, times) -> BodyState:

@@ -104,15 +104,16 @@ def load_training_clips(cfg) -> list:
     return clips
 
 
-def build(cfg, clips=None):
-    """(Trainer, clips) for a root config."""
+def build(cfg, clips=None, copies: int = 1):
+    """(Trainer, clips) for a root config; `copies`: trainings vmapped in one program (sizes
+    MuJoCo Warp's contact buffer, `E.make_params`)."""
     from mjxrestore.motion.library import build_library
 
     clips = clips if clips is not None else load_training_clips(cfg)
     lib = build_library(clips, fps=cfg.env.control_hz,
                         weights=sampling.base_weights([c.duration for c in clips],
                                                       cfg.train.clip_weighting))
-    env_params = E.make_params(cfg.env, lib, cfg.humanoid)
+    env_params = E.make_params(cfg.env, lib, cfg.humanoid, copies=copies)
     mesh = make_mesh(cfg.train.num_devices)
     return Trainer(env_params, cfg.ppo, cfg.amp, cfg.env.num_envs, mesh), clips
 
@@ -517,7 +518,7 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
                              f"is {layout}")
 
     one_device = dataclasses.replace(base, train=dataclasses.replace(tc, num_devices=1))
-    trainer, clips = build(one_device, clips)
+    trainer, clips = build(one_device, clips, copies=B)
     mine = env_hparams(base.env)
     for name in mine.__dataclass_fields__:  # env_hparams must build what make_params builds
         if not np.array_equal(np.asarray(getattr(mine, name)),

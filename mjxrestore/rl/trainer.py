@@ -64,6 +64,14 @@ class TrainState(NamedTuple):
     iteration: jax.Array        # [] int32
 
 
+def with_shared_buffers(state: TrainState, env_params: E.EnvParams) -> TrainState:
+    """`state` with the env's MuJoCo Warp buffers shared by all worlds taken from
+    `env_params.data0` (`E.shared_from`): what a function vmapped over training states (members
+    of a sweep, clips in adapt) must return, or the buffers escape its vmap. No-op on MJX-JAX."""
+    es = state.env_state
+    return state._replace(env_state=es.replace(data=E.shared_from(env_params.data0, es.data)))
+
+
 class MemberHP(NamedTuple):
     """Traced hyperparameters of the members of a vmapped program, each leaf [B]."""
 
@@ -242,7 +250,8 @@ class Trainer:
         (the env's replace `env_params.hp`). Returns (states, metrics dict of [B] arrays)."""
 
         def one(state, hp):
-            return self.iteration(state, env_params.replace(hp=hp.env), hp.ppo, hp.amp)
+            new, m = self.iteration(state, env_params.replace(hp=hp.env), hp.ppo, hp.amp)
+            return with_shared_buffers(new, env_params), m
 
         return jax.vmap(one)(states, hps)
 
@@ -436,7 +445,7 @@ class Trainer:
         """Stacked states [B, ...], member b exactly `init_placed(rngs[b])` (one compile)."""
         self._one_device("init_many")
         states = [jax.device_get(self.init_placed(r)) for r in rngs]
-        return self.place_many(jax.tree_util.tree_map(lambda *x: np.stack(x), *states))
+        return self.place_many(E.stack(states))
 
     def place_many(self, states: TrainState) -> TrainState:
         """Stacked states (e.g. restored from a checkpoint) on the one device, replicated."""
