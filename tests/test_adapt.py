@@ -172,6 +172,37 @@ def test_adapt_many_restores_each_clip(degraded_walk):
         assert np.abs(a - b).max() > 0.0
 
 
+def test_adapt_many_with_fewer_slots_than_clips_queues_them(degraded_walk):
+    """Three clips through two slots: the third enters the slot the first clip to finish leaves,
+    from the pretrained controller, and gets what it gets adapted without a queue (same seed,
+    same program); each clip runs its own max_iters."""
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
+                                             "adapt.critic_warmup=1"])
+    clips = [degraded_walk.slice(0, 16), degraded_walk.slice(4, 24), degraded_walk.slice(2, 20)]
+    start = offset_controller(cfg)
+    queued = adapt_many(clips, policy=start, config=cfg, progress=False, slots=2)
+    alone = adapt_many([clips[2], clips[0]], policy=start, config=cfg, progress=False)[0]
+    assert len(queued) == 3
+    for clip, res in zip(clips, queued):
+        assert res.clip.num_frames == clip.num_frames
+        assert np.all(np.isfinite(np.asarray(res.clip.root_pos)))
+        assert res.iterations == (0 if res.evaluations[0]["success"] else 3)
+        assert len(res.history) == res.iterations
+    third = queued[2]
+    assert [e["iteration"] for e in third.evaluations] == \
+        [e["iteration"] for e in alone.evaluations]
+    assert [e["tracked"] for e in third.evaluations] == [e["tracked"] for e in alone.evaluations]
+    np.testing.assert_allclose([e["mpjpe_g"] for e in third.evaluations],
+                               [e["mpjpe_g"] for e in alone.evaluations], rtol=2e-3)
+    assert third.iterations == alone.iterations and third.success == alone.success
+    # Its warm-up iteration trained the critic only, as it does from the start of a call.
+    if third.history:
+        assert third.history[0]["adapt/policy_update"] == 0.0
+        assert third.history[0]["adapt/value_update"] > 0.0
+    with pytest.raises(ValueError, match="slots must be an int >= 1"):
+        adapt_many(clips, policy=start, config=cfg, progress=False, slots=0)
+
+
 def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir, tmp_path,
                                                      capsys):
     """The main job through the command line: a clip file and a policy export in, the restored
@@ -222,6 +253,48 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     assert summary["corrected"] is True and corr["method"] == "interpolate"
     assert corr["flagged_frames"] > 0 and corr["video_fit"]["frames"] == corr["flagged_frames"]
     assert set(summary["physical_corrected"]) == set(summary["physical_before"])
+
+
+def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp_path, capsys):
+    """A folder of clips (with a licence file beside them) and one more file, two slots: every
+    clip is restored into its own folder (a repeated name made unique) with a summary, and a
+    summary over all of them; a missing input fails before anything compiles."""
+    import json
+
+    from mjxrestore.cli import main
+    from mjxrestore.rl.checkpoint import save_policy
+
+    overrides = OVERRIDES + ["adapt.max_iters=1"]
+    params, header = offset_controller(load_config(overrides=overrides))
+    policy = save_policy(tmp_path / "policy.msgpack", params, header)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "more").mkdir()
+    degraded_walk.slice(0, 16).save(tmp_path / "data" / "walk_a.npz")
+    degraded_walk.slice(4, 24).save(tmp_path / "data" / "walk_b.npz")
+    (tmp_path / "data" / "LICENSE.txt").write_text("not a motion")
+    degraded_walk.slice(2, 20).save(tmp_path / "more" / "walk_a.npz")
+    out = tmp_path / "out"
+    # Overrides may follow the inputs directly (all positional) or come after the options.
+    args = ["restore-many", str(tmp_path / "data"), str(tmp_path / "more" / "walk_a.npz")]
+    args += overrides[:-1] + ["--out", str(out), "--slots", "2", "--policy", policy]
+    assert main(args + overrides[-1:]) == 0
+    printed = capsys.readouterr().out
+    assert "LICENSE.txt" in printed and "restored 3 clips" in printed
+    total = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in total["clips"]] == ["walk_a", "walk_b", "walk_a_2"]
+    assert total["slots"] == 2
+    for row, frames in zip(total["clips"], (16, 20, 18)):
+        d = out / row["name"]
+        assert sorted(p.name for p in d.iterdir()) == ["restored.bvh", "restored.npz",
+                                                       "summary.json"]
+        back = load_clip(d / "restored.npz")
+        assert back.num_frames == frames == row["frames"] and back.fps == degraded_walk.fps
+        assert row["iterations"] in (0, 1) and row["corrected"] is False
+        assert json.loads((d / "summary.json").read_text())["input"] == row["input"]
+    assert total["success_rate"] == np.mean([r["success"] for r in total["clips"]])
+
+    assert main(["restore-many", str(tmp_path / "nope"), "--out", str(tmp_path / "o2")]) == 2
+    assert "nope" in capsys.readouterr().err and not (tmp_path / "o2").exists()
 
 
 def test_restore_command_reports_a_missing_input(tmp_path, capsys):

@@ -66,15 +66,18 @@ def test_env_batches_vmapped_on_warp_step_like_one_batch(walk):
 
 
 def test_adapt_many_runs_its_iterations_on_warp(walk):
-    """adapt_many over two clips on warp: both adaptation iterations run (the step the tracer
-    escaped from) and every evaluation returns a finite tracking error."""
+    """adapt_many over three clips in two slots on warp: every adaptation iteration runs (the
+    step the tracer escaped from), the third clip takes a freed slot (the slot refill selects
+    per clip, as the step does), and every evaluation returns a finite tracking error."""
     from mjxrestore.adapt import adapt_many
 
     cfg = load_config(overrides=[
         "env.impl=warp", f"adapt.num_envs={NUM_ENVS}", "adapt.max_iters=2", "adapt.eval_every=1",
         "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
         "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]", "humanoid.contact_mode=floor"])
-    results = adapt_many([walk, walk.slice(4, 24)], policy=None, config=cfg, progress=False)
+    results = adapt_many([walk, walk.slice(4, 24), walk.slice(2, 20)], policy=None, config=cfg,
+                         progress=False, slots=2)
+    assert len(results) == 3
     for res in results:
         assert res.iterations == 2 or res.success
         assert len(res.history) == res.iterations

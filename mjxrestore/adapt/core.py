@@ -6,8 +6,8 @@ early termination and residual forces, until a deterministic rollout from frame 
 The simulated trajectory of that rollout is the restored motion.
 
 `adapt_many` runs the same program vmapped over clips (each with its own parameters, optimiser
-state and envs), so one GPU adapts a batch of clips at once; clips that succeed are frozen while
-the others go on.
+state and envs), so one GPU adapts a batch of clips at once; a clip that succeeds leaves its slot
+to the next clip waiting (`slots`), or is frozen while the others go on.
 """
 
 from __future__ import annotations
@@ -255,13 +255,18 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
 
 
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
-               where: str = "adapt_many") -> list[AdaptResult]:
-    """Adapt several clips at once: one program vmapped over clips, each with its own
-    parameters, optimiser state and `adapt.num_envs` envs. Clips are padded to one bucketed
-    length (so new clips of similar length reuse the compiled program). Clips that succeed are
-    frozen while the others go on. Returns one AdaptResult per clip, at its input's fps (wall and
-    compile times are those of the batch); a clip not tracked to its end gets its best evaluated
-    controller and rollout (PPO on one clip does not improve monotonically)."""
+               where: str = "adapt_many", slots: int | None = None) -> list[AdaptResult]:
+    """Adapt several clips at once: one program vmapped over `slots` clips (default: all of
+    them), each with its own parameters, optimiser state and `adapt.num_envs` envs. Clips are
+    padded to one bucketed length (so new clips of similar length reuse the compiled program).
+
+    A clip that succeeds, or runs out of its `adapt.max_iters`, leaves its slot; with fewer slots
+    than clips the next clip waiting takes it, starting afresh from the pretrained controller, so
+    one hard clip no longer holds a whole batch of finished ones (every clip starts from the same
+    seed and state, so its result does not depend on its slot or batch). Returns one AdaptResult
+    per clip in input order, at its input's fps (wall and compile times are those of the whole
+    call); a clip not tracked to its end gets its best evaluated controller and rollout (PPO on
+    one clip does not improve monotonically)."""
     from mjxrestore.config import load_config
     from mjxrestore.metrics.host import to_host
 
@@ -269,37 +274,57 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     a = cfg.adapt
     if not clips:
         raise ValueError(f"{where}: no clips given")
+    if slots is not None and (isinstance(slots, bool) or not isinstance(slots, int) or slots < 1):
+        raise ValueError(f"{where}: slots must be an int >= 1 (clips adapted at once), got "
+                         f"{slots!r}")
     start = resolve_policy(policy or a.policy or None)
     env_cfg, ppo, amp = adaptation_settings(cfg, a, start[1] if start else None)
     sources = list(clips)
     clips = [validate_clip(c, env_cfg.control_hz, where) for c in sources]
+    num = len(clips)
+    S = num if slots is None else min(slots, num)
     L = bucket_length(max(c.num_frames for c in clips), a.bucket)
     libs = [build_library([c], fps=env_cfg.control_hz, pad_to=L) for c in clips]
-    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *libs)
     humanoid = adaptation_humanoid(cfg, a, start[1] if start else None)
-    C = len(clips)
-    env_params = E.make_params(env_cfg, libs[0], humanoid, copies=C)  # C env batches at once
+    env_params = E.make_params(env_cfg, libs[0], humanoid, copies=S)  # S env batches at once
     base = Trainer(env_params, ppo, amp, a.num_envs, make_mesh(1))
     spec = _Spec(base, L - 1, a.success_threshold)
     # Every clip gets the same seed: clips are independent problems, and so a clip's result does
     # not depend on the batch it is adapted in (adapt_many([a, b])[0] starts as adapt(a) does).
-    per_clip = lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x))  # noqa: E731
+    per_slot = lambda x: jnp.broadcast_to(x, (S,) + jnp.shape(x))  # noqa: E731
+    keys = per_slot(jax.random.PRNGKey(cfg.seed))
+    slot_clip = list(range(S))  # the clip each slot adapts
+    queue = list(range(S, num))   # clips waiting for a slot
+
+    def slot_libraries():
+        return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[libs[q] for q in slot_clip])
+
     t0 = time.perf_counter()
-    states = _init_states(spec, env_params, stacked, per_clip(jax.random.PRNGKey(cfg.seed)))
+    stacked = slot_libraries()
+    states = _init_states(spec, env_params, stacked, keys)
+    fitted = None
     if start is not None:
         one = jax.tree_util.tree_map(lambda x: np.asarray(x[0]), {
             "policy": states.params.policy, "value": states.params.value,
             "obs_stats": states.obs_stats._asdict()})
-        fitted = jax.tree_util.tree_map(per_clip, expand_to(start[0], one))
-        states = _restart_adam(spec, states._replace(
-            params=states.params._replace(policy=fitted["policy"], value=fitted["value"]),
-            obs_stats=N.RunningStats(**fitted["obs_stats"])))
+        # Host arrays: `_restart_adam` donates its input, and these seed every later slot too.
+        fitted = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (S,) + np.shape(x)),
+                                        expand_to(start[0], one))
 
+    def from_start(fresh):
+        """Fresh states with the pretrained controller in every slot and Adam started anew."""
+        if fitted is None:
+            return fresh
+        return _restart_adam(spec, fresh._replace(
+            params=fresh.params._replace(policy=fitted["policy"], value=fitted["value"]),
+            obs_stats=N.RunningStats(**fitted["obs_stats"])), jnp.ones((S,), bool))
+
+    states = from_start(states)
     warmup = min(a.critic_warmup, a.max_iters)
     # The step's outputs carry the mesh's shardings and the initial states do not: canonical
     # single-device placement keeps the evaluation from compiling twice (once inside the loop).
     device = jax.devices()[0]
-    ekeys = per_clip(jax.random.PRNGKey(0))
+    ekeys = per_slot(jax.random.PRNGKey(0))
 
     def evaluate(st):
         m, qpos = _evaluate(spec, env_params, stacked, jax.device_put(st, device), ekeys)
@@ -308,20 +333,34 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     m_eval, qpos = evaluate(states)  # compiles the evaluation rollout (and runs it once)
     compile_s = time.perf_counter() - t0
     if progress:
-        what = f"{clips[0].name}: {clips[0].num_frames} frames" if C == 1 else \
-            f"{C} clips padded to {L} frames"
-        print(f"{where} {what}, {a.num_envs} envs{' per clip' if C > 1 else ''}, compiled in "
+        what = f"{clips[0].name}: {clips[0].num_frames} frames" if num == 1 else \
+            f"{num} clips padded to {L} frames" + (f", {S} at a time" if S < num else "")
+        print(f"{where} {what}, {a.num_envs} envs{' per clip' if num > 1 else ''}, compiled in "
               f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
               f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
               flush=True)
-    evals = _many_evaluations(m_eval, clips, 0)
-    best = [dict(ev, qpos=q) for ev, q in zip(evals, qpos)]
-    best_params = _host_policies(states, list(range(C)))
-    evaluations = [[_eval_row(ev)] for ev in evals]
-    best_it = [0] * C
-    iters = np.zeros(C, int)
-    histories: list[list] = [[] for _ in range(C)]
-    success = np.array([b["success"] for b in best])
+    best: list[dict] = [{}] * num
+    best_params: list[dict] = [{}] * num
+    evaluations: list[list] = [[] for _ in range(num)]
+    best_it = [0] * num
+    iters = np.zeros(num, int)
+    histories: list[list] = [[] for _ in range(num)]
+    success = np.zeros(num, bool)
+    active = np.zeros(S, bool)      # the slot's clip is still adapting
+    start_it = np.zeros(S, int)     # the iteration its clip entered the slot
+
+    def admit(new: list[int]):
+        """Iteration 0 of the clips just put in slots `new`: the starting controller's
+        evaluation; a clip tracked from the start (or max_iters 0) leaves its slot at once."""
+        evs = _many_evaluations(m_eval, [clips[q] for q in slot_clip], 0)
+        for c, params in zip(new, _host_policies(states, new)):
+            q = slot_clip[c]
+            best[q], best_params[q] = dict(evs[c], qpos=qpos[c]), params
+            evaluations[q] = [_eval_row(evs[c])]
+            success[q] = evs[c]["success"]
+            active[c] = not success[q] and a.max_iters > 0
+
+    admit(list(range(S)))
     t1 = time.perf_counter()
     it = 0
     # The training step is the plain jitted `_step`, compiled by its first call (an ahead-of-time
@@ -331,42 +370,63 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     # way every call (as for the evaluation), so that the initial states and the step's own
     # outputs hit one compiled program.
     step_s: list[float] = []
-    while not success.all() and it < a.max_iters:
+    while True:
+        # Slots whose clip is done take the next clips waiting (which may be done at once).
+        free = [c for c in range(S) if not active[c]]
+        while free and queue:
+            new = free[:len(queue)]
+            for c in new:
+                slot_clip[c], start_it[c] = queue.pop(0), it
+            stacked = slot_libraries()
+            mask = jnp.asarray(np.isin(np.arange(S), new))
+            fresh = from_start(_init_states(spec, env_params, stacked, keys))
+            states = _select_slots(env_params, mask, fresh, jax.device_put(states, device))
+            m_eval, qpos = evaluate(states)
+            admit(new)
+            free = [c for c in range(S) if not active[c]]
+        if not active.any():
+            break
         ts = time.perf_counter()
         states, m = _step(spec, env_params, stacked, jax.device_put(states, device),
-                          jnp.asarray(success), jnp.asarray(it < warmup))
+                          jnp.asarray(~active), jnp.asarray(active & (it - start_it < warmup)))
         it += 1
+        local = it - start_it  # each slot's own iteration count
         host_m = to_host(m)  # waits for the step
         step_s.append(time.perf_counter() - ts)
         if it == 1 and progress:
             print(f"{where}: first iteration (compiles the training step) took {step_s[0]:.1f} s",
                   flush=True)
-        for c in range(C):
-            if not success[c]:
-                iters[c] = it
-                histories[c].append({k: v[c] for k, v in host_m.items()})
-        if it <= warmup:
-            if it == warmup:
-                states = _restart_adam(spec, states)
-            continue  # the controllers are unchanged: nothing new to evaluate
-        if it % a.eval_every == 0 or it == a.max_iters:
+        for c in np.flatnonzero(active):
+            q = slot_clip[c]
+            iters[q] = local[c]
+            histories[q].append({k: v[c] for k, v in host_m.items()})
+        if warmup:
+            restart = active & (local == warmup)
+            if restart.any():  # the critic is warm: the policy's training starts with Adam anew
+                states = _restart_adam(spec, states, jnp.asarray(restart))
+        # The controllers of the warm-up iterations are unchanged: nothing new to evaluate.
+        due = active & (local > warmup) & ((local % a.eval_every == 0) | (local == a.max_iters))
+        if due.any():
             m_eval, qpos = evaluate(states)
+            evs = _many_evaluations(m_eval, [clips[q] for q in slot_clip], local)
             improved, latest = [], []
-            for c, ev in enumerate(_many_evaluations(m_eval, clips, it)):
-                if success[c]:
-                    continue  # frozen at its success
-                evaluations[c].append(_eval_row(ev))
-                latest.append(ev)
-                if _better(ev, best[c]):
-                    best[c], best_it[c] = dict(ev, qpos=qpos[c]), it
-                    improved.append(c)
-            if improved:
-                for c, params in zip(improved, _host_policies(states, improved)):
-                    best_params[c] = params
-            success = np.array([b["success"] for b in best])
+            for c in np.flatnonzero(due):
+                q = slot_clip[c]
+                evaluations[q].append(_eval_row(evs[c]))
+                latest.append(evs[c])
+                if _better(evs[c], best[q]):
+                    best[q], best_it[q] = dict(evs[c], qpos=qpos[c]), int(local[c])
+                    improved.append(int(c))
+                success[q] = best[q]["success"]
+            for c, params in zip(improved, _host_policies(states, improved)):
+                best_params[slot_clip[c]] = params
             if progress:
-                print(_progress_line(it, a.max_iters, latest, success,
-                                     np.asarray(host_m["reward/total"])), flush=True)
+                print(_progress_line(it, a.max_iters if S == num else None, latest, success,
+                                     np.asarray(host_m["reward/total"]), waiting=len(queue)),
+                      flush=True)
+        for c in np.flatnonzero(active):
+            if success[slot_clip[c]] or local[c] >= a.max_iters:
+                active[c] = False
     # All of a lone first call counts as compiling: there is no later call to subtract.
     step_compile = max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
     compile_s += step_compile
@@ -418,15 +478,33 @@ def _init_states(spec: _Spec, env_params, libs, keys):
 
 
 @functools.partial(jax.jit, static_argnums=(0,), donate_argnums=(1,))
-def _restart_adam(spec: _Spec, states):
-    """Each clip's optimiser state started afresh for its current parameters."""
-    return states._replace(opt_state=jax.vmap(spec.trainer.optimizer.init)(states.params))
+def _restart_adam(spec: _Spec, states, mask):
+    """The optimiser state of the clips of `mask` [C] started afresh for their current
+    parameters; the others' kept."""
+
+    def restart(m, params, opt):
+        return jax.tree_util.tree_map(lambda n, o: jnp.where(m, n, o),
+                                      spec.trainer.optimizer.init(params), opt)
+
+    return states._replace(opt_state=jax.vmap(restart)(mask, states.params, states.opt_state))
+
+
+@functools.partial(jax.jit, donate_argnums=(3,))
+def _select_slots(env_params, mask, fresh, states):
+    """`states` [C, ...] with the clips of `mask` [C] replaced by `fresh` (a new clip's start
+    in that slot); MuJoCo Warp's shared buffers stay unbatched (`E.select`)."""
+
+    def pick(m, f, s):
+        return with_shared_buffers(E.select(m, f, s), env_params)
+
+    return jax.vmap(pick)(mask, fresh, states)
 
 
 @functools.partial(jax.jit, static_argnums=(0,), donate_argnums=(3,))
 def _step(spec: _Spec, env_params, libs, states, frozen, warmup):
-    """One adaptation iteration of every clip (see `_adaptation_step`)."""
-    return jax.vmap(_adaptation_step(spec.trainer), in_axes=(None, 0, 0, 0, None))(
+    """One adaptation iteration of every clip (see `_adaptation_step`); `frozen` and `warmup`
+    are per clip [C]."""
+    return jax.vmap(_adaptation_step(spec.trainer), in_axes=(None, 0, 0, 0, 0))(
         env_params, libs, states, frozen, warmup)
 
 
@@ -481,16 +559,20 @@ def _evaluation(base: Trainer, steps: int, threshold: float):
     return run
 
 
-def _progress_line(it: int, max_iters: int, latest: list[dict], success, reward) -> str:
+def _progress_line(it: int, max_iters: int | None, latest: list[dict], success, reward,
+                   waiting: int = 0) -> str:
     """One evaluation's progress: for one clip its tracked share, MPJPE_g and reward; for many,
-    how many are tracked to the end and the means over the clips still adapting."""
+    how many are tracked to the end (and waiting for a slot) and the means over the clips just
+    evaluated. `max_iters` None: clips enter at different iterations (slots)."""
+    of = f"/{max_iters}" if max_iters is not None else ""
     if len(success) == 1 and latest:
         ev = latest[0]
-        return (f"  iter {it:4d}/{max_iters}: tracked {ev['tracked'] * 100:5.1f}% of the clip, "
+        return (f"  iter {it:4d}{of}: tracked {ev['tracked'] * 100:5.1f}% of the clip, "
                 f"mpjpe_g {ev['mpjpe_g']:.0f} mm, reward {float(reward[0]):.3f}"
                 f"{', SUCCESS' if ev['success'] else ''}")
-    line = (f"  iter {it:4d}/{max_iters}: {int(success.sum())}/{len(success)} clips tracked to "
-            f"the end")
+    line = f"  iter {it:4d}{of}: {int(success.sum())}/{len(success)} clips tracked to the end"
+    if waiting:
+        line += f" ({waiting} waiting for a slot)"
     if latest:
         tracked = np.mean([e["tracked"] for e in latest]) * 100
         line += (f"; adapting clips: tracked {tracked:.0f}%, mpjpe_g "
@@ -498,12 +580,14 @@ def _progress_line(it: int, max_iters: int, latest: list[dict], success, reward)
     return line
 
 
-def _many_evaluations(m_eval, clips, iteration: int) -> list[dict]:
-    """Per-clip evaluation dicts (the keys `_better` orders by) from a vmapped evaluation."""
+def _many_evaluations(m_eval, clips, iteration) -> list[dict]:
+    """Per-clip evaluation dicts (the keys `_better` orders by) from a vmapped evaluation;
+    `iteration`: one for all clips or one per clip."""
     success = np.asarray(m_eval["success"]) > 0.5
     fail = np.asarray(m_eval["fail_frame"])
     mpjpe = np.asarray(m_eval["mpjpe_g"])
-    return [{"iteration": iteration, "success": bool(success[c]),
+    its = np.broadcast_to(np.asarray(iteration, int), (len(clips),))
+    return [{"iteration": int(its[c]), "success": bool(success[c]),
              "tracked": tracked_share(int(fail[c]), clip.num_frames),
              "fail_frame": int(fail[c]), "mpjpe_g": float(mpjpe[c])}
             for c, clip in enumerate(clips)]
