@@ -12,6 +12,7 @@ EPILOG = r"""examples:
   mjxrestore convert walk.npz walk.bvh
   mjxrestore config -c cpu humanoid.contact_mode=floor
   mjxrestore sweep humanoid.timestep=0.005,0.0083 humanoid.iterations=2,4
+  mjxrestore restore-many mjxrestore/data/motions/deepmimic --out restored --slots 8
   mjxrestore benchmark --clips mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt \
       --out bench --save-clips
   mjxrestore render bench/clips/humanoid3d_walk/clean.npz bench/clips/humanoid3d_walk/input.npz \
@@ -294,6 +295,34 @@ def cmd_restore(args) -> int:
     return 0
 
 
+def cmd_restore_many(args) -> int:
+    import os
+
+    from mjxrestore.pipeline import restore_many
+
+    # Overrides (key=value) may follow the inputs directly: both are positional (those after an
+    # option are already in args.overrides, see `main`).
+    given = [x for x in args.inputs if "=" in x and not os.path.exists(x)]
+    inputs = [x for x in args.inputs if x not in given]
+    args.overrides = given + list(args.overrides)
+    if not inputs:
+        print("mjxrestore restore-many: error: no input files or folders given", file=sys.stderr)
+        return 2
+    cfg = _load_cfg(args)
+    results = restore_many(inputs, policy=args.policy or None, config=cfg, out_dir=args.out,
+                           slots=args.slots or None, smpl_model=args.smpl_model)
+    width = max(len(r.summary["input"]) for r in results)
+    print(f"{'input':<{width}}  success  iters  tracked  GP mm  FS mm/frame (before -> after)")
+    for r in results:
+        s, b, a = r.summary, r.summary["physical_before"], r.summary["physical_after"]
+        print(f"{s['input']:<{width}}  {int(s['success']):>7}  {s['iterations']:>5}  "
+              f"{s['tracked_fraction'] * 100:6.0f}%  {b['gp']:.1f} -> {a['gp']:.1f}  "
+              f"{b['fs']:.1f} -> {a['fs']:.1f}")
+    ok = sum(int(r.summary["success"]) for r in results)
+    print(f"restored {len(results)} clips ({ok} tracked to the end) -> {args.out}")
+    return 0
+
+
 def cmd_correct(args) -> int:
     from mjxrestore.pipeline import correct_only
 
@@ -471,6 +500,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_smpl_and_config_args(p)
     p.set_defaults(func=cmd_restore)
 
+    p = sub.add_parser("restore-many", help="adapt many clips at once (one program; no motion "
+                       "correction): <out>/<clip>/restored.npz, .bvh, summary.json and "
+                       "<out>/summary.json")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="motion files and/or folders of them; config overrides key=value may "
+                   "follow")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--slots", type=int, default=0,
+                   help="clips adapted at once, the others waiting for a slot that a finished "
+                   "clip leaves (0: all at once)")
+    p.add_argument("--policy", default=None,
+                   help="policy export (default: the shipped default controller)")
+    p.add_argument("--smpl-model", default=None,
+                   help="SMPL/SMPL-H model file: physical metrics on its mesh")
+    p.add_argument("-c", "--config", action="append", default=[],
+                   help="YAML config file or name under configs/ (repeatable)")
+    p.set_defaults(func=cmd_restore_many, overrides=[])
+
     p = sub.add_parser("correct", help="motion correction alone (no controller): flagged frames "
                        "regenerated and fitted to the keypoints; writes corrected.npz/.bvh and "
                        "correction.json")
@@ -485,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
 # Commands that compile MJX or network programs: they run with JAX's persistent compilation
 # cache on (mjxrestore.compile_cache), so a second run of the same settings skips most compiling.
 COMPILING_COMMANDS = ("benchmark", "pretrain", "eval-policy", "adapt", "train-inbetween",
-                      "restore", "correct")
+                      "restore", "restore-many", "correct")
 
 
 def _compile_cache() -> None:

@@ -1,7 +1,8 @@
 """`restore`: the main job. Load any supported input, correct flawed frames when video signals
 are given (MCM, with the config's `correct` section), adapt the controller to the clip (PTM), write
 the restored motion and a metrics summary (physical metrics of the input, of the corrected motion
-and of the restored one; what the correction did). `correct_only`: the correction alone (no
+and of the restored one; what the correction did). `restore_many`: adaptation of many clips or
+folders at once (one program, a dataset on one GPU). `correct_only`: the correction alone (no
 controller, seconds instead of minutes), written the same way.
 """
 
@@ -11,6 +12,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import re
 
 import numpy as np
 
@@ -89,6 +91,119 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
         files["summary"] = str(out / "summary.json")
         atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
     return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+MOTION_SUFFIXES = (".bvh", ".txt", ".json", ".npz", ".pt", ".npy", ".pkl", ".pickle")
+
+
+def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
+    """Motion files from files and folders (a folder's files of the supported suffixes, sorted,
+    recursively; files there that are not motions, e.g. a licence .txt, are left out with a
+    notice). A missing path or an empty folder is an error naming it."""
+    from mjxrestore.motion.clip import ClipError
+    from mjxrestore.motion.io import detect_format
+
+    found = []
+    for item in inputs:
+        path = pathlib.Path(item)
+        if path.is_dir():
+            here, skipped = [], []
+            for f in sorted(p for p in path.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES):
+                try:
+                    detect_format(f)
+                    here.append(f)
+                except ClipError:
+                    skipped.append(f.name)
+            if skipped:
+                print(f"{who}: {path}: not motion files, left out: {', '.join(skipped)}",
+                      flush=True)
+            if not here:
+                raise ClipError(f"{path}: no motion files (expected {', '.join(MOTION_SUFFIXES)})")
+            found += here
+        elif path.exists():
+            found.append(path)
+        else:
+            raise ClipError(f"{path}: no such file or folder")
+    return found
+
+
+def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | None = None,
+                 slots: int | None = None, progress: bool = True,
+                 smpl_model=None) -> list[Restored]:
+    """PTM on many clips in one program (`adapt_many`, `slots` clips at a time, the others
+    waiting for a slot): a dataset restored on one GPU. Every input is loaded and checked before
+    anything compiles. No motion correction: it needs each clip's own video signals (`restore`
+    per clip does it).
+
+    Args:
+      inputs: Clips, motion files, or folders of motion files (see `motion_files`).
+      out_dir: where to write <name>/restored.npz, restored.bvh, summary.json per clip (names
+        from the file stems, or a Clip's name; made unique) and summary.json over all clips;
+        None: nothing written.
+      slots: clips adapted at once (None: all); see `adapt_many`.
+    """
+    from mjxrestore.adapt import adapt_many
+    from mjxrestore.metrics.physical import as_smpl_model
+    from mjxrestore.motion.io import load_clip
+
+    model = None if smpl_model is None else as_smpl_model(smpl_model)
+    clips, files = [], []
+    for x in inputs:
+        if isinstance(x, Clip):
+            clips.append(x)
+            files.append(None)
+            continue
+        for f in motion_files([x]):
+            clips.append(load_clip(f))
+            files.append(str(f))
+    if not clips:
+        raise ValueError("restore-many: no inputs given")
+    names = _unique([c.name if f is None else pathlib.Path(f).stem for c, f in zip(clips, files)])
+    if progress:
+        print(f"restore-many: {len(clips)} clips; no masks or keypoints: motion correction (MCM) "
+              f"skipped", flush=True)
+    results = adapt_many(clips, policy=policy, config=config, progress=progress, slots=slots,
+                         where="restore-many")
+    out = None if out_dir is None else pathlib.Path(out_dir)
+    restored, rows = [], []
+    for name, path, clip, res in zip(names, files, clips, results):
+        summary = {
+            "input": path or clip.name, "frames": clip.num_frames, "fps": clip.fps,
+            "corrected": False, "correction": None, "success": res.success,
+            "iterations": res.iterations, "best_iteration": res.best_iteration,
+            "tracked_fraction": res.tracked_fraction,
+            "physical_before": physical_summary(clip, model),
+            "physical_after": physical_summary(res.clip, model),
+        }
+        written = {}
+        if out is not None:
+            d = out / name
+            d.mkdir(parents=True, exist_ok=True)
+            written["npz"] = res.clip.save(d / "restored.npz")
+            written["bvh"] = res.clip.save(d / "restored.bvh")
+            written["summary"] = str(d / "summary.json")
+            atomic_write_text(written["summary"], json.dumps(summary, indent=2, default=_plain))
+        restored.append(Restored(clip=res.clip, adapt=res, corrected=False, files=written,
+                                 summary=summary))
+        rows.append({"name": name, **summary})
+    if out is not None:
+        total = {"clips": rows, "success_rate": float(np.mean([r.success for r in results])),
+                 "slots": slots or len(clips), "adapt_wall_time_s": results[0].wall_time_s,
+                 "compile_time_s": results[0].compile_time_s}
+        atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
+    return restored
+
+
+def _unique(names: list[str]) -> list[str]:
+    """Folder names from clip names (characters other than letters, digits, '.', '-', '_'
+    replaced): a repeated name gets _2, _3, ..."""
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        n = re.sub(r"[^\w.-]+", "_", n).strip("._") or "clip"
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if seen[n] == 1 else f"{n}_{seen[n]}")
+    return out
 
 
 def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who: str):
