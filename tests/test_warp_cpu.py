@@ -37,6 +37,9 @@ def test_env_batches_vmapped_on_warp_step_like_one_batch(walk):
                                  "humanoid.contact_mode=floor"])
     lib = build_library([walk], fps=cfg.env.control_hz)
     ep = E.make_params(cfg.env, lib, cfg.humanoid, copies=2)
+    import warp  # put_model(impl="warp") silenced its per-kernel "Module ... load" lines
+
+    assert warp.config.log_level == warp.LOG_WARNING
     keys = jax.random.split(jax.random.PRNGKey(0), NUM_ENVS)
     one = jax.jit(jax.vmap(lambda k: E.reset(ep, k)))(keys)
     action = 0.3 * jnp.sin(jnp.arange(69, dtype=jnp.float32))

@@ -387,7 +387,23 @@ def put_model(mj_model: mujoco.MjModel, impl: str = "jax"):
     model = mjx.put_model(mj_model, impl=impl)
     if impl == "warp":
         model = _quiet_solver_warnings(model)
+        _quiet_kernel_loads()
     return model
+
+
+def _quiet_kernel_loads() -> None:
+    """Warp logs one line per kernel module it loads ("Module ... load on device ...": hundreds
+    at the first step of an MJX-Warp program, a screen of noise before any progress line) at its
+    default level, INFO. Raise Warp's level to WARNING, unless it was set to something else
+    already or MJXRESTORE_WARP_LOG=info asks to keep those lines; warnings and errors still show."""
+    import os
+
+    import warp
+
+    if os.environ.get("MJXRESTORE_WARP_LOG", "").strip().lower() == "info":
+        return
+    if warp.config.log_level == warp.LOG_INFO:
+        warp.config.log_level = warp.LOG_WARNING
 
 
 def _quiet_solver_warnings(model):
