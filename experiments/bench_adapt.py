@@ -25,7 +25,8 @@ values). Rows with TTA call `adapt`. Each row's resulting motion is scored again
 input it tracks (success by the 0.5 m protocol, MPJPE_g / MPJPE / PA-MPJPE, whether the row's own
 early termination would have fired: column "completed") and against the clean clip (world errors,
 GP / Float / FS / SP physical metrics, via `mjxrestore.bench.evaluate`). Then `adapt_many` (full
-PTM) runs over batches of the clips for clips per hour.
+PTM) runs over batches of the clips for clips per hour (`--many-slots K`: K clips at a time, the
+others waiting for a slot that a finished clip leaves).
 
 JSON (`bench_adapt.json`: meta, per-clip records, adapt_many batches, summary) and a markdown table
 (`bench_adapt.md`) are rewritten after every row, so a cut-off run keeps what it measured.
@@ -329,9 +330,10 @@ def prepare(path: str, fps: float, preset_name: str, seed: int, max_frames: int 
 
 
 def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bool,
-             over_budget, out: list, write) -> None:
-    """adapt_many (full PTM) over batches of `batch` clips, shortest first (less padding); one
-    record per batch appended to `out`, `write()` after each."""
+             over_budget, out: list, write, slots: int = 0) -> None:
+    """adapt_many (full PTM) over batches of `batch` clips, shortest first (less padding), each
+    batch `slots` clips at a time (0: all at once); one record per batch appended to `out`,
+    `write()` after each."""
     full = row_config(cfg, ROW_BY_NAME[FULL_PTM])
     order = sorted(items, key=lambda it: it["frames"])
     batch = batch or len(order)
@@ -339,7 +341,9 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
         chunk = order[b: b + batch]
         rec = {"clips": [it["name"] for it in chunk], "frames": [it["frames"] for it in chunk],
                "padded_to": bucket_length(max(it["frames"] for it in chunk), cfg.adapt.bucket),
-               "num_envs_per_clip": cfg.adapt.num_envs}
+               "num_envs_per_clip": cfg.adapt.num_envs,
+               "slots": min(slots, len(chunk)) if slots else len(chunk),
+               "slots_requested": slots}
         if over_budget():
             rec["skipped"] = "time budget reached"
             out.append(rec)
@@ -348,7 +352,7 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
         t0 = time.perf_counter()
         try:
             results = adapt_many([it["bad"] for it in chunk], policy=start, config=full,
-                                 progress=verbose)
+                                 progress=verbose, slots=slots or None)
         except Exception as e:  # noqa: BLE001 - record the failure, keep what was measured
             rec.update(error=repr(e)[:1000], seconds=time.perf_counter() - t0)
             print(f"adapt_many batch {len(out) + 1} ({len(chunk)} clips): FAILED {rec['error']}",
@@ -372,7 +376,8 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
                  "clips/h is a lower bound")
         out.append(rec)
         print(f"adapt_many batch {len(out)}: {len(chunk)} clips padded to {rec['padded_to']} "
-              f"frames, {sum(succ)}/{len(chunk)} succeeded, max {max(rec['iterations'])} it, "
+              f"frames, {rec['slots']} at a time, {sum(succ)}/{len(chunk)} succeeded, max "
+              f"{max(rec['iterations'])} it, "
               f"compile {compile_s:.1f} s, adapt {wall:.1f} s -> {rec['clips_per_hour']:.0f} "
               f"clips/h ({rec['clips_per_hour_with_compile']:.0f} with compile)", flush=True)
         write()
@@ -446,17 +451,19 @@ def summarize(records: list[dict], rows: list[str], many: list[dict]) -> dict:
             "s_per_iteration": _stats([x["s_per_iteration"] for x in post if x["iterations"]]),
             "failed_clips": [r["clip"] for r in got
                              if r["rows"][final]["tracking"]["success"] < 0.5]}
-    ran = [m for m in many if "success" in m]
-    many_sum = None
-    if ran:
+    many_sum = []  # one summary per --many-slots setting
+    for setting in dict.fromkeys(m.get("slots_requested", 0) for m in many):
+        ran = [m for m in many if "success" in m and m.get("slots_requested", 0) == setting]
+        if not ran:
+            continue
         n = sum(len(m["clips"]) for m in ran)
         wall = sum(m["adapt_s"] for m in ran)
         comp = sum(m["compile_s"] for m in ran)
-        many_sum = {"batches": len(ran), "clips": n,
-                    "successes": int(sum(sum(m["success"]) for m in ran)),
-                    "compile_s": comp, "adapt_s": wall,
-                    "clips_per_hour": n * 3600.0 / max(wall, 1e-9),
-                    "clips_per_hour_with_compile": n * 3600.0 / max(wall + comp, 1e-9)}
+        many_sum.append({"slots_requested": setting, "batches": len(ran), "clips": n,
+                         "successes": int(sum(sum(m["success"]) for m in ran)),
+                         "compile_s": comp, "adapt_s": wall,
+                         "clips_per_hour": n * 3600.0 / max(wall, 1e-9),
+                         "clips_per_hour_with_compile": n * 3600.0 / max(wall + comp, 1e-9)})
     return {"clips_complete": len(done), "ablation": ablation, "reference": reference,
             "before_after": before_after, "time_to_success": timing, "adapt_many": many_sum}
 
@@ -525,20 +532,22 @@ def markdown(result: dict) -> str:
                          f"{x['iterations']} | {_f(x.get('compile_s'))} | {_f(x.get('adapt_s'))} |")
     if result["adapt_many"]:
         lines += ["", "## adapt_many (full PTM)", "",
-                  ("| clips | padded to | succeeded | max iters | compile s | adapt s | clips/h | "
-                  "clips/h incl. compile |"), "|---|---|---|---|---|---|---|---|"]
+                  ("| clips | slots | padded to | succeeded | max iters | compile s | adapt s | "
+                   "clips/h | clips/h incl. compile |"), "|---|---|---|---|---|---|---|---|---|"]
         for m in result["adapt_many"]:
             if "success" not in m:
-                lines.append(f"| {len(m['clips'])} | {m['padded_to']} | "
+                lines.append(f"| {len(m['clips'])} | {m.get('slots', '')} | {m['padded_to']} | "
                              f"{m.get('skipped') or 'error: ' + m.get('error', '')[:80]} "
                              f"| | | | | |")
                 continue
-            lines.append(f"| {len(m['clips'])} | {m['padded_to']} | {sum(m['success'])} | "
+            lines.append(f"| {len(m['clips'])} | {m.get('slots', len(m['clips']))} | "
+                         f"{m['padded_to']} | {sum(m['success'])} | "
                          f"{max(m['iterations'])} | {m['compile_s']:.1f} | {m['adapt_s']:.1f} | "
                          f"{m['clips_per_hour']:.0f} | {m['clips_per_hour_with_compile']:.0f} |")
-        if s["adapt_many"]:
-            a = s["adapt_many"]
-            lines += ["", (f"Overall: {a['clips']} clips in {a['batches']} batch(es), "
+        for a in s["adapt_many"]:
+            at = (f"{a['slots_requested']} clips at a time" if a["slots_requested"]
+                  else "all clips of a batch at once")
+            lines += ["", (f"Overall ({at}): {a['clips']} clips in {a['batches']} batch(es), "
                       f"{a['successes']} succeeded, {a['clips_per_hour']:.0f} clips/h "
                       f"({a['clips_per_hour_with_compile']:.0f} including compilation).")]
     return "\n".join(lines) + "\n"
@@ -563,6 +572,10 @@ def main(argv=None):
                     help=f"ablation rows, a subset of {','.join(r.name for r in ROWS)}")
     ap.add_argument("--many-batch", type=int, default=0,
                     help="clips per adapt_many call (0: all selected clips in one call)")
+    ap.add_argument("--many-slots", default="0",
+                    help="clips each adapt_many call adapts at once, the rest waiting for a "
+                    "slot (0: all of its clips at once); a comma list runs each in turn, e.g. "
+                    "0,3 for the same clips without and with a queue")
     ap.add_argument("--no-many", action="store_true", help="skip the adapt_many throughput part")
     ap.add_argument("--minutes", type=float, default=0.0,
                     help="overall budget: start no new row/clip/batch after it (0: no limit)")
@@ -695,8 +708,9 @@ def main(argv=None):
                                          "clips": [it["name"] for it in items],
                                          "padded_to": 0})
         else:
-            run_many(items, start, cfg, args.many_batch, bucket, args.verbose, over_budget,
-                     result["adapt_many"], write)
+            for slots in [int(x) for x in str(args.many_slots).split(",") if x.strip()]:
+                run_many(items, start, cfg, args.many_batch, bucket, args.verbose, over_budget,
+                         result["adapt_many"], write, slots=slots)
     result["status"] = stopped or "complete"
     result["seconds"] = time.perf_counter() - t_start
     write()

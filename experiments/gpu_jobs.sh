@@ -140,7 +140,8 @@ job_correct_bench() {
 # 5 s of each clip (150 frames: the adaptation issue's clip length), everyday clips first, all
 # padded to one length (adapt.bucket=192, the bucket of 150 frames), so each row compiles once.
 # It passes env.impl=warp (MuJoCo Warp); pass env.impl=jax after the other arguments for MJX-JAX.
-# ADAPT_CLIPS / ADAPT_ROWS (none,+tta,+rr; bench_adapt.py names the others) as a prefix override.
+# ADAPT_CLIPS / ADAPT_ROWS (none,+tta,+rr; bench_adapt.py names the others) / ADAPT_MANY_SLOTS
+# (adapt_many's clips at a time; 0: all) as a prefix override.
 ADAPT_CLIPS="deepmimic/humanoid3d_walk.txt,deepmimic/humanoid3d_run.txt,deepmimic/humanoid3d_jump.txt"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_kick.txt,deepmimic/humanoid3d_punch.txt,cmu/01_01.bvh"
 ADAPT_CLIPS+=",deepmimic/humanoid3d_dance_a.txt,deepmimic/humanoid3d_dance_b.txt"
@@ -154,7 +155,7 @@ job_adapt_bench() {
   [ -f "$policy" ] || { echo "job_adapt_bench: no policy (carry .pt or .pa)"; return 1; }
   timeout "$limit" python experiments/bench_adapt.py --policy "$policy" \
     --clips "$ADAPT_CLIPS" --max-frames 150 --rows "${ADAPT_ROWS:-none,+tta,+rr}" --minutes "$minutes" \
-    --many-minutes "${ADAPT_MANY_MINUTES:-1.3}" \
+    --many-minutes "${ADAPT_MANY_MINUTES:-1.3}" --many-slots "${ADAPT_MANY_SLOTS:-0}" \
     --out "$OUT" env.impl=warp adapt.num_envs=1024 adapt.max_iters=100 adapt.bucket=192 "$@" 2>&1 \
     | _log > "$OUT/bench_adapt.log"
   tail -30 "$OUT/bench_adapt.log"
