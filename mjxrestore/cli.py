@@ -507,9 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="motion files and/or folders of them; config overrides key=value may "
                    "follow")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--slots", type=int, default=0,
-                   help="clips adapted at once, the others waiting for a slot that a finished "
-                   "clip leaves (0: all at once)")
+    p.add_argument("--slots", type=int, default=8,
+                   help="clips adapted at once (each with adapt.num_envs envs), the others "
+                   "waiting for a slot that a finished clip leaves (default 8; 0: all at once)")
     p.add_argument("--policy", default=None,
                    help="policy export (default: the shipped default controller)")
     p.add_argument("--smpl-model", default=None,

@@ -128,7 +128,7 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
 
 
 def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | None = None,
-                 slots: int | None = None, progress: bool = True,
+                 slots: int | None = 8, progress: bool = True,
                  smpl_model=None) -> list[Restored]:
     """PTM on many clips in one program (`adapt_many`, `slots` clips at a time, the others
     waiting for a slot): a dataset restored on one GPU. Every input is loaded and checked before
@@ -140,7 +140,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
       out_dir: where to write <name>/restored.npz, restored.bvh, summary.json per clip (names
         from the file stems, or a Clip's name; made unique) and summary.json over all clips;
         None: nothing written.
-      slots: clips adapted at once (None: all); see `adapt_many`.
+      slots: clips adapted at once (None: all; each takes adapt.num_envs envs, so a dataset
+        of hundreds at once would not fit a GPU); see `adapt_many`.
     """
     from mjxrestore.adapt import adapt_many
     from mjxrestore.metrics.physical import as_smpl_model
@@ -188,7 +189,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         rows.append({"name": name, **summary})
     if out is not None:
         total = {"clips": rows, "success_rate": float(np.mean([r.success for r in results])),
-                 "slots": slots or len(clips), "adapt_wall_time_s": results[0].wall_time_s,
+                 "slots": min(slots or len(clips), len(clips)),
+                 "adapt_wall_time_s": results[0].wall_time_s,
                  "compile_time_s": results[0].compile_time_s}
         atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
     return restored
