@@ -280,6 +280,7 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     assert main(args + overrides[-1:]) == 0
     printed = capsys.readouterr().out
     assert "LICENSE.txt" in printed and "restored 3 clips" in printed
+    assert "3/3 clips done" in printed  # a line as each clip leaves its slot
     total = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in total["clips"]] == ["walk_a", "walk_b", "walk_a_2"]
     assert total["slots"] == 2

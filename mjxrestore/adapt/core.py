@@ -349,6 +349,18 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     active = np.zeros(S, bool)      # the slot's clip is still adapting
     start_it = np.zeros(S, int)     # the iteration its clip entered the slot
 
+    done = [0]
+
+    def finished(q: int, iterations: int):
+        """A clip leaves its slot: with many clips, say which and how it went."""
+        done[0] += 1
+        if progress and num > 1:
+            b = best[q]
+            print(f"  {where}: {clips[q].name} "
+                  f"{'tracked to the end' if b['success'] else 'not tracked to the end'}"
+                  f" after {iterations} iterations (best: tracked {b['tracked'] * 100:.0f}%, "
+                  f"mpjpe_g {b['mpjpe_g']:.0f} mm); {done[0]}/{num} clips done", flush=True)
+
     def admit(new: list[int]):
         """Iteration 0 of the clips just put in slots `new`: the starting controller's
         evaluation; a clip tracked from the start (or max_iters 0) leaves its slot at once."""
@@ -359,6 +371,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             evaluations[q] = [_eval_row(evs[c])]
             success[q] = evs[c]["success"]
             active[c] = not success[q] and a.max_iters > 0
+            if not active[c]:
+                finished(q, 0)
 
     admit(list(range(S)))
     t1 = time.perf_counter()
@@ -427,6 +441,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         for c in np.flatnonzero(active):
             if success[slot_clip[c]] or local[c] >= a.max_iters:
                 active[c] = False
+                finished(slot_clip[c], int(local[c]))
     # All of a lone first call counts as compiling: there is no later call to subtract.
     step_compile = max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
     compile_s += step_compile
