@@ -310,7 +310,11 @@ def cmd_restore_many(args) -> int:
         return 2
     cfg = _load_cfg(args)
     results = restore_many(inputs, policy=args.policy or None, config=cfg, out_dir=args.out,
-                           slots=args.slots or None, smpl_model=args.smpl_model)
+                           slots=args.slots or None, smpl_model=args.smpl_model,
+                           skip_existing=args.skip_existing)
+    if not results:
+        print(f"restore-many: every clip was restored before in {args.out}: nothing to do")
+        return 0
     width = max(len(r.summary["input"]) for r in results)
     print(f"{'input':<{width}}  success  iters  tracked  GP mm  FS mm/frame (before -> after)")
     for r in results:
@@ -510,6 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slots", type=int, default=8,
                    help="clips adapted at once (each with adapt.num_envs envs), the others "
                    "waiting for a slot that a finished clip leaves (default 8; 0: all at once)")
+    p.add_argument("--skip-existing", action="store_true",
+                   help="leave out clips already restored in --out (their summary.json is "
+                   "there): an interrupted run goes on where it stopped")
     p.add_argument("--policy", default=None,
                    help="policy export (default: the shipped default controller)")
     p.add_argument("--smpl-model", default=None,

@@ -128,8 +128,8 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
 
 
 def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | None = None,
-                 slots: int | None = 8, progress: bool = True,
-                 smpl_model=None) -> list[Restored]:
+                 slots: int | None = 8, progress: bool = True, smpl_model=None,
+                 skip_existing: bool = False) -> list[Restored]:
     """PTM on many clips in one program (`adapt_many`, `slots` clips at a time, the others
     waiting for a slot): a dataset restored on one GPU. Every input is loaded and checked before
     anything compiles. No motion correction: it needs each clip's own video signals (`restore`
@@ -138,10 +138,14 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     Args:
       inputs: Clips, motion files, or folders of motion files (see `motion_files`).
       out_dir: where to write <name>/restored.npz, restored.bvh, summary.json per clip (names
-        from the file stems, or a Clip's name; made unique) and summary.json over all clips;
-        None: nothing written.
+        from the file stems, or a Clip's name; made unique), each as soon as its clip is done,
+        and summary.json over all clips at the end; None: nothing written.
       slots: clips adapted at once (None: all; each takes adapt.num_envs envs, so a dataset
         of hundreds at once would not fit a GPU); see `adapt_many`.
+      skip_existing: leave out clips whose <name>/summary.json is in out_dir already (an
+        interrupted run goes on where it stopped); their rows in summary.json are read back.
+    Returns:
+      one Restored per clip adapted in this call (skipped clips have none).
     """
     from mjxrestore.adapt import adapt_many
     from mjxrestore.metrics.physical import as_smpl_model
@@ -160,16 +164,25 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     if not clips:
         raise ValueError("restore-many: no inputs given")
     names = _unique([c.name if f is None else pathlib.Path(f).stem for c, f in zip(clips, files)])
-    if progress:
-        print(f"restore-many: {len(clips)} clips; no masks or keypoints: motion correction (MCM) "
-              f"skipped", flush=True)
-    results = adapt_many(clips, policy=policy, config=config, progress=progress, slots=slots,
-                         where="restore-many")
     out = None if out_dir is None else pathlib.Path(out_dir)
-    restored, rows = [], []
-    for name, path, clip, res in zip(names, files, clips, results):
+    if skip_existing and out is None:
+        raise ValueError("restore-many: skip_existing needs out_dir (where earlier results are)")
+    done_before = {n for n in names if skip_existing and (out / n / "summary.json").is_file()}
+    todo = [i for i, n in enumerate(names) if n not in done_before]
+    if progress:
+        print(f"restore-many: {len(clips)} clips"
+              + (f", {len(done_before)} restored before (skipped)" if done_before else "")
+              + "; no masks or keypoints: motion correction (MCM) skipped", flush=True)
+    rows: dict[str, dict] = {n: {"name": n, **json.loads((out / n / "summary.json").read_text())}
+                             for n in done_before}
+    restored: dict[int, Restored] = {}
+
+    def keep(k: int, res) -> None:
+        """Clip todo[k] is done: its summary, and its files written at once."""
+        i = todo[k]
+        clip, name = clips[i], names[i]
         summary = {
-            "input": path or clip.name, "frames": clip.num_frames, "fps": clip.fps,
+            "input": files[i] or clip.name, "frames": clip.num_frames, "fps": clip.fps,
             "corrected": False, "correction": None, "success": res.success,
             "iterations": res.iterations, "best_iteration": res.best_iteration,
             "tracked_fraction": res.tracked_fraction,
@@ -182,18 +195,26 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
             d.mkdir(parents=True, exist_ok=True)
             written["npz"] = res.clip.save(d / "restored.npz")
             written["bvh"] = res.clip.save(d / "restored.bvh")
-            written["summary"] = str(d / "summary.json")
+            written["summary"] = str(d / "summary.json")  # last: it marks the clip as done
             atomic_write_text(written["summary"], json.dumps(summary, indent=2, default=_plain))
-        restored.append(Restored(clip=res.clip, adapt=res, corrected=False, files=written,
-                                 summary=summary))
-        rows.append({"name": name, **summary})
+        restored[i] = Restored(clip=res.clip, adapt=res, corrected=False, files=written,
+                               summary=summary)
+        rows[name] = {"name": name, **summary}
+
+    results = []
+    if todo:
+        results = adapt_many([clips[i] for i in todo], policy=policy, config=config,
+                             progress=progress, slots=slots, where="restore-many", on_result=keep)
     if out is not None:
-        total = {"clips": rows, "success_rate": float(np.mean([r.success for r in results])),
-                 "slots": min(slots or len(clips), len(clips)),
-                 "adapt_wall_time_s": results[0].wall_time_s,
-                 "compile_time_s": results[0].compile_time_s}
+        table = [rows[n] for n in names]
+        total = {"clips": table, "success_rate": float(np.mean([r["success"] for r in table])),
+                 "slots": min(slots or len(todo), len(todo)), "adapted_now": len(todo),
+                 "adapt_wall_time_s": results[0].wall_time_s if results else 0.0,
+                 "compile_time_s": results[0].compile_time_s if results else 0.0}
         atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
-    return restored
+    # The returned results carry the call's final times (the ones passed as clips finished had
+    # the times so far).
+    return [dataclasses.replace(restored[i], adapt=res) for i, res in zip(todo, results)]
 
 
 def _unique(names: list[str]) -> list[str]:

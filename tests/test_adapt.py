@@ -294,6 +294,25 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
         assert json.loads((d / "summary.json").read_text())["input"] == row["input"]
     assert total["success_rate"] == np.mean([r["success"] for r in total["clips"]])
 
+    # Again with --skip-existing after two clips' results were lost (two: the two-slot program
+    # compiled above serves): only those are adapted, the other's row is read back; then
+    # nothing is left to do.
+    import shutil
+
+    shutil.rmtree(out / "walk_b")
+    (out / "walk_a_2" / "summary.json").unlink()  # written last: the clip counts as not done
+    again = ["restore-many", str(tmp_path / "data"), str(tmp_path / "more" / "walk_a.npz"),
+             "--out", str(out), "--policy", policy, "--skip-existing"] + overrides
+    assert main(again) == 0
+    printed = capsys.readouterr().out
+    assert "1 restored before (skipped)" in printed and "restored 2 clips" in printed
+    redo = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in redo["clips"]] == ["walk_a", "walk_b", "walk_a_2"]
+    assert redo["clips"][0] == total["clips"][0] and redo["adapted_now"] == 2
+    assert (out / "walk_b" / "restored.npz").is_file()
+    assert main(again) == 0
+    assert "nothing to do" in capsys.readouterr().out
+
     assert main(["restore-many", str(tmp_path / "nope"), "--out", str(tmp_path / "o2")]) == 2
     assert "nope" in capsys.readouterr().err and not (tmp_path / "o2").exists()
 

@@ -16,7 +16,7 @@ import dataclasses
 import functools
 import pathlib
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -255,7 +255,8 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
 
 
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
-               where: str = "adapt_many", slots: int | None = None) -> list[AdaptResult]:
+               where: str = "adapt_many", slots: int | None = None,
+               on_result: Callable[[int, AdaptResult], None] | None = None) -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over `slots` clips (default: all of
     them), each with its own parameters, optimiser state and `adapt.num_envs` envs. Clips are
     padded to one bucketed length (so new clips of similar length reuse the compiled program).
@@ -266,7 +267,9 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     seed and state, so its result does not depend on its slot or batch). Returns one AdaptResult
     per clip in input order, at its input's fps (wall and compile times are those of the whole
     call); a clip not tracked to its end gets its best evaluated controller and rollout (PPO on
-    one clip does not improve monotonically)."""
+    one clip does not improve monotonically). `on_result(i, result)`, when given, is called as
+    clip i leaves its slot (e.g. to write it at once: a long dataset run then keeps what it has
+    finished); its times are those so far."""
     from mjxrestore.config import load_config
     from mjxrestore.metrics.host import to_host
 
@@ -351,9 +354,24 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     done = [0]
 
+    def result_of(q: int, compile_s: float, wall: float) -> AdaptResult:
+        clip, src, b = clips[q], sources[q], best[q]
+        out = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
+                            tracked_frames=b["fail_frame"])
+        sim = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps)
+        if abs(src.fps - out.fps) > 1e-6:
+            out, sim = _at_fps(out, src), _at_fps(sim, src)
+        return AdaptResult(
+            clip=out, success=b["success"], iterations=int(iters[q]), wall_time_s=wall,
+            compile_time_s=compile_s, tracked_fraction=b["tracked"], history=histories[q],
+            evaluations=evaluations[q], policy=best_params[q],
+            header=_header(base, cfg, int(iters[q])), simulated=sim, best_iteration=best_it[q])
+
     def finished(q: int, iterations: int):
-        """A clip leaves its slot: with many clips, say which and how it went."""
+        """A clip leaves its slot: with many clips, say which and how it went; `on_result`."""
         done[0] += 1
+        if on_result is not None:
+            on_result(q, result_of(q, compile_s, time.perf_counter() - t0 - compile_s))
         if progress and num > 1:
             b = best[q]
             print(f"  {where}: {clips[q].name} "
@@ -446,20 +464,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     step_compile = max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
     compile_s += step_compile
     wall = time.perf_counter() - t1 - step_compile
-    results = []
-    for c, (clip, src) in enumerate(zip(clips, sources)):
-        b = best[c]
-        out = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
-                            tracked_frames=b["fail_frame"])
-        sim = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps)
-        if abs(src.fps - out.fps) > 1e-6:
-            out, sim = _at_fps(out, src), _at_fps(sim, src)
-        results.append(AdaptResult(
-            clip=out, success=b["success"], iterations=int(iters[c]), wall_time_s=wall,
-            compile_time_s=compile_s, tracked_fraction=b["tracked"], history=histories[c],
-            evaluations=evaluations[c], policy=best_params[c],
-            header=_header(base, cfg, int(iters[c])), simulated=sim, best_iteration=best_it[c]))
-    return results
+    return [result_of(c, compile_s, wall) for c in range(num)]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
