@@ -173,7 +173,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         print(f"restore-many: {len(clips)} clips"
               + (f", {len(done_before)} restored before (skipped)" if done_before else "")
               + "; no masks or keypoints: motion correction (MCM) skipped", flush=True)
-    rows: dict[str, dict] = {n: {"name": n, **json.loads((out / n / "summary.json").read_text())}
+    rows: dict[str, dict] = {n: {"name": n, **_read_summary(out / n / "summary.json")}
                              for n in done_before}
     restored: dict[int, Restored] = {}
 
@@ -215,6 +215,19 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     # The returned results carry the call's final times (the ones passed as clips finished had
     # the times so far).
     return [dataclasses.replace(restored[i], adapt=res) for i, res in zip(todo, results)]
+
+
+def _read_summary(path: pathlib.Path) -> dict:
+    """An earlier run's per-clip summary.json (skip_existing), or an error naming the file."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"restore-many: {path}: cannot read an earlier clip's summary ({e}); "
+                         f"delete that clip's folder to restore it again") from None
+    if not isinstance(summary, dict) or "success" not in summary:
+        raise ValueError(f"restore-many: {path}: not a restore summary (no 'success' key); "
+                         f"delete that clip's folder to restore it again")
+    return summary
 
 
 def _unique(names: list[str]) -> list[str]:

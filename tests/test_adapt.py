@@ -317,6 +317,21 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     assert "nope" in capsys.readouterr().err and not (tmp_path / "o2").exists()
 
 
+def test_restore_many_resume_rejects_a_broken_earlier_summary(degraded_walk, tmp_path):
+    """--skip-existing reads the earlier clips' summaries before anything compiles: a broken one
+    is an error naming it, and resuming needs the output folder."""
+    from mjxrestore.pipeline import restore_many
+
+    degraded_walk.save(tmp_path / "walk_a.npz")
+    (tmp_path / "out" / "walk_a").mkdir(parents=True)
+    (tmp_path / "out" / "walk_a" / "summary.json").write_text("{broken")
+    with pytest.raises(ValueError, match="walk_a/summary.json: cannot read"):
+        restore_many([tmp_path / "walk_a.npz"], out_dir=tmp_path / "out", skip_existing=True,
+                     progress=False)
+    with pytest.raises(ValueError, match="skip_existing needs out_dir"):
+        restore_many([tmp_path / "walk_a.npz"], skip_existing=True, progress=False)
+
+
 def test_restore_command_reports_a_missing_input(tmp_path, capsys):
     from mjxrestore.cli import main
 
