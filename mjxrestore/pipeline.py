@@ -71,26 +71,37 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
     res = adapt(clip, policy=policy, config=config, progress=progress)
-    summary = {
-        "input": source.name, "frames": clip.num_frames, "fps": clip.fps,
-        "corrected": corrected, "correction": correction, "success": res.success,
+    summary = _adapt_summary(source.name, source, clip, res, model, correction)
+    if corrected:  # the motion adaptation started from
+        summary["physical_corrected"] = physical_summary(clip, model)
+    files = {} if out_dir is None else _write_restored(out_dir, res.clip, summary)
+    return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=None) -> dict:
+    """summary.json of a restored clip: what adaptation did (`res`, an AdaptResult, from `clip`,
+    which is `source` or its correction) and the physical metrics of the input and the result
+    (`restore` adds the corrected motion's)."""
+    return {
+        "input": name, "frames": clip.num_frames, "fps": clip.fps,
+        "corrected": correction is not None, "correction": correction, "success": res.success,
         "iterations": res.iterations, "best_iteration": res.best_iteration,
         "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
     }
-    if corrected:  # the motion adaptation started from
-        summary["physical_corrected"] = physical_summary(clip, model)
-    files = {}
-    if out_dir is not None:
-        out = pathlib.Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        files["npz"] = res.clip.save(out / "restored.npz")
-        files["bvh"] = res.clip.save(out / "restored.bvh")
-        files["summary"] = str(out / "summary.json")
-        atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
-    return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+def _write_restored(out_dir, clip: Clip, summary: dict) -> dict:
+    """restored.npz, restored.bvh and summary.json (written last: it marks the clip done) in
+    `out_dir`; returns their paths."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"npz": clip.save(out / "restored.npz"), "bvh": clip.save(out / "restored.bvh"),
+             "summary": str(out / "summary.json")}
+    atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
+    return files
 
 
 MOTION_SUFFIXES = (".bvh", ".txt", ".json", ".npz", ".pt", ".npy", ".pkl", ".pickle")
@@ -181,22 +192,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         """Clip todo[k] is done: its summary, and its files written at once."""
         i = todo[k]
         clip, name = clips[i], names[i]
-        summary = {
-            "input": files[i] or clip.name, "frames": clip.num_frames, "fps": clip.fps,
-            "corrected": False, "correction": None, "success": res.success,
-            "iterations": res.iterations, "best_iteration": res.best_iteration,
-            "tracked_fraction": res.tracked_fraction,
-            "physical_before": physical_summary(clip, model),
-            "physical_after": physical_summary(res.clip, model),
-        }
-        written = {}
-        if out is not None:
-            d = out / name
-            d.mkdir(parents=True, exist_ok=True)
-            written["npz"] = res.clip.save(d / "restored.npz")
-            written["bvh"] = res.clip.save(d / "restored.bvh")
-            written["summary"] = str(d / "summary.json")  # last: it marks the clip as done
-            atomic_write_text(written["summary"], json.dumps(summary, indent=2, default=_plain))
+        summary = _adapt_summary(files[i] or clip.name, clip, clip, res, model)
+        written = {} if out is None else _write_restored(out / name, res.clip, summary)
         restored[i] = Restored(clip=res.clip, adapt=res, corrected=False, files=written,
                                summary=summary)
         rows[name] = {"name": name, **summary}

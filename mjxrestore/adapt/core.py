@@ -352,7 +352,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     active = np.zeros(S, bool)      # the slot's clip is still adapting
     start_it = np.zeros(S, int)     # the iteration its clip entered the slot
 
-    done = [0]
+    done = 0  # clips that have left their slot
 
     def result_of(q: int, compile_s: float, wall: float) -> AdaptResult:
         clip, src, b = clips[q], sources[q], best[q]
@@ -369,7 +369,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     def finished(q: int, iterations: int):
         """A clip leaves its slot: with many clips, say which and how it went; `on_result`."""
-        done[0] += 1
+        nonlocal done
+        done += 1
         if on_result is not None:
             on_result(q, result_of(q, compile_s, time.perf_counter() - t0 - compile_s))
         if progress and num > 1:
@@ -377,7 +378,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             print(f"  {where}: {clips[q].name} "
                   f"{'tracked to the end' if b['success'] else 'not tracked to the end'}"
                   f" after {iterations} iterations (best: tracked {b['tracked'] * 100:.0f}%, "
-                  f"mpjpe_g {b['mpjpe_g']:.0f} mm); {done[0]}/{num} clips done", flush=True)
+                  f"mpjpe_g {b['mpjpe_g']:.0f} mm); {done}/{num} clips done", flush=True)
 
     def admit(new: list[int]):
         """Iteration 0 of the clips just put in slots `new`: the starting controller's
