@@ -366,7 +366,10 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
         rec.update(
             seconds=total, compile_s=compile_s, adapt_s=wall, success=succ,
             iterations=[int(r.iterations) for r in results],
-            tracking=[tracking(r.clip, it["bad"], full, bucket) for r, it in zip(results, chunk)],
+            # The whole simulated rollout, as for the rows: r.clip takes the input's frames after
+            # a failure, and those would pass the 0.5 m test of a clip that was not tracked.
+            tracking=[tracking(r.simulated, it["bad"], full, bucket)
+                      for r, it in zip(results, chunk)],
             clips_per_hour=len(chunk) * 3600.0 / max(wall, 1e-9),
             clips_per_hour_with_compile=len(chunk) * 3600.0 / max(wall + compile_s, 1e-9),
             successes_per_hour=sum(succ) * 3600.0 / max(wall, 1e-9),
@@ -556,6 +559,40 @@ def markdown(result: dict) -> str:
 # --- main ---------------------------------------------------------------------------------------
 
 
+def merge(paths: list[str], rows: list[str], out_dir: str) -> dict:
+    """One table from several runs' bench_adapt.json (a GPU call's time limit splits the clip list
+    over calls): per clip the record with the most of `rows`, a later file winning a tie;
+    adapt_many batches of every file; meta of the last file plus the sources. Writes
+    bench_adapt.json and .md to `out_dir`."""
+    by_clip: dict[str, dict] = {}
+    many, sources = [], []
+    meta = None
+    for path in paths:
+        try:
+            with open(path) as f:
+                run = json.load(f)
+            clips, meta_i = run["clips"], run["meta"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"bench_adapt --merge: {path}: not a bench_adapt.json ({e})") from e
+        meta = meta_i
+        sources.append({"file": path, "date": meta_i.get("date"), "device": meta_i.get("device"),
+                        "status": run.get("status")})
+        for rec in clips:
+            have = sum(n in rec.get("rows", {}) for n in rows)
+            old = by_clip.get(rec["clip"])
+            if old is None or have >= sum(n in old.get("rows", {}) for n in rows):
+                by_clip[rec["clip"]] = rec
+        many += run.get("adapt_many", [])
+    result = {"meta": {**meta, "merged_from": sources}, "status": "merged",
+              "clips": list(by_clip.values()), "adapt_many": many}
+    result["summary"] = summarize(result["clips"], rows, many)
+    os.makedirs(out_dir, exist_ok=True)
+    atomic_write_text(os.path.join(out_dir, "bench_adapt.json"),
+                      json.dumps(json_ready(result), indent=1, allow_nan=False))
+    atomic_write_text(os.path.join(out_dir, "bench_adapt.md"), markdown(json_ready(result)))
+    return result
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--policy", default=None, help="policy export (default: adapt.policy, else "
@@ -589,6 +626,9 @@ def main(argv=None):
     ap.add_argument("--save-clips", action="store_true",
                     help="also write each row's motion as clips/<clip>/<row>.npz")
     ap.add_argument("--verbose", action="store_true", help="adapt's own per-evaluation lines")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="run nothing: merge earlier runs' bench_adapt.json into one table in "
+                    "--out (per clip the record with the most of --rows)")
     ap.add_argument("overrides", nargs="*", help="root config overrides key=value")
     args = ap.parse_intermixed_args(argv)
 
@@ -606,6 +646,11 @@ def main(argv=None):
         raise SystemExit(f"bench_adapt: unknown row(s) {bad_rows} in --rows; choose from "
                          f"{', '.join(ROW_BY_NAME)}")
     rows = [r.name for r in ROWS if r.name in rows]  # canonical (cumulative) order
+    if args.merge:
+        merged = merge(args.merge, rows, args.out)
+        print(markdown(json_ready(merged)), flush=True)
+        print(f"merged {len(args.merge)} runs into {args.out}/bench_adapt.json and .md")
+        return
     preset(args.degrade)  # a bad preset name fails here, before anything compiles
     cache = enable_compile_cache()
     cfg = load_config(*args.config, overrides=args.overrides)

@@ -1,0 +1,56 @@
+"""experiments/bench_adapt.py --merge: one table from several GPU calls' JSON (a call's time limit
+splits the clip list), checked on the committed session-25 runs; and its error on a bad file."""
+
+import importlib.util
+import json
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "experiments" / "bench_adapt.py"
+RESULTS = ROOT / "experiments" / "results"
+RUN_A = RESULTS / "bench_adapt_h100_2026-12-22_s25a.json"  # backflip: rows none, +tta only
+RUN_B = RESULTS / "bench_adapt_h100_2026-12-22_s25b.json"  # backflip again with every row
+
+
+@pytest.fixture(scope="module")
+def ba():
+    spec = importlib.util.spec_from_file_location("bench_adapt", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses resolve their annotations through it
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_merge_takes_the_fuller_record_and_recounts(ba, tmp_path):
+    rows = ["none", "+tta", "+rr"]
+    merged = ba.merge([str(RUN_A), str(RUN_B)], rows, str(tmp_path))
+    runs = [json.loads(p.read_text()) for p in (RUN_A, RUN_B)]
+    names = {r["clip"] for run in runs for r in run["clips"]}
+    assert sorted(r["clip"] for r in merged["clips"]) == sorted(names)  # each clip once
+    flip = next(r for r in merged["clips"] if r["clip"] == "humanoid3d_backflip")
+    assert set(flip["rows"]) == set(rows)  # run B's, not run A's two-row record
+    b_flip = next(r for r in runs[1]["clips"] if r["clip"] == "humanoid3d_backflip")
+    assert flip["rows"]["+rr"]["tracking"] == b_flip["rows"]["+rr"]["tracking"]
+    # The summary is recomputed over the merged clips that have every row.
+    full = [r for r in merged["clips"] if all(n in r["rows"] for n in rows)]
+    s = merged["summary"]
+    assert s["clips_complete"] == len(full) == 11
+    want = sum(r["rows"]["+rr"]["tracking"]["success"] for r in full) / len(full)
+    assert s["ablation"]["+rr"]["success_rate"] == pytest.approx(want)
+    assert 0.0 < want < 1.0  # cartwheel and roll fail, the get-ups succeed
+    assert set(s["time_to_success"]["failed_clips"]) == {"humanoid3d_cartwheel",
+                                                         "humanoid3d_roll"}
+    written = json.loads((tmp_path / "bench_adapt.json").read_text())
+    assert [x["file"] for x in written["meta"]["merged_from"]] == [str(RUN_A), str(RUN_B)]
+    assert "| humanoid3d_spinkick | 39 |" in (tmp_path / "bench_adapt.md").read_text()
+
+
+def test_merge_names_a_file_that_is_not_a_run(ba, tmp_path):
+    bad = tmp_path / "bench_env.json"
+    bad.write_text(json.dumps([{"impl": "jax"}]))
+    with pytest.raises(SystemExit, match="bench_env.json: not a bench_adapt.json"):
+        ba.merge([str(RUN_A), str(bad)], ["none"], str(tmp_path / "out"))
+    assert not (tmp_path / "out").exists()  # nothing written
