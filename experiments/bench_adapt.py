@@ -361,11 +361,12 @@ def run_many(items: list[dict], start, cfg, batch: int, bucket: int, verbose: bo
             write()
             continue
         total = time.perf_counter() - t0
-        compile_s, wall = results[0].compile_time_s, results[0].wall_time_s
+        compile_s, wall = results[0].compile_time_s, results[0].batch_wall_time_s
         succ = [bool(r.success) for r in results]
         rec.update(
             seconds=total, compile_s=compile_s, adapt_s=wall, success=succ,
             iterations=[int(r.iterations) for r in results],
+            clip_adapt_s=[float(r.wall_time_s) for r in results],  # each clip's time in a slot
             # The whole simulated rollout, as for the rows: r.clip takes the input's frames after
             # a failure, and those would pass the 0.5 m test of a clip that was not tracked.
             tracking=[tracking(r.simulated, it["bad"], full, bucket)

@@ -316,14 +316,17 @@ def cmd_restore_many(args) -> int:
         print(f"restore-many: every clip was restored before in {args.out}: nothing to do")
         return 0
     width = max(len(r.summary["input"]) for r in results)
-    print(f"{'input':<{width}}  success  iters  tracked  GP mm  FS mm/frame (before -> after)")
+    print(f"{'input':<{width}}  success  iters  tracked  adapt s  GP mm  FS mm/frame "
+          f"(before -> after)")
     for r in results:
         s, b, a = r.summary, r.summary["physical_before"], r.summary["physical_after"]
         print(f"{s['input']:<{width}}  {int(s['success']):>7}  {s['iterations']:>5}  "
-              f"{s['tracked_fraction'] * 100:6.0f}%  {b['gp']:.1f} -> {a['gp']:.1f}  "
-              f"{b['fs']:.1f} -> {a['fs']:.1f}")
+              f"{s['tracked_fraction'] * 100:6.0f}%  {s['adapt_wall_time_s']:7.1f}  "
+              f"{b['gp']:.1f} -> {a['gp']:.1f}  {b['fs']:.1f} -> {a['fs']:.1f}")
     ok = sum(int(r.summary["success"]) for r in results)
-    print(f"restored {len(results)} clips ({ok} tracked to the end) -> {args.out}")
+    res = results[0].adapt
+    print(f"restored {len(results)} clips ({ok} tracked to the end) in "
+          f"{res.batch_wall_time_s:.1f} s (+{res.compile_time_s:.1f} s compile) -> {args.out}")
     return 0
 
 

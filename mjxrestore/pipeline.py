@@ -206,7 +206,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         table = [rows[n] for n in names]
         total = {"clips": table, "success_rate": float(np.mean([r["success"] for r in table])),
                  "slots": min(slots or len(todo), len(todo)), "adapted_now": len(todo),
-                 "adapt_wall_time_s": results[0].wall_time_s if results else 0.0,
+                 "adapt_wall_time_s": results[0].batch_wall_time_s if results else 0.0,
                  "compile_time_s": results[0].compile_time_s if results else 0.0}
         atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
     # The returned results carry the call's final times (the ones passed as clips finished had

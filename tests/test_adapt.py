@@ -85,6 +85,9 @@ def test_training_step_compiles_once_and_its_compile_time_is_counted(result):
     assert core._step._cache_size() == 1
     assert result.compile_time_s > 0.0 and result.wall_time_s > 0.0
     assert result.compile_time_s > result.wall_time_s / result.iterations
+    # One clip: its own time in the slot is the call's (less the few lines after it left).
+    assert result.wall_time_s <= result.batch_wall_time_s
+    assert result.wall_time_s == pytest.approx(result.batch_wall_time_s, rel=0.05)
 
 
 def test_adaptation_improves_tracking(result):
@@ -188,7 +191,14 @@ def test_adapt_many_with_fewer_slots_than_clips_queues_them(degraded_walk):
         assert np.all(np.isfinite(np.asarray(res.clip.root_pos)))
         assert res.iterations == (0 if res.evaluations[0]["success"] else 3)
         assert len(res.history) == res.iterations
+    # Times: one for the call, and each clip's own time in its slot within it; the third clip
+    # entered after the first had left, and a clip that adapted spent time on it.
+    batch = queued[0].batch_wall_time_s
+    assert all(r.batch_wall_time_s == batch for r in queued) and batch > 0.0
+    assert all(0.0 <= r.wall_time_s <= batch for r in queued)
+    assert all(r.wall_time_s > 0.0 for r in queued if r.iterations)
     third = queued[2]
+    assert third.wall_time_s < batch
     assert [e["iteration"] for e in third.evaluations] == \
         [e["iteration"] for e in alone.evaluations]
     assert [e["tracked"] for e in third.evaluations] == [e["tracked"] for e in alone.evaluations]

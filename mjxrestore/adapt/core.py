@@ -47,12 +47,14 @@ class AdaptResult:
       after a tracking failure the input's frames, see `restored_clip`).
     simulated: the whole simulated rollout (the fall after a failure included), for scoring.
     success: the deterministic rollout stayed within `success_threshold` of the clip to its end.
-    iterations: PPO iterations used; wall_time_s: adaptation time excluding compilation
-    (compile_time_s); history: per-iteration statistics (reward terms, episode length,
-    residual force, ...); evaluations: (iteration, success, tracked fraction, mpjpe_g) of each
-    evaluation; policy: the adapted parameters ({policy, value, obs_stats}), savable with
-    `save_policy`. Without success, clip, policy and tracked_fraction are those of the best
-    evaluation (success, then tracked share, then MPJPE_g), at `best_iteration`.
+    iterations: PPO iterations used; wall_time_s: this clip's adaptation time excluding
+    compilation (compile_time_s), from its first evaluation to leaving its slot;
+    batch_wall_time_s: that of the whole `adapt_many` call (= wall_time_s for `adapt`);
+    history: per-iteration statistics (reward terms, episode length, residual force, ...);
+    evaluations: (iteration, success, tracked fraction, mpjpe_g) of each evaluation; policy: the
+    adapted parameters ({policy, value, obs_stats}), savable with `save_policy`. Without
+    success, clip, policy and tracked_fraction are those of the best evaluation (success, then
+    tracked share, then MPJPE_g), at `best_iteration`.
     """
 
     clip: Clip
@@ -67,6 +69,7 @@ class AdaptResult:
     header: dict
     simulated: Clip | None = None
     best_iteration: int | None = None
+    batch_wall_time_s: float | None = None
 
     def save_policy(self, path) -> str:
         return save_policy(path, self.policy, self.header)
@@ -265,11 +268,12 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     than clips the next clip waiting takes it, starting afresh from the pretrained controller, so
     one hard clip no longer holds a whole batch of finished ones (every clip starts from the same
     seed and state, so its result does not depend on its slot or batch). Returns one AdaptResult
-    per clip in input order, at its input's fps (wall and compile times are those of the whole
-    call); a clip not tracked to its end gets its best evaluated controller and rollout (PPO on
-    one clip does not improve monotonically). `on_result(i, result)`, when given, is called as
-    clip i leaves its slot (e.g. to write it at once: a long dataset run then keeps what it has
-    finished); its times are those so far."""
+    per clip in input order, at its input's fps; a clip not tracked to its end gets its best
+    evaluated controller and rollout (PPO on one clip does not improve monotonically). Each
+    result's wall_time_s is its own clip's time in a slot, batch_wall_time_s and
+    compile_time_s those of the call. `on_result(i, result)`, when given, is called as clip i
+    leaves its slot (e.g. to write it at once: a long dataset run then keeps what it has
+    finished); its batch and compile times are those so far."""
     from mjxrestore.config import load_config
     from mjxrestore.metrics.host import to_host
 
@@ -354,7 +358,16 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     done = 0  # clips that have left their slot
 
-    def result_of(q: int, compile_s: float, wall: float) -> AdaptResult:
+    entered = np.zeros(num)             # when each clip entered its slot (perf_counter)
+    left = np.full(num, np.nan)         # when it left it
+    first_step = [np.inf]               # when the first training step (which compiles) began
+
+    def own_time(q: int, step_compile: float) -> float:
+        """Clip q's time in its slot; less the step's compilation if it sat through it."""
+        spent = left[q] - entered[q]
+        return float(spent - (step_compile if entered[q] <= first_step[0] < left[q] else 0.0))
+
+    def result_of(q: int, compile_s: float, wall: float, own: float) -> AdaptResult:
         clip, src, b = clips[q], sources[q], best[q]
         out = restored_clip(b["qpos"], clip.num_frames, clip, b["success"], clip.fps,
                             tracked_frames=b["fail_frame"])
@@ -362,17 +375,19 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         if abs(src.fps - out.fps) > 1e-6:
             out, sim = _at_fps(out, src), _at_fps(sim, src)
         return AdaptResult(
-            clip=out, success=b["success"], iterations=int(iters[q]), wall_time_s=wall,
-            compile_time_s=compile_s, tracked_fraction=b["tracked"], history=histories[q],
-            evaluations=evaluations[q], policy=best_params[q],
+            clip=out, success=b["success"], iterations=int(iters[q]), wall_time_s=own,
+            batch_wall_time_s=wall, compile_time_s=compile_s, tracked_fraction=b["tracked"],
+            history=histories[q], evaluations=evaluations[q], policy=best_params[q],
             header=_header(base, cfg, int(iters[q])), simulated=sim, best_iteration=best_it[q])
 
     def finished(q: int, iterations: int):
         """A clip leaves its slot: with many clips, say which and how it went; `on_result`."""
         nonlocal done
         done += 1
+        left[q] = time.perf_counter()
         if on_result is not None:
-            on_result(q, result_of(q, compile_s, time.perf_counter() - t0 - compile_s))
+            sc = _step_compile(step_s)
+            on_result(q, result_of(q, compile_s + sc, left[q] - t1 - sc, own_time(q, sc)))
         if progress and num > 1:
             b = best[q]
             print(f"  {where}: {clips[q].name} "
@@ -386,6 +401,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         evs = _many_evaluations(m_eval, [clips[q] for q in slot_clip], 0)
         for c, params in zip(new, _host_policies(states, new)):
             q = slot_clip[c]
+            entered[q] = admitted
             best[q], best_params[q] = dict(evs[c], qpos=qpos[c]), params
             evaluations[q] = [_eval_row(evs[c])]
             success[q] = evs[c]["success"]
@@ -393,8 +409,9 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             if not active[c]:
                 finished(q, 0)
 
+    step_s: list[float] = []  # each training step's time (the first one compiles it)
+    admitted = t1 = time.perf_counter()  # the first clips' evaluation came with the compile
     admit(list(range(S)))
-    t1 = time.perf_counter()
     it = 0
     # The training step is the plain jitted `_step`, compiled by its first call (an ahead-of-time
     # `lower().compile()` of it failed on JAX 0.11.2 with MuJoCo Warp: "Computation compiled for
@@ -402,7 +419,6 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     # is the first call's time less a later call's. Its inputs are placed on the device the same
     # way every call (as for the evaluation), so that the initial states and the step's own
     # outputs hit one compiled program.
-    step_s: list[float] = []
     while True:
         # Slots whose clip is done take the next clips waiting (which may be done at once).
         free = [c for c in range(S) if not active[c]]
@@ -412,6 +428,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                 slot_clip[c], start_it[c] = queue.pop(0), it
             stacked = slot_libraries()
             mask = jnp.asarray(np.isin(np.arange(S), new))
+            admitted = time.perf_counter()
             fresh = from_start(_init_states(spec, env_params, stacked, keys))
             states = _select_slots(env_params, mask, fresh, jax.device_put(states, device))
             m_eval, qpos = evaluate(states)
@@ -420,6 +437,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         if not active.any():
             break
         ts = time.perf_counter()
+        first_step[0] = min(first_step[0], ts)
         states, m = _step(spec, env_params, stacked, jax.device_put(states, device),
                           jnp.asarray(~active), jnp.asarray(active & (it - start_it < warmup)))
         it += 1
@@ -461,11 +479,16 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
             if success[slot_clip[c]] or local[c] >= a.max_iters:
                 active[c] = False
                 finished(slot_clip[c], int(local[c]))
-    # All of a lone first call counts as compiling: there is no later call to subtract.
-    step_compile = max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
+    step_compile = _step_compile(step_s)
     compile_s += step_compile
     wall = time.perf_counter() - t1 - step_compile
-    return [result_of(c, compile_s, wall) for c in range(num)]
+    return [result_of(c, compile_s, wall, own_time(c, step_compile)) for c in range(num)]
+
+
+def _step_compile(step_s: list[float]) -> float:
+    """The training step's compile time: its first call less a later one's (all of a lone
+    first call counts as compiling: there is no later call to subtract)."""
+    return max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
