@@ -311,7 +311,8 @@ def cmd_restore_many(args) -> int:
     cfg = _load_cfg(args)
     results = restore_many(inputs, policy=args.policy or None, config=cfg, out_dir=args.out,
                            slots=args.slots or None, smpl_model=args.smpl_model,
-                           skip_existing=args.skip_existing)
+                           skip_existing=args.skip_existing,
+                           group_lengths=not args.one_program)
     if not results:
         print(f"restore-many: every clip was restored before in {args.out}: nothing to do")
         return 0
@@ -507,9 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_smpl_and_config_args(p)
     p.set_defaults(func=cmd_restore)
 
-    p = sub.add_parser("restore-many", help="adapt many clips at once (one program; no motion "
-                       "correction): <out>/<clip>/restored.npz, .bvh, summary.json and "
-                       "<out>/summary.json")
+    p = sub.add_parser("restore-many", help="adapt many clips at once (one program per length "
+                       "class; no motion correction): <out>/<clip>/restored.npz, .bvh, "
+                       "summary.json and <out>/summary.json")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="motion files and/or folders of them; config overrides key=value may "
                    "follow")
@@ -520,6 +521,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-existing", action="store_true",
                    help="leave out clips already restored in --out (their summary.json is "
                    "there): an interrupted run goes on where it stopped")
+    p.add_argument("--one-program", action="store_true",
+                   help="adapt every clip in one program, padded to the longest clip (default: "
+                   "one program per length class, each clip padded to less than twice its "
+                   "length; one compilation instead of several)")
     p.add_argument("--policy", default=None,
                    help="policy export (default: the shipped default controller)")
     p.add_argument("--smpl-model", default=None,

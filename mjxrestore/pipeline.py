@@ -140,11 +140,12 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
 
 def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | None = None,
                  slots: int | None = 8, progress: bool = True, smpl_model=None,
-                 skip_existing: bool = False) -> list[Restored]:
-    """PTM on many clips in one program (`adapt_many`, `slots` clips at a time, the others
-    waiting for a slot): a dataset restored on one GPU. Every input is loaded and checked before
-    anything compiles. No motion correction: it needs each clip's own video signals (`restore`
-    per clip does it).
+                 skip_existing: bool = False, group_lengths: bool = True) -> list[Restored]:
+    """PTM on many clips (`adapt_many`, `slots` clips at a time, the others waiting for a slot):
+    a dataset restored on one GPU, one program per length class (`length_groups`: a clip is
+    padded to less than twice its length, not to the longest clip's). Every input is loaded and
+    checked before anything compiles. No motion correction: it needs each clip's own video
+    signals (`restore` per clip does it).
 
     Args:
       inputs: Clips, motion files, or folders of motion files (see `motion_files`).
@@ -155,13 +156,19 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         of hundreds at once would not fit a GPU); see `adapt_many`.
       skip_existing: leave out clips whose <name>/summary.json is in out_dir already (an
         interrupted run goes on where it stopped); their rows in summary.json are read back.
+      group_lengths: False: every clip in one program, padded to the longest clip's bucket
+        (one compilation; the better choice for a few clips of similar lengths).
     Returns:
       one Restored per clip adapted in this call (skipped clips have none).
     """
-    from mjxrestore.adapt import adapt_many
+    from mjxrestore.adapt import adapt_many, length_groups
+    from mjxrestore.adapt.core import adaptation_settings, resolve_policy, validate_clip
+    from mjxrestore.config import load_config
     from mjxrestore.metrics.physical import as_smpl_model
     from mjxrestore.motion.io import load_clip
+    from mjxrestore.motion.library import bucket_length
 
+    cfg = config or load_config()
     model = None if smpl_model is None else as_smpl_model(smpl_model)
     clips, files = [], []
     for x in inputs:
@@ -198,20 +205,37 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
                                summary=summary)
         rows[name] = {"name": name, **summary}
 
-    results = []
-    if todo:
-        results = adapt_many([clips[i] for i in todo], policy=policy, config=config,
-                             progress=progress, slots=slots, where="restore-many", on_result=keep)
+    # Every clip at the control rate, checked (named errors) before the first group compiles.
+    start = resolve_policy(policy or cfg.adapt.policy or None)
+    hz = adaptation_settings(cfg, cfg.adapt, start[1] if start else None)[0].control_hz
+    lengths = [validate_clip(clips[i], hz, "restore-many").num_frames for i in todo]
+    groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [list(range(len(todo)))]
+    groups = [g for g in groups if g]
+    padded = [bucket_length(max(lengths[k] for k in g), cfg.adapt.bucket) for g in groups]
+    if progress and len(groups) > 1:
+        print(f"restore-many: {len(todo)} clips in {len(groups)} length groups (padded to "
+              f"{', '.join(map(str, padded))} frames), one program each", flush=True)
+    results: dict[int, object] = {}
+    calls = []
+    for g, length in zip(groups, padded):
+        got = adapt_many([clips[todo[k]] for k in g], policy=start, config=cfg,
+                         progress=progress, slots=slots, where="restore-many",
+                         on_result=lambda j, res, g=g: keep(g[j], res))
+        results.update(zip(g, got))
+        calls.append({"clips": [names[todo[k]] for k in g], "padded_to": length,
+                      "slots": min(slots or len(g), len(g)),
+                      "adapt_wall_time_s": got[0].batch_wall_time_s,
+                      "compile_time_s": got[0].compile_time_s})
     if out is not None:
         table = [rows[n] for n in names]
         total = {"clips": table, "success_rate": float(np.mean([r["success"] for r in table])),
                  "slots": min(slots or len(todo), len(todo)), "adapted_now": len(todo),
-                 "adapt_wall_time_s": results[0].batch_wall_time_s if results else 0.0,
-                 "compile_time_s": results[0].compile_time_s if results else 0.0}
+                 "adapt_wall_time_s": sum(c["adapt_wall_time_s"] for c in calls),
+                 "compile_time_s": sum(c["compile_time_s"] for c in calls), "groups": calls}
         atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
-    # The returned results carry the call's final times (the ones passed as clips finished had
+    # The returned results carry the calls' final times (the ones passed as clips finished had
     # the times so far).
-    return [dataclasses.replace(restored[i], adapt=res) for i, res in zip(todo, results)]
+    return [dataclasses.replace(restored[todo[k]], adapt=results[k]) for k in range(len(todo))]
 
 
 def _read_summary(path: pathlib.Path) -> dict:

@@ -342,6 +342,66 @@ def test_restore_many_resume_rejects_a_broken_earlier_summary(degraded_walk, tmp
         restore_many([tmp_path / "walk_a.npz"], skip_existing=True, progress=False)
 
 
+def test_length_groups_pad_each_clip_less_than_twice():
+    from mjxrestore.adapt import length_groups
+
+    assert length_groups([25, 39, 64, 65, 128, 129, 688, 150], 64) == \
+        [[0, 1, 2], [3, 4], [5, 7], [6]]
+    assert length_groups([], 64) == []
+    lengths = np.random.default_rng(0).integers(10, 2000, 200)
+    for g in length_groups(lengths, 32):
+        longest = -(-max(lengths[g]) // 32) * 32  # the call's padded length
+        assert all(longest < 2 * max(n, 32) for n in lengths[g])
+
+
+def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, motions_dir,
+                                                                tmp_path, monkeypatch):
+    """The orchestration alone (adapt_many replaced by a recorder that returns the inputs as
+    their restored clips): clips of 16, 20, 24 and 39 frames at bucket 16 go to three calls,
+    shortest class first, each written under its own name; the summary keeps input order and
+    records the calls. Every clip is checked before the first call: one too short to adapt
+    among them stops the run with nothing adapted or written."""
+    import json
+
+    import mjxrestore.adapt as A
+    from mjxrestore.adapt.core import AdaptResult
+    from mjxrestore.pipeline import restore_many
+
+    calls = []
+
+    def recorder(clips, policy=None, config=None, progress=True, where="", slots=None,
+                 on_result=None):
+        calls.append([c.num_frames for c in clips])
+        out = [AdaptResult(clip=c, success=True, iterations=0, wall_time_s=0.5,
+                           compile_time_s=2.0, tracked_fraction=1.0, history=[],
+                           evaluations=[], policy={}, header={}, simulated=c,
+                           best_iteration=0, batch_wall_time_s=1.5) for c in clips]
+        for j, r in enumerate(out):
+            on_result(j, r)
+        return out
+
+    monkeypatch.setattr(A, "adapt_many", recorder)
+    walk = load_deepmimic(motions_dir / "deepmimic" / "humanoid3d_walk.txt", fps=30)
+    clips = [degraded_walk.slice(4, 24), walk, degraded_walk.slice(0, 16), degraded_walk]
+    cfg = load_config(overrides=["adapt.bucket=16"])
+    got = restore_many(clips, config=cfg, out_dir=tmp_path / "out", slots=2, progress=False)
+    assert calls == [[16], [20, 24], [39]]
+    assert [r.clip.num_frames for r in got] == [20, 39, 16, 24]  # input order
+    total = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [r["frames"] for r in total["clips"]] == [20, 39, 16, 24]
+    assert [g["padded_to"] for g in total["groups"]] == [16, 32, 48]
+    assert [g["slots"] for g in total["groups"]] == [1, 2, 1]
+    assert total["adapt_wall_time_s"] == 3 * 1.5 and total["compile_time_s"] == 3 * 2.0
+    one = restore_many(clips, config=cfg, slots=2, progress=False, group_lengths=False)
+    assert calls[3:] == [[20, 39, 16, 24]] and len(one) == 4
+
+    calls.clear()
+    with pytest.raises(ClipError, match="clip too short: 2 frames"):
+        restore_many([degraded_walk.slice(0, 16), walk, degraded_walk.slice(0, 2)], config=cfg,
+                     out_dir=tmp_path / "out2", progress=False)
+    assert calls == [] and not (tmp_path / "out2").exists()
+
+
 def test_restore_command_reports_a_missing_input(tmp_path, capsys):
     from mjxrestore.cli import main
 

@@ -2,7 +2,7 @@
 
 from mjxrestore._callable import make_callable
 from mjxrestore.adapt.config import AdaptConfig
-from mjxrestore.adapt.core import AdaptResult, adapt, adapt_many
+from mjxrestore.adapt.core import AdaptResult, adapt, adapt_many, length_groups
 
 
 def benchmark_stage(clip, info):
@@ -15,4 +15,4 @@ def benchmark_stage(clip, info):
 # replaces the top-level function of the same name).
 make_callable(__name__, "adapt")
 
-__all__ = ["AdaptConfig", "AdaptResult", "adapt", "adapt_many", "benchmark_stage"]
+__all__ = ["AdaptConfig", "AdaptResult", "adapt", "adapt_many", "benchmark_stage", "length_groups"]

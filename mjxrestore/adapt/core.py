@@ -491,6 +491,23 @@ def _step_compile(step_s: list[float]) -> float:
     return max(step_s[0] - float(np.median(step_s[1:] or [0.0])), 0.0) if step_s else 0.0
 
 
+def length_groups(lengths: Sequence[int], bucket: int) -> list[list[int]]:
+    """Indices of clips grouped by length class, shortest class first: a clip's class is the
+    smallest bucket * 2**k frames that holds it. `adapt_many` pads every clip of a call to its
+    longest, and each evaluation rolls out that padded length, so a dataset of 2-s clips and a
+    few 40-s ones should not run as one call; one call per class costs one compiled program per
+    class (at most log2(longest / bucket) + 1) and pads each clip less than 2x."""
+    if bucket < 1:
+        raise ValueError(f"length_groups: bucket must be >= 1, got {bucket}")
+    classes: dict[int, list[int]] = {}
+    for i, n in enumerate(lengths):
+        k = 0
+        while bucket << k < n:
+            k += 1
+        classes.setdefault(k, []).append(i)
+    return [classes[k] for k in sorted(classes)]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class _Spec:
     """The static part of the adaptation programs: the trainer (its configs, env statics and env
