@@ -161,6 +161,18 @@ job_adapt_bench() {
   tail -30 "$OUT/bench_adapt.log"
 }
 
+# bench_scaling.json, bench_scaling.log: weak and strong scaling of the training iteration over
+# the GPUs of a multi-GPU kind (1, 2, 4, 8 where present), pre-training settings; `PER_DEVICE
+# GLOBAL_ENVS LIMIT`. Each row compiles its own program (~60 s on an H100), so 8 rows want ~600 s.
+job_scaling() {
+  local per=${1:-8192} global=${2:-32768} limit=${3:-560}
+  timeout "$limit" python experiments/bench_scaling.py --devices 1,2,4,8 --per-device "$per" \
+    --global-envs "$global" --impl warp --repeats 5 --out "$OUT/bench_scaling.json" \
+    humanoid.contact_mode=floor "ppo.policy_sizes=[1024,512,256]" "ppo.value_sizes=[1024,512,256]" \
+    train.mirror=true 2>&1 | _log > "$OUT/bench_scaling.log"
+  tail -12 "$OUT/bench_scaling.log"
+}
+
 # bench_train.json, bench_train.log: the full training iteration vs its rollout alone, with the
 # pre-training settings (nets, mirrored clips, body-floor contacts).
 job_train_bench() {
