@@ -86,7 +86,8 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=N
         "input": name, "frames": clip.num_frames, "fps": clip.fps,
         "corrected": correction is not None, "correction": correction, "success": res.success,
         "iterations": res.iterations, "best_iteration": res.best_iteration,
-        "tracked_fraction": res.tracked_fraction, "adapt_wall_time_s": res.wall_time_s,
+        "tracked_fraction": res.tracked_fraction, "windows": len(res.windows or []) or 1,
+        "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
@@ -209,6 +210,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     start = resolve_policy(policy or cfg.adapt.policy or None)
     hz = adaptation_settings(cfg, cfg.adapt, start[1] if start else None)[0].control_hz
     lengths = [validate_clip(clips[i], hz, "restore-many").num_frames for i in todo]
+    if cfg.adapt.window_s > 0:  # long clips go in as windows of this length
+        lengths = [min(n, max(int(round(cfg.adapt.window_s * hz)), 1)) for n in lengths]
     groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [list(range(len(todo)))]
     groups = [g for g in groups if g]
     padded = [bucket_length(max(lengths[k] for k in g), cfg.adapt.bucket) for g in groups]

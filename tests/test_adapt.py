@@ -342,6 +342,42 @@ def test_restore_many_resume_rejects_a_broken_earlier_summary(degraded_walk, tmp
         restore_many([tmp_path / "walk_a.npz"], skip_existing=True, progress=False)
 
 
+def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path):
+    """adapt.window_s: the 24-frame walk as three windows of 12 frames sharing at least 4 (0.4 s
+    and 0.134 s at 30 fps; the queue test's settings, so its programs serve), two at a time.
+    The result has the input's length and fps, takes each window's frames where only that window
+    covers them, blends them where two do, succeeds only if every window did, re-imports, and
+    has no single policy to save; a clip no longer than a window is not split."""
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
+                                             "adapt.critic_warmup=1", "adapt.window_s=0.4",
+                                             "adapt.window_overlap_s=0.134"])
+    start = offset_controller(cfg)
+    res, short = adapt_many([degraded_walk, degraded_walk.slice(0, 12)], policy=start,
+                            config=cfg, progress=False, slots=2)
+    assert len(res.windows) == 3 and short.windows is None
+    assert res.clip.num_frames == degraded_walk.num_frames and res.clip.fps == degraded_walk.fps
+    assert res.clip.meta["windows"] == 3
+    assert [w.clip.num_frames for w in res.windows] == [12, 12, 12]
+    root = np.asarray(res.clip.root_pos)
+    w0, w1, w2 = (np.asarray(w.clip.root_pos) for w in res.windows)
+    np.testing.assert_allclose(root[:8], w0[:8], atol=1e-5)    # frames of window 0 alone
+    np.testing.assert_allclose(root[20:], w2[8:], atol=1e-5)   # of window 2 alone
+    t = np.arange(1, 5)[:, None] / 5.0
+    np.testing.assert_allclose(root[8:12], (1 - t) * w0[8:] + t * w1[:4], atol=1e-5)
+    # Every window started from the reference state at its own first frame.
+    np.testing.assert_allclose(w1[0], np.asarray(degraded_walk.root_pos)[8], atol=0.05)
+    assert res.success == all(w.success for w in res.windows)
+    assert res.iterations == max(w.iterations for w in res.windows)
+    assert 0.0 < res.tracked_fraction <= 1.0
+    with pytest.raises(ValueError, match="one policy per window"):
+        res.save_policy(tmp_path / "p.msgpack")
+    res.clip.save(tmp_path / "walk_restored.npz")
+    back = load_clip(tmp_path / "walk_restored.npz")
+    assert back.num_frames == 24 and back.fps == degraded_walk.fps
+    with pytest.raises(ValueError, match="window_overlap_s"):
+        load_config(overrides=["adapt.window_s=1.0", "adapt.window_overlap_s=1.0"])
+
+
 def test_length_groups_pad_each_clip_less_than_twice():
     from mjxrestore.adapt import length_groups
 

@@ -33,6 +33,9 @@ class AdaptConfig:
     d_term: float = 0.5
     bucket: int = 64            # clips are padded to a multiple of this many frames
     success_threshold: float = 0.5  # metres: mean joint error that counts as failure
+    window_s: float = 0.0       # > 0: a clip longer than this many seconds is adapted as
+    #                             overlapping windows of it, stitched (adapt/windows.py); 0: whole
+    window_overlap_s: float = 1.0  # seconds consecutive windows share (cross-faded)
     policy: str = ""            # policy export to start from; "" = the shipped default
     humanoid_from_policy: bool = True  # simulate the humanoid the policy was trained on (its
     #                                    contact mode, gains, limits), not the `humanoid` section
@@ -49,6 +52,11 @@ class AdaptConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"adapt.{name} must be an int >= 1, got {v!r}")
+        if self.window_s < 0 or self.window_overlap_s < 0 or (
+                self.window_s > 0 and self.window_overlap_s >= self.window_s):
+            raise ValueError(f"adapt.window_s must be >= 0 (0: no windows) and "
+                             f"adapt.window_overlap_s in [0, window_s), got window_s "
+                             f"{self.window_s!r}, window_overlap_s {self.window_overlap_s!r}")
         if self.learning_rate <= 0 or self.d_term <= 0 or self.success_threshold <= 0:
             raise ValueError("adapt.learning_rate, adapt.d_term and adapt.success_threshold must "
                              "be > 0")

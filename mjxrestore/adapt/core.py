@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
+from mjxrestore.adapt.windows import split_windows, stitch
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.motion.clip import Clip, ClipError
@@ -55,6 +56,8 @@ class AdaptResult:
     adapted parameters ({policy, value, obs_stats}), savable with `save_policy`. Without
     success, clip, policy and tracked_fraction are those of the best evaluation (success, then
     tracked share, then MPJPE_g), at `best_iteration`.
+    windows: with `adapt.window_s`, the AdaptResult of each window of a long clip (see
+    `adapt_many`); the clip's own policy, history and evaluations are then empty.
     """
 
     clip: Clip
@@ -70,8 +73,12 @@ class AdaptResult:
     simulated: Clip | None = None
     best_iteration: int | None = None
     batch_wall_time_s: float | None = None
+    windows: list | None = None
 
     def save_policy(self, path) -> str:
+        if self.windows:
+            raise ValueError(f"a clip adapted as {len(self.windows)} windows has one policy per "
+                             f"window: save result.windows[i].save_policy(path)")
         return save_policy(path, self.policy, self.header)
 
 
@@ -273,11 +280,80 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     result's wall_time_s is its own clip's time in a slot, batch_wall_time_s and
     compile_time_s those of the call. `on_result(i, result)`, when given, is called as clip i
     leaves its slot (e.g. to write it at once: a long dataset run then keeps what it has
-    finished); its batch and compile times are those so far."""
+    finished); its batch and compile times are those so far.
+
+    With `adapt.window_s` > 0, a clip longer than that is cut into windows of that length
+    sharing `adapt.window_overlap_s` (`windows.split_windows`); every window is adapted as a clip
+    of its own (all windows of all clips through the slots) and the clip's result stitches its
+    windows' motions (`windows.stitch`): success if every window succeeded, iterations the most
+    any window used, wall_time_s the windows' slot time summed, tracked_fraction their
+    length-weighted mean, `windows` their own results.
+    """
     from mjxrestore.config import load_config
-    from mjxrestore.metrics.host import to_host
 
     cfg = config or load_config()
+    a = cfg.adapt
+    if a.window_s <= 0 or not clips:
+        return _adapt_clips(clips, policy, cfg, progress, where, slots, on_result)
+    plan = []  # per clip: its windows' frame ranges (one range: the whole clip, not split)
+    for c in clips:
+        if not isinstance(c, Clip):
+            raise ClipError(f"{where}: expected a mjxrestore Clip, got {type(c).__name__}")
+        w, o = int(round(a.window_s * c.fps)), int(round(a.window_overlap_s * c.fps))
+        plan.append(split_windows(c.num_frames, max(w, 1), min(o, max(w, 1) - 1)))
+    pieces = [(i, s, e) for i, ranges in enumerate(plan) for s, e in ranges]
+    windows = [clips[i] if len(plan[i]) == 1 else clips[i].slice(s, e) for i, s, e in pieces]
+    first = np.cumsum([0] + [len(r) for r in plan])  # clip i's windows: first[i]..first[i+1]
+    parts: dict[int, AdaptResult] = {}
+    joined: dict[int, AdaptResult] = {}
+
+    def join(i: int) -> AdaptResult:
+        got = [parts[k] for k in range(first[i], first[i + 1])]
+        if len(got) == 1:
+            return got[0]
+        return _stitched(clips[i], plan[i], got)
+
+    def window_done(k: int, res: AdaptResult):
+        parts[k] = res
+        i = pieces[k][0]
+        if all(j in parts for j in range(first[i], first[i + 1])):
+            joined[i] = join(i)
+            if progress and len(plan[i]) > 1:
+                print(f"  {where}: {clips[i].name}: {sum(p.success for p in joined[i].windows)}/"
+                      f"{len(plan[i])} windows tracked to their end", flush=True)
+            if on_result is not None:
+                on_result(i, joined[i])
+
+    if progress and len(pieces) > len(clips):
+        print(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "
+              f"({a.window_overlap_s:g} s shared)", flush=True)
+    final = _adapt_clips(windows, policy, cfg, progress, where, slots, window_done)
+    parts.update(enumerate(final))  # the final times
+    return [join(i) for i in range(len(clips))]
+
+
+def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
+    """One clip's AdaptResult from those of its windows (see `adapt_many`)."""
+    success = all(p.success for p in parts)
+    lengths = np.asarray([e - s for s, e in ranges], float)
+    tracked = float(np.sum(lengths * [p.tracked_fraction for p in parts]) / lengths.sum())
+    meta = {"restored": 1, "adapt_success": int(success), "windows": len(parts)}
+    clip = stitch([p.clip for p in parts], ranges, source, meta)
+    sim = stitch([p.simulated for p in parts], ranges, source, meta) \
+        if all(p.simulated is not None for p in parts) else None
+    return AdaptResult(
+        clip=clip, success=success, iterations=max(p.iterations for p in parts),
+        wall_time_s=float(sum(p.wall_time_s for p in parts)),
+        compile_time_s=parts[0].compile_time_s, tracked_fraction=tracked, history=[],
+        evaluations=[], policy={}, header={}, simulated=sim, best_iteration=None,
+        batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts)
+
+
+def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
+                 slots: int | None, on_result) -> list[AdaptResult]:
+    """`adapt_many` on whole clips (no windows); `cfg` a root config."""
+    from mjxrestore.metrics.host import to_host
+
     a = cfg.adapt
     if not clips:
         raise ValueError(f"{where}: no clips given")

@@ -1,0 +1,54 @@
+"""Long clips as overlapping windows (mjxrestore/adapt/windows.py): the ranges and the stitch by
+hand. The end-to-end windowed adaptation is in test_adapt.py (it shares that module's
+compiled programs)."""
+
+import numpy as np
+import pytest
+
+from mjxrestore.adapt.windows import split_windows, stitch
+from mjxrestore.motion.clip import Clip
+from mjxrestore.motion.processing import np_slerp
+
+
+def test_windows_cover_the_clip_and_share_frames():
+    assert split_windows(24, 12, 4) == [(0, 12), (8, 20), (12, 24)]
+    assert split_windows(12, 12, 4) == [(0, 12)] and split_windows(5, 12, 4) == [(0, 5)]
+    assert split_windows(30, 10, 0) == [(0, 10), (10, 20), (20, 30)]
+    for T, w, o in [(1128, 150, 30), (151, 150, 30), (700, 64, 63)]:
+        r = split_windows(T, w, o)
+        assert r[0][0] == 0 and r[-1][1] == T and all(e - s == w for s, e in r)
+        assert all(s2 <= e1 - o for (_, e1), (s2, _) in zip(r, r[1:]))  # share >= o frames
+        assert all(s2 > s1 for (s1, _), (s2, _) in zip(r, r[1:]))
+    with pytest.raises(ValueError, match="overlap < window"):
+        split_windows(24, 8, 8)
+
+
+def _clip(T, seed, fps=30.0):
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(T, 24, 4)).astype(np.float32)
+    return Clip(fps, rng.normal(size=(T, 3)).astype(np.float32),
+                q / np.linalg.norm(q, axis=-1, keepdims=True))
+
+
+def test_stitch_takes_each_window_and_cross_fades_the_shared_frames():
+    src = _clip(24, 0)
+    ranges = [(0, 12), (8, 20), (12, 24)]
+    parts = [_clip(12, k + 1) for k in range(3)]
+    out = stitch(parts, ranges, src, {"windows": 3})
+    assert out.num_frames == 24 and out.fps == src.fps and out.meta["windows"] == 3
+    root, rot = np.asarray(out.root_pos), np.asarray(out.local_rot)
+    r = [np.asarray(p.root_pos) for p in parts]
+    np.testing.assert_allclose(root[:8], r[0][:8], atol=1e-6)      # window 0 alone
+    np.testing.assert_allclose(root[20:], r[2][8:], atol=1e-6)     # window 2 alone
+    w = np.arange(1, 5) / 5.0                                       # frames 8..11: 0 -> 1
+    np.testing.assert_allclose(root[8:12], (1 - w)[:, None] * r[0][8:] + w[:, None] * r[1][:4],
+                               atol=1e-6)
+    # Frames 12..19: window 1's tail (window 0 ended) fading into window 2's head.
+    w2 = np.arange(1, 9) / 9.0
+    np.testing.assert_allclose(root[12:20], (1 - w2)[:, None] * r[1][4:] + w2[:, None] * r[2][:8],
+                               atol=1e-5)
+    q1, q2 = np.asarray(parts[1].local_rot), np.asarray(parts[2].local_rot)
+    want = np_slerp(q1[4:], q2[:8], np.broadcast_to(w2[:, None], (8, 24)))
+    np.testing.assert_allclose(rot[12:20], want, atol=1e-5)
+    with pytest.raises(ValueError, match="do not cover"):
+        stitch(parts[:2], ranges[:2], src)
