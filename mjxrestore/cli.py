@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 
 EPILOG = r"""examples:
@@ -263,7 +264,12 @@ def cmd_adapt(args) -> int:
     cfg = _load_cfg(args)
     res = adapt(load_clip(args.clip, format=args.format), policy=args.policy or None, config=cfg)
     path = res.clip.save(args.out)
-    if args.save_policy:
+    if args.save_policy and res.windows:  # one controller per window (adapt.window_s)
+        p = pathlib.Path(args.save_policy)
+        for k, w in enumerate(res.windows):
+            w.save_policy(p.with_name(f"{p.stem}.window{k}{p.suffix}"))
+        print(f"saved the {len(res.windows)} windows' policies as {p.stem}.window<k>{p.suffix}")
+    elif args.save_policy:
         res.save_policy(args.save_policy)
     print(f"wrote {path}: success={res.success}, {res.iterations} iterations, "
           f"{res.wall_time_s:.1f} s (+{res.compile_time_s:.1f} s compile), tracked "

@@ -371,6 +371,10 @@ def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path)
     assert 0.0 < res.tracked_fraction <= 1.0
     with pytest.raises(ValueError, match="one policy per window"):
         res.save_policy(tmp_path / "p.msgpack")
+    from mjxrestore.rl.checkpoint import load_policy_export
+
+    saved = res.windows[1].save_policy(tmp_path / "p.window1.msgpack")  # what `adapt` CLI does
+    assert load_policy_export(saved)[1]["iteration"] == res.windows[1].iterations
     res.clip.save(tmp_path / "walk_restored.npz")
     back = load_clip(tmp_path / "walk_restored.npz")
     assert back.num_frames == 24 and back.fps == degraded_walk.fps

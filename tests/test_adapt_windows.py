@@ -52,3 +52,20 @@ def test_stitch_takes_each_window_and_cross_fades_the_shared_frames():
     np.testing.assert_allclose(rot[12:20], want, atol=1e-5)
     with pytest.raises(ValueError, match="do not cover"):
         stitch(parts[:2], ranges[:2], src)
+
+
+def test_a_restored_clip_comes_back_at_the_input_fps_with_its_length():
+    """600 frames at 120 fps are 150 at the 30-Hz control rate, which resample back to 597: the
+    last three input frames hold the final simulated pose (found restoring CMU 01_01 in windows
+    of 5 s: a window came back 3 frames short)."""
+    from mjxrestore.adapt.core import _at_fps
+
+    src = _clip(600, 0, fps=120.0)
+    sim = _clip(150, 1, fps=30.0)
+    out = _at_fps(sim, src)
+    assert out.num_frames == 600 and out.fps == 120.0
+    root = np.asarray(out.root_pos)
+    np.testing.assert_allclose(root[::4][:150], np.asarray(sim.root_pos), atol=1e-5)
+    np.testing.assert_allclose(root[597:], np.repeat(root[596:597], 3, axis=0))
+    np.testing.assert_allclose(root[596], np.asarray(sim.root_pos)[-1], atol=1e-5)
+    assert _at_fps(sim, _clip(597, 0, fps=120.0)).num_frames == 597

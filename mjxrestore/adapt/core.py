@@ -257,11 +257,21 @@ def _better(ev: dict, best: dict) -> bool:
 
 
 def _at_fps(clip: Clip, src: Clip) -> Clip:
-    """`clip` resampled to the input's fps and cut to its length (resampling rounds at the end)."""
+    """`clip` (at the control rate) resampled to the input's fps, with the input's length.
+
+    The control-rate clip ends at the last control step inside the input, up to one control
+    period before the input's last frame (e.g. 600 frames at 120 fps are 150 at 30 Hz, which
+    come back as 597): those last input frames hold the final simulated pose."""
     from mjxrestore.motion.processing import resample
 
     out = resample(clip, src.fps)
-    return out.slice(0, min(out.num_frames, src.num_frames))
+    T, n = src.num_frames, out.num_frames
+    if n >= T:
+        return out.slice(0, T)
+    root, rot = np.asarray(out.root_pos), np.asarray(out.local_rot)
+    hold = np.full(T - n, n - 1)
+    return out.replace(root_pos=np.concatenate([root, root[hold]]),
+                       local_rot=np.concatenate([rot, rot[hold]]))
 
 
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
@@ -327,7 +337,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     if progress and len(pieces) > len(clips):
         print(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "
               f"({a.window_overlap_s:g} s shared)", flush=True)
-    final = _adapt_clips(windows, policy, cfg, progress, where, slots, window_done)
+    final = _adapt_clips(windows, policy, cfg, progress, where, slots, window_done,
+                         unit="windows")
     parts.update(enumerate(final))  # the final times
     return [join(i) for i in range(len(clips))]
 
@@ -350,8 +361,9 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
-                 slots: int | None, on_result) -> list[AdaptResult]:
-    """`adapt_many` on whole clips (no windows); `cfg` a root config."""
+                 slots: int | None, on_result, unit: str = "clips") -> list[AdaptResult]:
+    """`adapt_many` on whole clips (no windows; `unit`: what the progress lines call them);
+    `cfg` a root config."""
     from mjxrestore.metrics.host import to_host
 
     a = cfg.adapt
@@ -417,7 +429,7 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     compile_s = time.perf_counter() - t0
     if progress:
         what = f"{clips[0].name}: {clips[0].num_frames} frames" if num == 1 else \
-            f"{num} clips padded to {L} frames" + (f", {S} at a time" if S < num else "")
+            f"{num} {unit} padded to {L} frames" + (f", {S} at a time" if S < num else "")
         print(f"{where} {what}, {a.num_envs} envs{' per clip' if num > 1 else ''}, compiled in "
               f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
               f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
@@ -461,15 +473,15 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
         nonlocal done
         done += 1
         left[q] = time.perf_counter()
-        if on_result is not None:
-            sc = _step_compile(step_s)
-            on_result(q, result_of(q, compile_s + sc, left[q] - t1 - sc, own_time(q, sc)))
         if progress and num > 1:
             b = best[q]
             print(f"  {where}: {clips[q].name} "
                   f"{'tracked to the end' if b['success'] else 'not tracked to the end'}"
                   f" after {iterations} iterations (best: tracked {b['tracked'] * 100:.0f}%, "
-                  f"mpjpe_g {b['mpjpe_g']:.0f} mm); {done}/{num} clips done", flush=True)
+                  f"mpjpe_g {b['mpjpe_g']:.0f} mm); {done}/{num} {unit} done", flush=True)
+        if on_result is not None:
+            sc = _step_compile(step_s)
+            on_result(q, result_of(q, compile_s + sc, left[q] - t1 - sc, own_time(q, sc)))
 
     def admit(new: list[int]):
         """Iteration 0 of the clips just put in slots `new`: the starting controller's
