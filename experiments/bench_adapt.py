@@ -295,6 +295,11 @@ def run_row(row: Row, item: dict, start, cfg, bucket: int, verbose: bool) -> tup
     t0 = time.perf_counter()
     if row.tta:
         out, rec = adapted(item["bad"], start, rcfg, verbose)
+    elif rcfg.adapt.window_s > 0:  # a long clip's windows, each from its own first frame, as
+        #                            the adapting rows see them: adapt with zero iterations
+        zero = dataclasses.replace(rcfg, adapt=dataclasses.replace(rcfg.adapt, max_iters=0))
+        out, rec = adapted(item["bad"], start, zero, verbose)
+        rec["eval_s"] = rec["compile_s"] + rec["adapt_s"]
     else:
         out, rec = pretrained_rollout(item["bad"], start, rcfg)
     rec["seconds"] = time.perf_counter() - t0
@@ -738,7 +743,8 @@ def main(argv=None):
                 out.save(os.path.join(args.out, "clips", item["name"], f"{n.lstrip('+')}.npz"))
             write()
         rec["seconds"] = time.perf_counter() - t0
-        if "+rf" in rec["rows"] and "+tta" in rec["rows"]:  # same policy, same env: same rollout
+        if "+rf" in rec["rows"] and (rec["rows"].get("+tta") or {}).get("iteration0"):
+            # same policy, same env: same rollout (not with windows: no iteration 0 of the clip)
             it0 = rec["rows"]["+tta"]["iteration0"]["mpjpe_g"]
             rec["check_rf_equals_tta_iteration0_mm"] = abs(
                 rec["rows"]["+rf"]["tracking"]["mpjpe_g"] - it0)
