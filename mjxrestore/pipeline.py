@@ -164,6 +164,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     """
     from mjxrestore.adapt import adapt_many, length_groups
     from mjxrestore.adapt.core import adaptation_settings, resolve_policy, validate_clip
+    from mjxrestore.adapt.windows import window_frames
     from mjxrestore.config import load_config
     from mjxrestore.metrics.physical import as_smpl_model
     from mjxrestore.motion.io import load_clip
@@ -211,7 +212,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     hz = adaptation_settings(cfg, cfg.adapt, start[1] if start else None)[0].control_hz
     lengths = [validate_clip(clips[i], hz, "restore-many").num_frames for i in todo]
     if cfg.adapt.window_s > 0:  # long clips go in as windows of this length
-        lengths = [min(n, max(int(round(cfg.adapt.window_s * hz)), 1)) for n in lengths]
+        window = window_frames(cfg.adapt.window_s, cfg.adapt.window_overlap_s, hz)[0]
+        lengths = [min(n, window) for n in lengths]
     groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [list(range(len(todo)))]
     groups = [g for g in groups if g]
     padded = [bucket_length(max(lengths[k] for k in g), cfg.adapt.bucket) for g in groups]

@@ -5,7 +5,7 @@ compiled programs)."""
 import numpy as np
 import pytest
 
-from mjxrestore.adapt.windows import split_windows, stitch
+from mjxrestore.adapt.windows import split_windows, stitch, window_frames
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.processing import np_slerp
 
@@ -21,6 +21,8 @@ def test_windows_cover_the_clip_and_share_frames():
         assert all(s2 > s1 for (s1, _), (s2, _) in zip(r, r[1:]))
     with pytest.raises(ValueError, match="overlap < window"):
         split_windows(24, 8, 8)
+    assert window_frames(5.0, 1.0, 120.0) == (600, 120) and window_frames(0.4, 0.134, 30) == (12, 4)
+    assert window_frames(0.01, 1.0, 30.0) == (1, 0)  # always a frame, overlap below the window
 
 
 def _clip(T, seed, fps=30.0):

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
-from mjxrestore.adapt.windows import split_windows, stitch
+from mjxrestore.adapt.windows import split_windows, stitch, window_frames
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.motion.clip import Clip, ClipError
@@ -309,30 +309,29 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     for c in clips:
         if not isinstance(c, Clip):
             raise ClipError(f"{where}: expected a mjxrestore Clip, got {type(c).__name__}")
-        w, o = int(round(a.window_s * c.fps)), int(round(a.window_overlap_s * c.fps))
-        plan.append(split_windows(c.num_frames, max(w, 1), min(o, max(w, 1) - 1)))
+        plan.append(split_windows(c.num_frames,
+                                  *window_frames(a.window_s, a.window_overlap_s, c.fps)))
     pieces = [(i, s, e) for i, ranges in enumerate(plan) for s, e in ranges]
     windows = [clips[i] if len(plan[i]) == 1 else clips[i].slice(s, e) for i, s, e in pieces]
     first = np.cumsum([0] + [len(r) for r in plan])  # clip i's windows: first[i]..first[i+1]
     parts: dict[int, AdaptResult] = {}
-    joined: dict[int, AdaptResult] = {}
 
     def join(i: int) -> AdaptResult:
         got = [parts[k] for k in range(first[i], first[i + 1])]
-        if len(got) == 1:
-            return got[0]
-        return _stitched(clips[i], plan[i], got)
+        return got[0] if len(got) == 1 else _stitched(clips[i], plan[i], got)
 
     def window_done(k: int, res: AdaptResult):
+        """A window left its slot; once all of its clip's have, say so and call `on_result`."""
         parts[k] = res
         i = pieces[k][0]
-        if all(j in parts for j in range(first[i], first[i + 1])):
-            joined[i] = join(i)
-            if progress and len(plan[i]) > 1:
-                print(f"  {where}: {clips[i].name}: {sum(p.success for p in joined[i].windows)}/"
-                      f"{len(plan[i])} windows tracked to their end", flush=True)
-            if on_result is not None:
-                on_result(i, joined[i])
+        mine = range(first[i], first[i + 1])
+        if not all(j in parts for j in mine):
+            return
+        if progress and len(mine) > 1:
+            print(f"  {where}: {clips[i].name}: {sum(parts[j].success for j in mine)}/"
+                  f"{len(mine)} windows tracked to their end", flush=True)
+        if on_result is not None:
+            on_result(i, join(i))
 
     if progress and len(pieces) > len(clips):
         print(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "

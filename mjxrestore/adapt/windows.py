@@ -19,6 +19,13 @@ from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.processing import np_slerp
 
 
+def window_frames(window_s: float, overlap_s: float, fps: float) -> tuple[int, int]:
+    """(window, overlap) in frames at `fps` for `adapt.window_s` / `adapt.window_overlap_s`: a
+    window of at least one frame, an overlap shorter than it."""
+    window = max(int(round(window_s * fps)), 1)
+    return window, min(int(round(overlap_s * fps)), window - 1)
+
+
 def split_windows(num_frames: int, window: int, overlap: int) -> list[tuple[int, int]]:
     """[start, stop) frame ranges of `window` frames covering `num_frames`, consecutive ones
     sharing at least `overlap` frames; the last ends at the clip's end (so it may share more).
