@@ -369,6 +369,14 @@ def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path)
     assert res.success == all(w.success for w in res.windows)
     assert res.iterations == max(w.iterations for w in res.windows)
     assert 0.0 < res.tracked_fraction <= 1.0
+    # The clip's time spans its windows' slot times (they overlap in one call): from the first
+    # window's entry to the last one's exit, never over the call's own.
+    spans = [w.slot_span_s for w in res.windows]
+    assert all(0.0 <= s <= e for s, e in spans)
+    assert res.slot_span_s == (min(s for s, _ in spans), max(e for _, e in spans))
+    assert max(w.wall_time_s for w in res.windows) <= res.wall_time_s
+    assert res.wall_time_s <= res.batch_wall_time_s + 1e-6
+    assert res.wall_time_s <= res.slot_span_s[1] - res.slot_span_s[0] + 1e-9
     with pytest.raises(ValueError, match="one policy per window"):
         res.save_policy(tmp_path / "p.msgpack")
     from mjxrestore.rl.checkpoint import load_policy_export

@@ -58,6 +58,9 @@ class AdaptResult:
     tracked share, then MPJPE_g), at `best_iteration`.
     windows: with `adapt.window_s`, the AdaptResult of each window of a long clip (see
     `adapt_many`); the clip's own policy, history and evaluations are then empty.
+    slot_span_s: (entered, left): when the clip entered and left its slot, in seconds after the
+    call's first evaluation (compilation included); a windowed clip's span from its first
+    window's entry to its last window's exit.
     """
 
     clip: Clip
@@ -74,6 +77,7 @@ class AdaptResult:
     best_iteration: int | None = None
     batch_wall_time_s: float | None = None
     windows: list | None = None
+    slot_span_s: tuple[float, float] | None = None
 
     def save_policy(self, path) -> str:
         if self.windows:
@@ -296,8 +300,9 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     sharing `adapt.window_overlap_s` (`windows.split_windows`); every window is adapted as a clip
     of its own (all windows of all clips through the slots) and the clip's result stitches its
     windows' motions (`windows.stitch`): success if every window succeeded, iterations the most
-    any window used, wall_time_s the windows' slot time summed, tracked_fraction their
-    length-weighted mean, `windows` their own results.
+    any window used, wall_time_s from its first window's entry into a slot to its last
+    window's exit (what one waits for the clip; the windows' own times overlap when they share
+    the call), tracked_fraction their length-weighted mean, `windows` their own results.
     """
     from mjxrestore.config import load_config
 
@@ -351,12 +356,18 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
     clip = stitch([p.clip for p in parts], ranges, source, meta)
     sim = stitch([p.simulated for p in parts], ranges, source, meta) \
         if all(p.simulated is not None for p in parts) else None
+    entered = min(p.slot_span_s[0] for p in parts)
+    left = max(p.slot_span_s[1] for p in parts)
+    # A window's own time is its slot span less the training step's compilation when it sat
+    # through it; the clip's span loses that once.
+    compiling = max(p.slot_span_s[1] - p.slot_span_s[0] - p.wall_time_s for p in parts)
     return AdaptResult(
         clip=clip, success=success, iterations=max(p.iterations for p in parts),
-        wall_time_s=float(sum(p.wall_time_s for p in parts)),
+        wall_time_s=float(left - entered - compiling),
         compile_time_s=parts[0].compile_time_s, tracked_fraction=tracked, history=[],
         evaluations=[], policy={}, header={}, simulated=sim, best_iteration=None,
-        batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts)
+        batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts,
+        slot_span_s=(entered, left))
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
@@ -465,7 +476,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             clip=out, success=b["success"], iterations=int(iters[q]), wall_time_s=own,
             batch_wall_time_s=wall, compile_time_s=compile_s, tracked_fraction=b["tracked"],
             history=histories[q], evaluations=evaluations[q], policy=best_params[q],
-            header=_header(base, cfg, int(iters[q])), simulated=sim, best_iteration=best_it[q])
+            header=_header(base, cfg, int(iters[q])), simulated=sim, best_iteration=best_it[q],
+            slot_span_s=(float(entered[q] - t1), float(left[q] - t1)))
 
     def finished(q: int, iterations: int):
         """A clip leaves its slot: with many clips, say which and how it went; `on_result`."""
