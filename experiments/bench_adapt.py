@@ -567,10 +567,11 @@ def markdown(result: dict) -> str:
 
 def merge(paths: list[str], rows: list[str], out_dir: str) -> dict:
     """One table from several runs' bench_adapt.json (a GPU call's time limit splits the clip list
-    over calls): per clip the record with the most of `rows`, a later file winning a tie;
-    adapt_many batches of every file; meta of the last file plus the sources. Writes
-    bench_adapt.json and .md to `out_dir`."""
-    by_clip: dict[str, dict] = {}
+    and the rows over calls): per clip (name and length) the union of its rows, a later file's
+    row winning; adapt_many batches of every file; meta of the last file plus the sources. The
+    same clip must have been degraded alike in every file. Writes bench_adapt.json and .md to
+    `out_dir`."""
+    by_clip: dict[tuple, dict] = {}
     many, sources = [], []
     meta = None
     for path in paths:
@@ -584,10 +585,16 @@ def merge(paths: list[str], rows: list[str], out_dir: str) -> dict:
         sources.append({"file": path, "date": meta_i.get("date"), "device": meta_i.get("device"),
                         "status": run.get("status")})
         for rec in clips:
-            have = sum(n in rec.get("rows", {}) for n in rows)
-            old = by_clip.get(rec["clip"])
-            if old is None or have >= sum(n in old.get("rows", {}) for n in rows):
-                by_clip[rec["clip"]] = rec
+            key = (rec["clip"], rec.get("frames"))
+            old = by_clip.get(key)
+            if old is not None and old.get("flawed_share") != rec.get("flawed_share"):
+                raise SystemExit(
+                    f"bench_adapt --merge: {path}: clip {rec['clip']} ({rec.get('frames')} "
+                    f"frames) was degraded differently than in an earlier file (flawed share "
+                    f"{rec.get('flawed_share')} vs {old.get('flawed_share')}): other preset or "
+                    f"seed; merge runs of one degradation")
+            by_clip[key] = rec if old is None else \
+                {**old, **rec, "rows": {**old.get("rows", {}), **rec.get("rows", {})}}
         many += run.get("adapt_many", [])
     result = {"meta": {**meta, "merged_from": sources}, "status": "merged",
               "clips": list(by_clip.values()), "adapt_many": many}
@@ -634,7 +641,7 @@ def main(argv=None):
     ap.add_argument("--verbose", action="store_true", help="adapt's own per-evaluation lines")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="run nothing: merge earlier runs' bench_adapt.json into one table in "
-                    "--out (per clip the record with the most of --rows)")
+                    "--out (per clip and length the union of its rows, a later file winning)")
     ap.add_argument("overrides", nargs="*", help="root config overrides key=value")
     args = ap.parse_intermixed_args(argv)
 
