@@ -364,6 +364,12 @@ def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path)
     np.testing.assert_allclose(root[20:], w2[8:], atol=1e-5)   # of window 2 alone
     t = np.arange(1, 5)[:, None] / 5.0
     np.testing.assert_allclose(root[8:12], (1 - t) * w0[8:] + t * w1[:4], atol=1e-5)
+    # The simulated motion cuts (does not blend) after a window that was not tracked to its end.
+    sim = np.asarray(res.simulated.root_pos)
+    heads = [np.asarray(w.simulated.root_pos) for w in res.windows]
+    for k, (s, done) in enumerate([(8, 12), (12, 20)], start=1):
+        if not res.windows[k - 1].success:
+            np.testing.assert_allclose(sim[s:done], heads[k][:done - s], atol=1e-5)
     # Every window started from the reference state at its own first frame.
     np.testing.assert_allclose(w1[0], np.asarray(degraded_walk.root_pos)[8], atol=0.05)
     assert res.success == all(w.success for w in res.windows)

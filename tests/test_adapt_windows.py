@@ -56,6 +56,23 @@ def test_stitch_takes_each_window_and_cross_fades_the_shared_frames():
         stitch(parts[:2], ranges[:2], src)
 
 
+def test_stitch_cuts_where_told_not_to_blend():
+    """After a window that fell, the next window's frames take over at its first frame."""
+    src = _clip(24, 0)
+    ranges = [(0, 12), (8, 20), (12, 24)]
+    parts = [_clip(12, k + 1) for k in range(3)]
+    out = stitch(parts, ranges, src, blend=[False, True])
+    root, rot = np.asarray(out.root_pos), np.asarray(out.local_rot)
+    r = [np.asarray(p.root_pos) for p in parts]
+    np.testing.assert_allclose(root[:8], r[0][:8], atol=1e-6)
+    np.testing.assert_allclose(root[8:12], r[1][:4], atol=1e-6)  # cut: window 1's own frames
+    np.testing.assert_allclose(rot[8:12], np.asarray(parts[1].local_rot)[:4], atol=1e-6)
+    blended = np.asarray(stitch(parts, ranges, src).root_pos)
+    np.testing.assert_allclose(root[12:], blended[12:], atol=1e-6)  # seam 2 blends as before
+    with pytest.raises(ValueError, match="1 blend flags for 2 seams"):
+        stitch(parts, ranges, src, blend=[True])
+
+
 def test_a_restored_clip_comes_back_at_the_input_fps_with_its_length():
     """600 frames at 120 fps are 150 at the 30-Hz control rate, which resample back to 597: the
     last three input frames hold the final simulated pose (found restoring CMU 01_01 in windows

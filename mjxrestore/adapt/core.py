@@ -354,7 +354,10 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
     tracked = float(np.sum(lengths * [p.tracked_fraction for p in parts]) / lengths.sum())
     meta = {"restored": 1, "adapt_success": int(success), "windows": len(parts)}
     clip = stitch([p.clip for p in parts], ranges, source, meta)
-    sim = stitch([p.simulated for p in parts], ranges, source, meta) \
+    # The simulated motion is cut, not cross-faded, after a window that was not tracked to its
+    # end: its tail is a fall (`clip` has the input's frames there and blends as usual).
+    sim = stitch([p.simulated for p in parts], ranges, source, meta,
+                 blend=[p.success for p in parts[:-1]]) \
         if all(p.simulated is not None for p in parts) else None
     entered = min(p.slot_span_s[0] for p in parts)
     left = max(p.slot_span_s[1] for p in parts)

@@ -46,26 +46,33 @@ def split_windows(num_frames: int, window: int, overlap: int) -> list[tuple[int,
 
 
 def stitch(parts: Sequence[Clip], ranges: Sequence[tuple[int, int]], source: Clip,
-           meta: dict | None = None) -> Clip:
+           meta: dict | None = None, blend: Sequence[bool] | None = None) -> Clip:
     """One clip of `source`'s length and fps from the windows' clips `parts` (part k covers
     frames ranges[k]): each frame from the one window that covers it, and over an overlap a
     linear cross-fade (root translation) / slerp (rotations) from the earlier window to the
-    later one."""
+    later one. `blend[k - 1]` False cuts instead at seam k: the frames part k shares with the
+    earlier ones are part k's (for simulated motions after a window that fell: a cross-fade from
+    a body on the floor to one standing at the next window's start sinks it through the floor)."""
     T = source.num_frames
     if len(parts) != len(ranges) or not ranges or ranges[0][0] != 0 or ranges[-1][1] != T:
         raise ValueError(f"stitch: {len(parts)} parts for ranges {list(ranges)} do not cover "
                          f"{T} frames")
+    blend = [True] * (len(parts) - 1) if blend is None else list(blend)
+    if len(blend) != len(parts) - 1:
+        raise ValueError(f"stitch: {len(blend)} blend flags for {len(parts) - 1} seams")
     root = np.zeros((T, 3), np.float32)
     rot = np.zeros((T, 24, 4), np.float32)
     done = 0  # frames [0, done) are filled
-    for part, (s, e) in zip(parts, ranges):
+    for k, (part, (s, e)) in enumerate(zip(parts, ranges)):
         if part.num_frames != e - s:
             raise ValueError(f"stitch: a part of {part.num_frames} frames for range ({s}, {e})")
         if s > done:
             raise ValueError(f"stitch: frames {done}..{s} are in no window")
         r, q = np.asarray(part.root_pos), np.asarray(part.local_rot)
         n = done - s  # frames shared with what is filled
-        if n > 0:
+        if n > 0 and not blend[k - 1]:
+            root[s:done], rot[s:done] = r[:n], q[:n]
+        elif n > 0:
             w = (np.arange(n, dtype=np.float32) + 1.0) / (n + 1.0)  # weight of the later window
             root[s:done] = (1.0 - w)[:, None] * root[s:done] + w[:, None] * r[:n]
             rot[s:done] = np_slerp(rot[s:done], q[:n], np.broadcast_to(w[:, None], (n, 24)))
