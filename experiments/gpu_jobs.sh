@@ -161,6 +161,22 @@ job_adapt_bench() {
   tail -30 "$OUT/bench_adapt.log"
 }
 
+# <key>_<value>/bench_adapt.{json,md,log} per value (the key's dots as _, e.g. adapt_d_term_0.25):
+# job_adapt_bench once per value of one setting, `KEY V1,V2,.. MINUTES_EACH LIMIT_EACH [args]`
+# (e.g. `ADAPT_ROWS=+rr job_adapt_sweep adapt.d_term 0.25,0.35 4 260`); three files a value, so
+# at most two values a call come back whole. The values' tables share row names: merge
+# (`bench_adapt.py --merge`) only runs of one value.
+job_adapt_sweep() {
+  local key=$1 values=$2 minutes=${3:-4} limit=${4:-260}; shift 4
+  local root=$OUT v dir
+  for v in ${values//,/ }; do
+    dir="$root/${key//./_}_$v"
+    mkdir -p "$dir"
+    OUT="$dir" job_adapt_bench "$minutes" "$limit" "$@" "$key=$v" | tail -4
+  done
+  OUT=$root
+}
+
 # bench_scaling.json, bench_scaling.log: weak and strong scaling of the training iteration over
 # the GPUs of a multi-GPU kind (1, 2, 4, 8 where present), pre-training settings; `PER_DEVICE
 # GLOBAL_ENVS LIMIT`. Each row compiles its own program (~60 s on an H100), so 8 rows want ~600 s.
