@@ -6,7 +6,8 @@ of a few seconds (`adapt.window_s`), each window is a short clip of its own: `ad
 them side by side (every window starts from the reference state at its first frame), and their
 restored motions are joined with a cross-fade over the frames consecutive windows share
 (`adapt.window_overlap_s`). Inside a window the motion is simulated; over an overlap it is a
-blend of two simulations that track the same reference frames.
+blend of two simulations that track the same reference frames (the whole simulated motion, kept
+for scoring, cuts to the next window after one that fell instead of blending the fall).
 """
 
 from __future__ import annotations
