@@ -284,6 +284,18 @@ def cmd_train_inbetween(args) -> int:
     return 0
 
 
+def restore_hint(summary: dict, max_iters: int) -> str | None:
+    """What to try when a restored clip was not tracked to its end (None when it was)."""
+    if summary["success"]:
+        return None
+    hint = (f"  not tracked to the end: the frames after the failure are the input's; try more "
+            f"iterations (adapt.max_iters, now {max_iters})")
+    if summary.get("windows", 1) == 1 and summary["frames"] / summary["fps"] > 10.0:
+        hint += ("; or, for a capture this long, adapt.window_s=5: overlapping 5-s windows, so "
+                 "a failure costs only its window")
+    return hint
+
+
 def cmd_restore(args) -> int:
     from mjxrestore.pipeline import restore
 
@@ -295,6 +307,9 @@ def cmd_restore(args) -> int:
     print(f"restored {args.input} -> {', '.join(r.files.values())}")
     print(f"  success {r.summary['success']}, {r.summary['iterations']} iterations, tracked "
           f"{r.summary['tracked_fraction'] * 100:.0f}% of the clip")
+    hint = restore_hint(r.summary, cfg.adapt.max_iters)
+    if hint:
+        print(hint)
     for k in sorted(before):
         if isinstance(before[k], float):
             print(f"  {k:<14} {before[k]:9.2f} -> {after[k]:9.2f}")

@@ -104,3 +104,17 @@ def test_console_entry_point_runs():
     r = subprocess.run([sys.executable, "-m", "mjxrestore.cli", "--help"], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0 and "convert" in r.stdout and "info" in r.stdout
+
+
+def test_restore_hint_names_the_settings_to_try():
+    """A clip not tracked to its end gets a hint: more iterations, and windows for a long
+    capture that was adapted whole; none when it was tracked."""
+    from mjxrestore.cli import restore_hint
+
+    base = {"success": False, "frames": 688, "fps": 30.0, "windows": 1}
+    long = restore_hint(base, 300)
+    assert "adapt.max_iters, now 300" in long and "adapt.window_s=5" in long
+    short = restore_hint({**base, "frames": 150}, 20)
+    assert "adapt.max_iters, now 20" in short and "window_s" not in short
+    assert "window_s" not in restore_hint({**base, "windows": 6}, 300)  # already windowed
+    assert restore_hint({**base, "success": True}, 300) is None
