@@ -88,3 +88,34 @@ def test_a_restored_clip_comes_back_at_the_input_fps_with_its_length():
     np.testing.assert_allclose(root[597:], np.repeat(root[596:597], 3, axis=0))
     np.testing.assert_allclose(root[596], np.asarray(sim.root_pos)[-1], atol=1e-5)
     assert _at_fps(sim, _clip(597, 0, fps=120.0)).num_frames == 597
+
+
+def test_a_clips_result_from_its_windows_cuts_its_simulation_after_a_fall_and_spans_their_time():
+    """`_stitched` on hand-made window results: window 0 fell, so the simulated motion takes
+    window 1's frames over their overlap while the restored clip still blends there; seam 2
+    (window 1 tracked) blends in both. The clip's time runs from the first window's entry to
+    the last one's exit, less the step's compilation once (windows 0 and 1 sat through 2 s)."""
+    from mjxrestore.adapt.core import AdaptResult, _stitched
+
+    src = _clip(24, 0)
+    ranges = [(0, 12), (8, 20), (12, 24)]
+    clips = [_clip(12, k + 1) for k in range(3)]
+    sims = [_clip(12, k + 10) for k in range(3)]
+    spans = [(0.0, 10.0), (0.0, 12.0), (11.0, 20.0)]
+    own = [8.0, 10.0, 9.0]
+    parts = [AdaptResult(clip=c, success=k > 0, iterations=3 * (k + 1), wall_time_s=own[k],
+                         compile_time_s=5.0, tracked_fraction=[0.5, 1.0, 1.0][k], history=[],
+                         evaluations=[], policy={}, header={}, simulated=s, best_iteration=0,
+                         batch_wall_time_s=21.0, slot_span_s=spans[k])
+             for k, (c, s) in enumerate(zip(clips, sims))]
+    res = _stitched(src, ranges, parts)
+    sim, clip = np.asarray(res.simulated.root_pos), np.asarray(res.clip.root_pos)
+    np.testing.assert_allclose(sim[8:12], np.asarray(sims[1].root_pos)[:4], atol=1e-6)  # cut
+    assert not np.allclose(clip[8:12], np.asarray(clips[1].root_pos)[:4])  # blended
+    np.testing.assert_allclose(clip[8:12], np.asarray(stitch(clips, ranges, src).root_pos)[8:12],
+                               atol=1e-6)
+    np.testing.assert_allclose(sim[12:], np.asarray(stitch(sims, ranges, src).root_pos)[12:],
+                               atol=1e-6)  # seam 2 blends
+    assert not res.success and res.iterations == 9
+    assert res.tracked_fraction == pytest.approx(0.5 * 12 / 36 + 24 / 36)
+    assert res.slot_span_s == (0.0, 20.0) and res.wall_time_s == pytest.approx(18.0)
