@@ -239,8 +239,17 @@ def cmd_pretrain(args) -> int:
 def cmd_eval_policy(args) -> int:
     from mjxrestore.rl.evaluate import evaluate_export
 
+    given = [o for o in args.overrides if o.split("=", 1)[0].startswith("humanoid.")]
+    if given and not args.config_humanoid:
+        print(f"mjxrestore eval-policy: error: {' '.join(given)}: the policy is evaluated on the "
+              "humanoid it was trained on (its header's humanoid section); add "
+              "--config-humanoid to evaluate it on the config's humanoid", file=sys.stderr)
+        return 2
     cfg = _load_cfg(args)
-    res = evaluate_export(args.policy, args.clips or None, cfg)
+    res = evaluate_export(args.policy, args.clips or None, cfg,
+                          humanoid_from_policy=not args.config_humanoid)
+    which = "of the config" if args.config_humanoid else "the policy was trained on"
+    print(f"eval-policy: humanoid {which} (contact_mode {res['contact_mode']})")
     names = res["names"]
     width = max(len(n) for n in names)
     print(f"{'clip':<{width}}  success  MPJPE_g  MPJPE  PA-MPJPE  (mm)")
@@ -503,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("policy", help="policy export (policy.msgpack)")
     p.add_argument("--clips", nargs="*", default=[], help="motion files (default: shipped)")
     p.add_argument("--json", default=None, help="also write the results here")
+    p.add_argument("--config-humanoid", action="store_true",
+                   help="simulate the humanoid of the config (-c, humanoid.* overrides) instead "
+                   "of the one the policy was trained on")
     _add_config_args(p)
     p.set_defaults(func=cmd_eval_policy)
 

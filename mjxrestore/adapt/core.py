@@ -32,7 +32,7 @@ from mjxrestore.motion.library import bucket_length, build_library
 from mjxrestore.motion.processing import np_slerp
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.checkpoint import load_policy_export, save_policy
+from mjxrestore.rl.checkpoint import load_policy_export, save_policy, trained_humanoid
 from mjxrestore.rl.trainer import Trainer, make_mesh, with_shared_buffers
 
 DEFAULT_POLICY = pathlib.Path(__file__).resolve().parent.parent / "data" / "policies" / \
@@ -138,11 +138,7 @@ def adaptation_humanoid(cfg, a: AdaptConfig, header: dict | None):
     """The humanoid to adapt on: the one the policy was pre-trained on (its header's `humanoid`
     section: contact mode, gains, limits), so that the controller meets the dynamics it learned;
     `cfg.humanoid` when there is no policy or `adapt.humanoid_from_policy` is off."""
-    saved = (header or {}).get("config", {}).get("humanoid")
-    if not a.humanoid_from_policy or not saved:
-        return cfg.humanoid
-    names = {f.name for f in dataclasses.fields(cfg.humanoid)}
-    return dataclasses.replace(cfg.humanoid, **{k: v for k, v in saved.items() if k in names})
+    return trained_humanoid(header, cfg.humanoid) if a.humanoid_from_policy else cfg.humanoid
 
 
 def resolve_policy(policy) -> tuple[Any, dict] | None:

@@ -11,6 +11,7 @@ the package.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -133,3 +134,14 @@ def load_policy_export(path: str | os.PathLike) -> tuple[Any, dict]:
         raise ValueError(f"{path}.json: not an mjxrestore policy header (format "
                          f"{header.get('format')!r})")
     return load_policy(path, policy_like(header))
+
+
+def trained_humanoid(header: dict | None, base):
+    """`base` (a HumanoidConfig) with the fields of the humanoid a policy export was trained on
+    (its header's `humanoid` section: contact mode, gains, limits), so that the policy meets the
+    dynamics it learned; `base` itself when the header has no such section."""
+    saved = (header or {}).get("config", {}).get("humanoid")
+    if not saved:
+        return base
+    names = {f.name for f in dataclasses.fields(base)}
+    return dataclasses.replace(base, **{k: v for k, v in saved.items() if k in names})

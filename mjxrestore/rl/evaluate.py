@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -95,12 +96,28 @@ def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=N
     return res
 
 
-def evaluate_export(path, clip_paths=None, cfg=None, threshold: float = 0.5) -> dict:
-    """`evaluate` of a policy export on clips (files; default: the shipped ones) with the env
-    settings stored in the export's header; adds `names`."""
+class ExportEval(NamedTuple):
+    """Everything `evaluate` needs for a policy export, built on the host by `export_eval_setup`."""
+
+    env_params: E.EnvParams
+    nets: Any
+    policy_params: Any
+    obs_stats: N.RunningStats | None
+    obs_clip: float | None
+    humanoid: Any  # the HumanoidConfig simulated
+    names: list[str]
+
+
+def export_eval_setup(path, clip_paths=None, cfg=None, humanoid_from_policy: bool = True
+                      ) -> ExportEval:
+    """The env, networks and parameters to evaluate a policy export on clips (files; default: the
+    shipped ones, unmirrored). The env takes the export's action and observation settings and
+    control rate from its header, and, with `humanoid_from_policy`, the humanoid it was trained
+    on (contact mode, gains, limits), so the figures match the training run's evaluation;
+    otherwise `cfg.humanoid`."""
     from mjxrestore.config import load_config
     from mjxrestore.motion.library import build_library
-    from mjxrestore.rl.checkpoint import load_policy_export
+    from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
     from mjxrestore.rl.networks import make_ppo_networks
     from mjxrestore.rl.run import load_training_clips
 
@@ -109,22 +126,34 @@ def evaluate_export(path, clip_paths=None, cfg=None, threshold: float = 0.5) -> 
     saved = header["config"]
     env_cfg = dataclasses.replace(cfg.env, action_mode=saved["env"]["action_mode"],
                                   action_scale=saved["env"]["action_scale"],
-                                  future_frames=saved["env"]["future_frames"])
+                                  future_frames=saved["env"]["future_frames"],
+                                  control_hz=saved["env"].get("control_hz", cfg.env.control_hz))
     if header["action_size"] > 69:  # trained with residual forces
         env_cfg = dataclasses.replace(env_cfg, residual=dataclasses.replace(
             env_cfg.residual, enabled=True, body_forces=header["action_size"] > 75))
+    humanoid = trained_humanoid(header, cfg.humanoid) if humanoid_from_policy else cfg.humanoid
     cfg = dataclasses.replace(cfg, env=env_cfg, train=dataclasses.replace(
         cfg.train, clips=list(clip_paths or []), mirror=False))
     clips = load_training_clips(cfg)
     lib = build_library(clips, fps=env_cfg.control_hz)
-    env_params = E.make_params(dataclasses.replace(env_cfg, num_envs=len(clips)), lib,
-                               cfg.humanoid)
+    env_params = E.make_params(dataclasses.replace(env_cfg, num_envs=len(clips)), lib, humanoid)
     p = saved["ppo"]
     nets = make_ppo_networks(header["observation_size"], header["action_size"],
                              p["policy_sizes"], p["value_sizes"], p["activation"],
                              p["log_std_init"], p["learn_log_std"])
     stats = N.RunningStats(**params["obs_stats"]) if p["normalize_obs"] else None
-    res = evaluate(env_params, nets, params["policy"], stats,
-                   p["obs_clip"] if p["normalize_obs"] else None, threshold=threshold)
-    res["names"] = [c.name for c in clips]
+    return ExportEval(env_params, nets, params["policy"], stats,
+                      p["obs_clip"] if p["normalize_obs"] else None, humanoid,
+                      [c.name for c in clips])
+
+
+def evaluate_export(path, clip_paths=None, cfg=None, threshold: float = 0.5,
+                    humanoid_from_policy: bool = True) -> dict:
+    """`evaluate` of a policy export on clips (see `export_eval_setup`); adds `names` and
+    `contact_mode` (of the humanoid simulated)."""
+    s = export_eval_setup(path, clip_paths, cfg, humanoid_from_policy)
+    res = evaluate(s.env_params, s.nets, s.policy_params, s.obs_stats, s.obs_clip,
+                   threshold=threshold)
+    res["names"] = s.names
+    res["contact_mode"] = s.humanoid.contact_mode
     return res

@@ -1,0 +1,73 @@
+"""Evaluating a policy export (`mjxrestore eval-policy`): the humanoid and control rate the policy
+was trained with, and the command's table, JSON and errors on a controller that cannot track."""
+
+import json
+
+import jax
+import numpy as np
+
+from mjxrestore.cli import main
+from mjxrestore.config import load_config, to_dict
+from mjxrestore.env.observation import obs_size
+from mjxrestore.rl import normalization as N
+from mjxrestore.rl.checkpoint import save_policy
+from mjxrestore.rl.evaluate import export_eval_setup
+from mjxrestore.rl.networks import ppo_networks_from_config
+
+TINY = ["ppo.policy_sizes=[32,32]", "ppo.value_sizes=[32,32]"]
+
+
+def offset_export(path, *overrides, offset=1.0):
+    """A policy export of the config `overrides` (its header) whose PD-target offsets are all
+    `offset` x action_scale rad (0.5 rad at 1.0): it cannot track a clip."""
+    cfg = load_config(overrides=TINY + list(overrides))
+    nets = ppo_networks_from_config(cfg.ppo, obs_size(cfg.env.future_frames), 69)
+    params = nets.init(jax.random.PRNGKey(3))
+    policy = jax.tree_util.tree_map(np.asarray, params.policy)
+    out = policy["params"]["mean"]["out"]
+    out["kernel"] = np.zeros_like(out["kernel"])
+    out["bias"] = np.full_like(out["bias"], offset)
+    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(cfg.env.future_frames),))._asdict())
+    header = {"format": "mjxrestore.policy", "version": 1, "iteration": 0,
+              "observation_size": obs_size(cfg.env.future_frames), "action_size": 69,
+              "config": to_dict(cfg)}
+    return save_policy(path, {"policy": policy, "value": jax.tree_util.tree_map(
+        np.asarray, params.value), "obs_stats": stats}, header)
+
+
+def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_path, motions_dir):
+    """A policy trained with body-floor contacts at 60 Hz is evaluated on that humanoid at that
+    rate, whatever the config says (feet contacts, 30 Hz), unless the config's humanoid is asked
+    for; more geoms collide with the floor in the trained one (conaffinity carries the floor bit)."""
+    path = offset_export(tmp_path / "p.msgpack", "humanoid.contact_mode=floor", "env.control_hz=60")
+    walk = [str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")]
+    cfg = load_config(overrides=["humanoid.contact_mode=feet", "env.control_hz=30"])
+    trained = export_eval_setup(path, walk, cfg)
+    mine = export_eval_setup(path, walk, cfg, humanoid_from_policy=False)
+    assert trained.humanoid.contact_mode == "floor" and mine.humanoid.contact_mode == "feet"
+    assert trained.env_params.lib.fps == 60.0 and mine.env_params.lib.fps == 60.0
+    colliding = [int(np.count_nonzero(np.asarray(s.env_params.model.geom_conaffinity)))
+                 for s in (trained, mine)]
+    assert colliding[0] > colliding[1] == 4, colliding  # feet: the four foot/toe boxes
+    assert trained.names == ["humanoid3d_walk"]
+
+
+def test_eval_policy_command(tmp_path, motions_dir, capsys):
+    """The table and JSON of a controller whose targets are 0.5 rad off on the real walk: it
+    loses the clip (no success, a failure frame inside the clip, metres of error); a humanoid
+    override without --config-humanoid is refused before anything is built."""
+    path = offset_export(tmp_path / "p.msgpack", "humanoid.contact_mode=floor")
+    walk = str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
+    assert main(["eval-policy", path, "humanoid.contact_mode=full", "--clips", walk]) == 2
+    err = capsys.readouterr().err
+    assert "humanoid.contact_mode=full" in err and "--config-humanoid" in err
+    out_json = tmp_path / "eval.json"
+    assert main(["eval-policy", path, "--clips", walk, "--json", str(out_json)]) == 0
+    text = capsys.readouterr().out
+    assert "contact_mode floor" in text and "humanoid3d_walk" in text
+    res = json.loads(out_json.read_text())
+    assert res["names"] == ["humanoid3d_walk"] and res["contact_mode"] == "floor"
+    assert res["success"] == [0.0] and res["success_rate"] == 0.0
+    assert 0 < res["fail_frame"][0] < 39
+    assert np.isfinite(res["mpjpe_g"][0]) and res["mpjpe_g"][0] > 200.0
+    assert "rollout" not in res
