@@ -26,6 +26,26 @@ def test_npz_round_trip(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
 
 
+@pytest.mark.parametrize("umask,mode", [(0o022, 0o644), (0o077, 0o600)])
+def test_written_files_get_the_umask_mode(tmp_path, umask, mode):
+    """Outputs written through a temporary file (clips, text such as summary.json) are readable
+    as the umask allows, like any file the user creates, not owner-only as mkstemp leaves them."""
+    import os
+    import stat
+
+    from mjxrestore.motion.clip import atomic_write_text
+
+    old = os.umask(umask)
+    try:
+        npz = make_clip().save(tmp_path / "c.npz")
+        txt = tmp_path / "s.json"
+        atomic_write_text(str(txt), "{}")
+    finally:
+        os.umask(old)
+    for p in (npz, txt):
+        assert stat.S_IMODE(os.stat(p).st_mode) == mode, (p, oct(os.stat(p).st_mode))
+
+
 @pytest.mark.parametrize("field,kwargs,needle", [
     ("fps", dict(fps=0.0), "positive"),
     ("root_pos", dict(root_pos=np.zeros((10, 2))), "[T, 3]"),

@@ -190,6 +190,15 @@ def from_npz_dict(data: Mapping[str, np.ndarray], path: str) -> Clip:
                 betas=data.get("betas"), extras=extras, meta=meta, source=path)
 
 
+def _publish(tmp: str, path: str) -> None:
+    """Give a finished temporary file the mode a plainly created file would have (mkstemp makes
+    it 0600, owner only, whatever the umask) and rename it over `path`."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, path)
+
+
 def atomic_savez(path: str, arrays: Mapping[str, Any]) -> None:
     """np.savez to a temporary file in the target folder, then rename over `path`."""
     folder = os.path.dirname(os.path.abspath(path))
@@ -198,7 +207,7 @@ def atomic_savez(path: str, arrays: Mapping[str, Any]) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
-        os.replace(tmp, path)
+        _publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -212,7 +221,7 @@ def atomic_write_text(path: str, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
-        os.replace(tmp, path)
+        _publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
