@@ -24,6 +24,7 @@ from flax import serialization
 
 from mjxrestore.config import load_config
 from mjxrestore.metrics.host import to_host
+from mjxrestore.motion.clip import atomic_write_text
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import load_policy_export
@@ -33,6 +34,18 @@ from mjxrestore.stopping import GracefulStop
 
 DEFAULTS = ["ppo.policy_sizes=[1024,512,256]", "ppo.value_sizes=[1024,512,256]",
             "train.mirror=true"]
+
+
+def final_reserve(initial: float, eval_times: list[float]) -> float:
+    """Seconds to keep before --deadline for the final export and evaluation: `initial` until an
+    evaluation of this run has been timed, then twice the newest one plus 10 s for the export, at
+    least 20 s (the final evaluation reuses the compiled program, as every one after the first
+    does; where evaluations are slow, e.g. on a CPU, the reserve grows past `initial`). On
+    2026-12-22 (H100, 34 clips) a reweighting evaluation took 7-28 s against the 90 s kept, which
+    cost a sixth of each call's training."""
+    if not eval_times:
+        return initial
+    return max(20.0, 2.0 * eval_times[-1] + 10.0)
 
 
 def main():
@@ -48,7 +61,9 @@ def main():
                     "the final export and eval included, should be done (a call's time limit); "
                     "training stops --eval-reserve seconds before it; 0: only --minutes")
     ap.add_argument("--eval-reserve", type=float, default=90.0,
-                    help="seconds kept for the final export and the eval (compile included)")
+                    help="seconds kept for the final export and the eval (compile included) "
+                    "until an evaluation of this run has been timed; then the reserve follows "
+                    "the newest one (see final_reserve)")
     ap.add_argument("--reweight-minutes", type=float, default=3.0,
                     help="minutes between evaluations that move train.hard_clip_share of the "
                     "episode starts to the clips the policy loses (rl.sampling; appended to "
@@ -89,12 +104,23 @@ def main():
                 sampling.with_clip_weights(trainer.env_params, w)))
             print(f"clip start weights from {prev} (iteration {last.get('iteration')}, "
                   f"success {last['success_rate'] * 100:.1f} %)", flush=True)
-    budget = args.minutes * 60.0
     t_start = time.perf_counter()
-    if args.deadline > 0:  # a limit cut into the eval before: stop training in time for it
-        budget = min(budget, args.deadline - args.eval_reserve - (t_start - t_main))
+    eval_times: list[float] = []
+
+    def training_budget() -> float:
+        """Seconds of training from t_start: --minutes, cut to end a reserve before --deadline
+        (a limit cut into the eval before: stop training in time for it)."""
+        budget = args.minutes * 60.0
+        if args.deadline > 0:
+            reserve = final_reserve(args.eval_reserve, eval_times)
+            budget = min(budget, args.deadline - reserve - (t_start - t_main))
+        return budget
+
+    budget = training_budget()
+    if args.deadline > 0:
         print(f"training for {max(budget, 0.0):.0f} s (deadline {args.deadline:.0f} s from start, "
-              f"{args.eval_reserve:.0f} s kept for export and eval)", flush=True)
+              f"{args.eval_reserve:.0f} s kept for export and eval until an evaluation is "
+              "timed)", flush=True)
     i = start_iter
     per_iter = trainer.num_envs * cfg.ppo.unroll_length
     def save(state, i):
@@ -125,6 +151,8 @@ def main():
                 step = step.with_env_params(trainer.replicated_env_params(ep))
                 last_reweight = time.perf_counter()
                 eval_s += last_reweight - t_eval  # not training time (the budget counts it)
+                eval_times.append(last_reweight - t_eval)
+                budget = training_budget()
             if i % 10 == 0:
                 h = to_host(m)
                 el = time.perf_counter() - t_start
@@ -137,15 +165,19 @@ def main():
                       f"{h['episode/length']:.2f}s | term {h['episode/terminated_rate']:.2f} | "
                       f"disc acc {h.get('amp/accuracy', float('nan')):.2f}", flush=True)
     save(state, i)
+    if eval_times:
+        print(f"trained {time.perf_counter() - t_start:.0f} s; "
+              f"{final_reserve(args.eval_reserve, eval_times):.0f} s kept for export and eval "
+              f"(last evaluation {eval_times[-1]:.1f} s)", flush=True)
+    t_eval = time.perf_counter()
     res = evaluate(trainer.env_params, trainer.nets, state.params.policy, state.obs_stats,
                    cfg.ppo.obs_clip)
     res.pop("rollout")
     res["names"] = [c.name for c in clips]
     res["iteration"] = i
-    with open(os.path.join(args.out, "eval.json"), "w") as f:
-        json.dump(res, f, indent=2)
+    atomic_write_text(os.path.join(args.out, "eval.json"), json.dumps(res, indent=2))
     print(f"eval: success {res['success_rate'] * 100:.1f}% over {len(clips)} clips, mpjpe_g "
-          f"{res['mean_mpjpe_g']:.0f} mm", flush=True)
+          f"{res['mean_mpjpe_g']:.0f} mm ({time.perf_counter() - t_eval:.1f} s)", flush=True)
     for name, s, e in zip(res["names"], res["success"], res["mpjpe_g"]):
         print(f"  {name:<32} {int(s)} {e:7.0f}", flush=True)
 
