@@ -63,6 +63,9 @@ def cmd_info(args) -> int:
         ("min foot height", f"{s['min_foot_height_m'] * 100:.1f} cm (sole)"),
         ("bone length spread", f"{s['bone_length_spread_m'] * 1000:.3f} mm"),
         ("NaN/inf", "none" if s["finite"] else "FOUND"),
+        ("off the floor", ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in s["elevated_spans_s"])
+         + " (longer than a jump: needs support the simulation lacks)"
+         if s["elevated_spans_s"] else "never longer than a jump"),
     ]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:

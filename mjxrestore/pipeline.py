@@ -70,12 +70,22 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
         corrected = True
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
+    _notice_elevated(source, "restore", progress)
     res = adapt(clip, policy=policy, config=config, progress=progress)
     summary = _adapt_summary(source.name, source, clip, res, model, correction)
     if corrected:  # the motion adaptation started from
         summary["physical_corrected"] = physical_summary(clip, model)
     files = {} if out_dir is None else _write_restored(out_dir, res.clip, summary)
     return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
+
+
+def _notice_elevated(clip: Clip, who: str, progress: bool) -> None:
+    """Tell the user when the floor cannot carry part of the clip (`motion.support`)."""
+    from mjxrestore.motion.support import elevated_notice, elevated_spans
+
+    spans = elevated_spans(clip)
+    if spans and progress:
+        print(elevated_notice(clip, spans, who), flush=True)
 
 
 def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=None) -> dict:
@@ -91,7 +101,15 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=N
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
+        "elevated_spans_s": _elevated_seconds(source),
     }
+
+
+def _elevated_seconds(clip: Clip) -> list[list[float]]:
+    """The input's spans the floor cannot carry (`motion.support.elevated_spans`), in seconds."""
+    from mjxrestore.motion.support import elevated_spans
+
+    return [[a / clip.fps, b / clip.fps] for a, b in elevated_spans(clip)]
 
 
 def _write_restored(out_dir, clip: Clip, summary: dict) -> dict:
@@ -193,6 +211,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         print(f"restore-many: {len(clips)} clips"
               + (f", {len(done_before)} restored before (skipped)" if done_before else "")
               + "; no masks or keypoints: motion correction (MCM) skipped", flush=True)
+    for i in todo:
+        _notice_elevated(clips[i], "restore-many", progress)
     rows: dict[str, dict] = {n: {"name": n, **_read_summary(out / n / "summary.json")}
                              for n in done_before}
     restored: dict[int, Restored] = {}

@@ -245,6 +245,7 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     assert set(summary["physical_before"]) == set(summary["physical_after"])
     assert summary["physical_before"] != summary["physical_after"]
     assert summary["corrected"] is False and summary["correction"] is None
+    assert summary["elevated_spans_s"] == []  # the floor carries the walk throughout
 
     # With the video's keypoints (the camera from the clip's extras): MCM runs with the config's
     # `correct` section first (programs compiled above are reused: same settings and bucket).

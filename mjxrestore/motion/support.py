@@ -1,0 +1,56 @@
+"""Spans of a clip that a flat floor cannot carry: the body stays clear of the ground for longer
+than any jump lasts.
+
+The simulation has only the floor plane. A capture of someone on a box, a chair, stairs or a
+climbing frame (CMU 01_03 stands on playground equipment about 0.8 m up, twice, for 6 and 4 s)
+cannot be tracked there: the simulated body falls to the floor, and no controller, pretrained or
+adapted, follows the reference through those frames. Flight is told apart from support by time:
+a standing jump that leaves the ground for a whole second would lift the centre of mass by
+g t^2 / 8 = 1.2 m, beyond any human, while the flights of the shipped acrobatic clips last under
+half a second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mjxrestore.humanoid.skeleton import REST_OFFSETS
+
+CLEARANCE_M = 0.3      # every joint centre this far above the floor: nothing of the body on it
+MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by something, not a jump
+
+
+def lowest_joint_height(clip) -> np.ndarray:
+    """Per-frame height [T] (m) of the clip's lowest joint centre above the floor (z = 0)."""
+    from mjxrestore.motion.processing import np_joint_positions
+
+    pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), REST_OFFSETS)
+    return pos[..., 2].min(axis=-1)
+
+
+def elevated_spans(clip, clearance: float = CLEARANCE_M,
+                   max_flight_s: float = MAX_FLIGHT_S) -> list[tuple[int, int]]:
+    """Frame spans [start, end) in which every joint centre stays more than `clearance` m above the
+    floor for longer than `max_flight_s` (so the motion rests on something the floor plane is
+    not); empty for a clip the floor can carry."""
+    high = lowest_joint_height(clip) > clearance
+    spans, start = [], None
+    for t, h in enumerate(np.append(high, False)):
+        if h and start is None:
+            start = t
+        elif not h and start is not None:
+            if (t - start) / clip.fps > max_flight_s:
+                spans.append((start, t))
+            start = None
+    return spans
+
+
+def elevated_notice(clip, spans, who: str) -> str:
+    """One line for the user about `spans` of `clip` (from `elevated_spans`)."""
+    fps = clip.fps
+    where = ", ".join(f"{a / fps:.1f}-{b / fps:.1f} s" for a, b in spans)
+    total = sum(b - a for a, b in spans) / fps
+    return (f"{who}: {clip.name}: the body stays over {CLEARANCE_M:.1f} m above the floor for "
+            f"longer than a jump at {where} ({total:.1f} s of {clip.duration:.1f} s): the capture "
+            "rests on something the simulated floor does not have, so those frames cannot be "
+            "tracked; the restored clip keeps the input's frames where tracking fails")
