@@ -99,7 +99,7 @@ def main():
         with open(prev) as f:
             last = json.load(f)
         if last.get("names") == [c.name for c in clips]:
-            w = weights_from_eval(trainer, cfg, last["fail_frame"])
+            w = weights_from_eval(trainer, cfg, last["fail_frame"], clips)
             step = step.with_env_params(trainer.replicated_env_params(
                 sampling.with_clip_weights(trainer.env_params, w)))
             print(f"clip start weights from {prev} (iteration {last.get('iteration')}, "

@@ -77,3 +77,21 @@ def test_training_starts_every_clip_alike_by_default(motions_dir):
         load_config(overrides=["train.clip_weighting=by_length"])
     with pytest.raises(ValueError, match="hard_clip_share"):
         load_config(overrides=["train.hard_clip_share=2"])
+
+
+def test_a_clip_the_floor_cannot_carry_gets_no_hard_share(motions_dir):
+    """Re-weighting after an evaluation that lost the walk and CMU 01_03 alike: with the clips
+    given, the hard share goes to the walk alone (01_03 stands on equipment for a third of its
+    frames, `motion.support`), and 01_03 keeps its base weight."""
+    import types
+
+    from mjxrestore.motion.io import load_clip
+
+    clips = [load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"),
+             load_clip(motions_dir / "cmu" / "01_03.bvh")]
+    lib = build_library(clips, fps=30.0)
+    trainer = types.SimpleNamespace(env_params=types.SimpleNamespace(lib=lib))
+    cfg = load_config(overrides=["train.clip_weighting=uniform", "train.hard_clip_share=0.5"])
+    fail = [1, 1]  # both lost at once
+    np.testing.assert_allclose(R.weights_from_eval(trainer, cfg, fail), [0.5, 0.5])
+    np.testing.assert_allclose(R.weights_from_eval(trainer, cfg, fail, clips), [0.75, 0.25])

@@ -246,7 +246,7 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
                       state.obs_stats if normalize else None,
                       cfg.ppo.obs_clip if normalize else None)
     res.pop("rollout")
-    weights = weights_from_eval(trainer, cfg, res["fail_frame"])
+    weights = weights_from_eval(trainer, cfg, res["fail_frame"], clips)
     if evals_path is not None:
         row = {"iteration": int(iteration), "success_rate": res["success_rate"],
                "mean_mpjpe_g": res["mean_mpjpe_g"], "names": [c.name for c in clips],
@@ -262,14 +262,21 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
     return sampling.with_clip_weights(trainer.env_params, weights)
 
 
-def weights_from_eval(trainer: Trainer, cfg, fail_frames) -> np.ndarray:
+def weights_from_eval(trainer: Trainer, cfg, fail_frames, clips=None) -> np.ndarray:
     """Clip start weights (`rl.sampling.clip_weights`, the config's weighting and hard share)
-    from an evaluation's per-clip first failing frames on the trainer's library."""
+    from an evaluation's per-clip first failing frames on the trainer's library. With the
+    library's `clips`, a clip that rests on something the floor is not for a while
+    (`motion.support.elevated_spans`: CMU 01_03) gets no hard share, only its base weight: it
+    cannot be tracked from frame 0 however long the training, and its share of the lost clips
+    would go to starts inside spans where every episode falls at once."""
+    from mjxrestore.motion.support import elevated_spans
+
     lib = trainer.env_params.lib
-    return sampling.clip_weights(
-        np.asarray(lib.durations()), cfg.train.clip_weighting,
-        sampling.untracked_shares(fail_frames, np.asarray(lib.lengths)),
-        cfg.train.hard_clip_share)
+    untracked = sampling.untracked_shares(fail_frames, np.asarray(lib.lengths))
+    if clips is not None:
+        untracked = untracked * np.array([not elevated_spans(c) for c in clips], np.float64)
+    return sampling.clip_weights(np.asarray(lib.durations()), cfg.train.clip_weighting,
+                                 untracked, cfg.train.hard_clip_share)
 
 
 def last_clip_weights(evals_path, num_clips: int):
