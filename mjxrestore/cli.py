@@ -240,8 +240,14 @@ def cmd_pretrain(args) -> int:
 
 
 def cmd_eval_policy(args) -> int:
+    import os
+
     from mjxrestore.rl.evaluate import evaluate_export
 
+    # Overrides written after --clips land in it (both take any number of words): move them back.
+    moved = [x for x in args.clips if "=" in x and not os.path.exists(x)]
+    args.clips = [x for x in args.clips if x not in moved]
+    args.overrides = list(args.overrides) + moved
     given = [o for o in args.overrides if o.split("=", 1)[0].startswith("humanoid.")]
     if given and not args.config_humanoid:
         print(f"mjxrestore eval-policy: error: {' '.join(given)}: the policy is evaluated on the "

@@ -38,7 +38,8 @@ def offset_export(path, *overrides, offset=1.0):
 def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_path, motions_dir):
     """A policy trained with body-floor contacts at 60 Hz is evaluated on that humanoid at that
     rate, whatever the config says (feet contacts, 30 Hz), unless the config's humanoid is asked
-    for; more geoms collide with the floor in the trained one (conaffinity carries the floor bit)."""
+    for; more geoms collide with the floor in the trained one (their conaffinity has the floor
+    bit)."""
     path = offset_export(tmp_path / "p.msgpack", "humanoid.contact_mode=floor", "env.control_hz=60")
     walk = [str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")]
     cfg = load_config(overrides=["humanoid.contact_mode=feet", "env.control_hz=30"])
@@ -58,9 +59,11 @@ def test_eval_policy_command(tmp_path, motions_dir, capsys):
     override without --config-humanoid is refused before anything is built."""
     path = offset_export(tmp_path / "p.msgpack", "humanoid.contact_mode=floor")
     walk = str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
-    assert main(["eval-policy", path, "humanoid.contact_mode=full", "--clips", walk]) == 2
-    err = capsys.readouterr().err
-    assert "humanoid.contact_mode=full" in err and "--config-humanoid" in err
+    for argv in (["humanoid.contact_mode=full", "--clips", walk],
+                 ["--clips", walk, "humanoid.contact_mode=full"]):  # after --clips too
+        assert main(["eval-policy", path, *argv]) == 2
+        err = capsys.readouterr().err
+        assert "humanoid.contact_mode=full" in err and "--config-humanoid" in err
     out_json = tmp_path / "eval.json"
     assert main(["eval-policy", path, "--clips", walk, "--json", str(out_json)]) == 0
     text = capsys.readouterr().out
