@@ -2,15 +2,13 @@
 splits the clip list and the rows), checked on the committed session-25/26 runs; and its errors on
 a bad file and on runs of different degradations."""
 
-import importlib.util
 import json
 import pathlib
-import sys
 
 import pytest
+from experiment_scripts import load_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "experiments" / "bench_adapt.py"
 RESULTS = ROOT / "experiments" / "results"
 RUN_A = RESULTS / "bench_adapt_h100_2026-12-22_s25a.json"  # backflip: rows none, +tta only
 RUN_B = RESULTS / "bench_adapt_h100_2026-12-22_s25b.json"  # backflip again with every row
@@ -19,11 +17,7 @@ RUN_PTM = RESULTS / "bench_adapt_h100_2026-12-22_s26_ptm2.json"  # spin, kick: p
 
 @pytest.fixture(scope="module")
 def ba():
-    spec = importlib.util.spec_from_file_location("bench_adapt", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # its dataclasses resolve their annotations through it
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench_adapt")
 
 
 def test_merge_takes_the_union_of_rows_and_recounts(ba, tmp_path):

@@ -2,14 +2,13 @@
 errors, and one small end-to-end run (one CMU clip, an untrained in-betweener) whose JSON obeys
 invariants that a misaligned segment or frame would break."""
 
-import importlib.util
 import json
-import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from experiment_scripts import load_script
 
 from mjxrestore.correct.config import InbetweenConfig
 from mjxrestore.correct.detect import Detection
@@ -18,15 +17,10 @@ from mjxrestore.correct.keypoints2d import FEATURE_DIM
 from mjxrestore.correct.inbetween import InbetweenModel
 from mjxrestore.correct.model import Denoiser
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "bench_correct.py"
-
 
 @pytest.fixture(scope="module")
 def bc():
-    spec = importlib.util.spec_from_file_location("bench_correct", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench_correct")
 
 
 def test_buckets_and_segment_scores_by_hand(bc):

@@ -2,7 +2,6 @@
 forced CPU host devices (arrays only: MJX stepping on forced host devices deadlocks, see
 test_trainer), where a copy that drifted on one device must show."""
 
-import importlib.util
 import os
 import pathlib
 import subprocess
@@ -10,17 +9,14 @@ import sys
 import textwrap
 
 import pytest
+from experiment_scripts import load_script
 
 SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "bench_scaling.py"
 
 
 @pytest.fixture(scope="module")
 def bs():
-    spec = importlib.util.spec_from_file_location("bench_scaling", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench_scaling")
 
 
 def test_efficiency_is_against_the_one_device_row_of_the_same_series(bs):

@@ -2,22 +2,13 @@
 deadline follows what this run's newest evaluation took (the final one reuses its program), with a
 floor; the flag's value only holds until one has been timed."""
 
-import importlib.util
-import pathlib
-import sys
-
 import pytest
-
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "pretrain_gpu.py"
+from experiment_scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def pg():
-    spec = importlib.util.spec_from_file_location("pretrain_gpu", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("pretrain_gpu")
 
 
 def test_final_reserve(pg):
