@@ -311,6 +311,11 @@ def restore_hint(summary: dict, max_iters: int) -> str | None:
     if summary.get("windows", 1) == 1 and summary["frames"] / summary["fps"] > 10.0:
         hint += ("; or, for a capture this long, adapt.window_s=5: overlapping 5-s windows, so "
                  "a failure costs only its window")
+    spans = summary.get("elevated_spans_s") or []
+    if spans:
+        where = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans)
+        hint += (f". The input rests on something the simulated floor lacks at {where}: no "
+                 "setting tracks those frames")
     return hint
 
 
