@@ -314,8 +314,9 @@ def restore_hint(summary: dict, max_iters: int) -> str | None:
     spans = summary.get("elevated_spans_s") or []
     if spans:
         where = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans)
-        hint += (f". The input rests on something the simulated floor lacks at {where}: no "
-                 "setting tracks those frames")
+        hint += (f". The input is off the floor for longer than a jump at {where} (it rests "
+                 "on something the simulation lacks, or floats): no setting makes the simulated "
+                 "body follow it up there")
     return hint
 
 

@@ -108,8 +108,8 @@ def test_console_entry_point_runs():
 
 def test_restore_hint_names_the_settings_to_try():
     """A clip not tracked to its end gets a hint: more iterations, windows for a long capture
-    that was adapted whole, and which spans rest on something the floor lacks; none when it was
-    tracked."""
+    that was adapted whole, and which spans are off the floor for longer than a jump; none when
+    it was tracked."""
     from mjxrestore.cli import restore_hint
 
     base = {"success": False, "frames": 688, "fps": 30.0, "windows": 1}
@@ -119,6 +119,6 @@ def test_restore_hint_names_the_settings_to_try():
     assert "adapt.max_iters, now 20" in short and "window_s" not in short
     assert "window_s" not in restore_hint({**base, "windows": 6}, 300)  # already windowed
     assert restore_hint({**base, "success": True}, 300) is None
-    assert "rests on" not in long
+    assert "off the floor" not in long
     up = restore_hint({**base, "elevated_spans_s": [[3.68, 11.14], [21.15, 26.58]]}, 300)
-    assert "lacks at 3.7-11.1 s, 21.1-26.6 s: no setting tracks those frames" in up
+    assert "longer than a jump at 3.7-11.1 s, 21.1-26.6 s" in up and "no setting" in up

@@ -68,7 +68,7 @@ def test_restore_tells_the_user(motions_dir, capsys):
     _notice_elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", True)
     out = capsys.readouterr().out
     assert out.startswith("restore: 01_03: ") and "3.7-11.1 s, 21.1-26.6 s" in out
-    assert "cannot be tracked" in out
+    assert "cannot follow the input's height" in out
     _notice_elevated(load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"), "restore", True)
     _notice_elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
     assert capsys.readouterr().out == ""

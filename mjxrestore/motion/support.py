@@ -1,10 +1,11 @@
 """Spans of a clip that a flat floor cannot carry: the body stays clear of the ground for longer
 than any jump lasts.
 
-The simulation has only the floor plane. A capture of someone on a box, a chair, stairs or a
-climbing frame (CMU 01_03 stands on playground equipment about 0.8 m up, twice, for 6 and 4 s)
-cannot be tracked there: the simulated body falls to the floor, and no controller, pretrained or
-adapted, follows the reference through those frames. Flight is told apart from support by time:
+The simulation has only the floor plane. A capture of someone on a box, stairs or a climbing
+frame (CMU 01_03 stands on playground equipment about 0.8 m up, twice, for 7 and 5 s) cannot be
+tracked there: the simulated body stays on the floor, and no controller, pretrained or adapted,
+follows the reference up. A video capture whose root drifts upwards for a while looks the same
+(and there the floor is right). Flight is told apart from support by time:
 a standing jump that leaves the ground for a whole second would lift the centre of mass by
 g t^2 / 8 = 1.2 m, beyond any human, while the flights of the shipped acrobatic clips last under
 half a second.
@@ -31,8 +32,8 @@ def lowest_joint_height(clip) -> np.ndarray:
 def elevated_spans(clip, clearance: float = CLEARANCE_M,
                    max_flight_s: float = MAX_FLIGHT_S) -> list[tuple[int, int]]:
     """Frame spans [start, end) in which every joint centre stays more than `clearance` m above the
-    floor for longer than `max_flight_s` (so the motion rests on something the floor plane is
-    not); empty for a clip the floor can carry."""
+    floor for longer than `max_flight_s` (the motion rests on something other than the floor, or
+    floats); empty for a clip the floor can carry."""
     high = lowest_joint_height(clip) > clearance
     spans, start = [], None
     for t, h in enumerate(np.append(high, False)):
@@ -51,6 +52,8 @@ def elevated_notice(clip, spans, who: str) -> str:
     where = ", ".join(f"{a / fps:.1f}-{b / fps:.1f} s" for a, b in spans)
     total = sum(b - a for a, b in spans) / fps
     return (f"{who}: {clip.name}: the body stays over {CLEARANCE_M:.1f} m above the floor for "
-            f"longer than a jump at {where} ({total:.1f} s of {clip.duration:.1f} s): the capture "
-            "rests on something the simulated floor does not have, so those frames cannot be "
-            "tracked; the restored clip keeps the input's frames where tracking fails")
+            f"longer than a jump at {where} ({total:.1f} s of {clip.duration:.1f} s): the person "
+            "rests on something (a box, stairs, equipment) or the capture floats there; the "
+            "simulation has only the floor, so the simulated body cannot follow the input's "
+            "height there, and where it falls behind by more than the tracking threshold the "
+            "restored clip keeps the input's frames")
