@@ -266,9 +266,9 @@ def weights_from_eval(trainer: Trainer, cfg, fail_frames, clips=None) -> np.ndar
     """Clip start weights (`rl.sampling.clip_weights`, the config's weighting and hard share)
     from an evaluation's per-clip first failing frames on the trainer's library. With the
     library's `clips`, a clip that stays off the floor for longer than a jump
-    (`motion.support.elevated_spans`: CMU 01_03, on playground equipment) gets no hard share, only its base weight: it
-    cannot be tracked from frame 0 however long the training, and its share of the lost clips
-    would go to starts inside spans where every episode falls at once."""
+    (`motion.support.elevated_spans`: CMU 01_03, on playground equipment) gets no hard share,
+    only its base weight: it cannot be tracked from frame 0 however long the training, and its
+    share of the lost clips would go to starts inside spans where every episode falls at once."""
     from mjxrestore.motion.support import elevated_spans
 
     lib = trainer.env_params.lib
