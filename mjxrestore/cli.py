@@ -224,6 +224,15 @@ def cmd_benchmark(args) -> int:
     return 0
 
 
+def _split_overrides(words: list[str]) -> tuple[list[str], list[str]]:
+    """(paths, overrides) of a list of words that takes both: a `key=value` word that is not an
+    existing file is an override."""
+    import os
+
+    given = [x for x in words if "=" in x and not os.path.exists(x)]
+    return [x for x in words if x not in given], given
+
+
 def _load_cfg(args):
     from mjxrestore.config import load_config
 
@@ -240,13 +249,10 @@ def cmd_pretrain(args) -> int:
 
 
 def cmd_eval_policy(args) -> int:
-    import os
-
     from mjxrestore.rl.evaluate import evaluate_export
 
     # Overrides written after --clips land in it (both take any number of words): move them back.
-    moved = [x for x in args.clips if "=" in x and not os.path.exists(x)]
-    args.clips = [x for x in args.clips if x not in moved]
+    args.clips, moved = _split_overrides(args.clips)
     args.overrides = list(args.overrides) + moved
     given = [o for o in args.overrides if o.split("=", 1)[0].startswith("humanoid.")]
     if given and not args.config_humanoid:
@@ -341,14 +347,11 @@ def cmd_restore(args) -> int:
 
 
 def cmd_restore_many(args) -> int:
-    import os
-
     from mjxrestore.pipeline import restore_many
 
     # Overrides (key=value) may follow the inputs directly: both are positional (those after an
     # option are already in args.overrides, see `main`).
-    given = [x for x in args.inputs if "=" in x and not os.path.exists(x)]
-    inputs = [x for x in args.inputs if x not in given]
+    inputs, given = _split_overrides(args.inputs)
     args.overrides = given + list(args.overrides)
     if not inputs:
         print("mjxrestore restore-many: error: no input files or folders given", file=sys.stderr)
