@@ -48,6 +48,7 @@ def _format_kwargs(args) -> dict:
 
 def cmd_info(args) -> int:
     from mjxrestore.motion.io import clip_summary, load_clip
+    from mjxrestore.motion.support import describe
 
     clip = load_clip(args.clip, format=args.format, **_format_kwargs(args))
     s = clip_summary(clip)
@@ -63,7 +64,7 @@ def cmd_info(args) -> int:
         ("min foot height", f"{s['min_foot_height_m'] * 100:.1f} cm (sole)"),
         ("bone length spread", f"{s['bone_length_spread_m'] * 1000:.3f} mm"),
         ("NaN/inf", "none" if s["finite"] else "FOUND"),
-        ("off the floor", ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in s["elevated_spans_s"])
+        ("off the floor", describe(s["elevated_spans_s"])
          + " (longer than a jump: needs support the simulation lacks)"
          if s["elevated_spans_s"] else "never longer than a jump"),
     ]
@@ -319,10 +320,11 @@ def restore_hint(summary: dict, max_iters: int) -> str | None:
                  "a failure costs only its window")
     spans = summary.get("elevated_spans_s") or []
     if spans:
-        where = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans)
-        hint += (f". The input is off the floor for longer than a jump at {where} (it rests "
-                 "on something the simulation lacks, or floats): no setting makes the simulated "
-                 "body follow it up there")
+        from mjxrestore.motion.support import describe
+
+        hint += (f". The input is off the floor for longer than a jump at {describe(spans)} "
+                 "(it rests on something the simulation lacks, or floats): no setting makes the "
+                 "simulated body follow it up there")
     return hint
 
 

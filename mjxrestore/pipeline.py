@@ -70,28 +70,31 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
         corrected = True
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
-    _notice_elevated(source, "restore", progress)
+    elevated = _elevated(source, "restore", progress)
     res = adapt(clip, policy=policy, config=config, progress=progress)
-    summary = _adapt_summary(source.name, source, clip, res, model, correction)
+    summary = _adapt_summary(source.name, source, clip, res, model, elevated, correction)
     if corrected:  # the motion adaptation started from
         summary["physical_corrected"] = physical_summary(clip, model)
     files = {} if out_dir is None else _write_restored(out_dir, res.clip, summary)
     return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
 
 
-def _notice_elevated(clip: Clip, who: str, progress: bool) -> None:
-    """Tell the user when the floor cannot carry part of the clip (`motion.support`)."""
-    from mjxrestore.motion.support import elevated_notice, elevated_spans
+def _elevated(clip: Clip, who: str, progress: bool) -> list[list[float]]:
+    """The input's spans the floor cannot carry (`motion.support`), in seconds for the summary;
+    the user is told of them when there are any."""
+    from mjxrestore.motion.support import elevated_notice, elevated_spans, in_seconds
 
     spans = elevated_spans(clip)
     if spans and progress:
         print(elevated_notice(clip, spans, who), flush=True)
+    return in_seconds(spans, clip.fps)
 
 
-def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=None) -> dict:
+def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, elevated, correction=None
+                   ) -> dict:
     """summary.json of a restored clip: what adaptation did (`res`, an AdaptResult, from `clip`,
-    which is `source` or its correction) and the physical metrics of the input and the result
-    (`restore` adds the corrected motion's)."""
+    which is `source` or its correction), the physical metrics of the input and the result
+    (`restore` adds the corrected motion's) and the input's `elevated` spans (`_elevated`)."""
     return {
         "input": name, "frames": clip.num_frames, "fps": clip.fps,
         "corrected": correction is not None, "correction": correction, "success": res.success,
@@ -101,15 +104,8 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, correction=N
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
-        "elevated_spans_s": _elevated_seconds(source),
+        "elevated_spans_s": elevated,
     }
-
-
-def _elevated_seconds(clip: Clip) -> list[list[float]]:
-    """The input's spans the floor cannot carry (`motion.support.elevated_spans`), in seconds."""
-    from mjxrestore.motion.support import elevated_spans
-
-    return [[a / clip.fps, b / clip.fps] for a, b in elevated_spans(clip)]
 
 
 def _write_restored(out_dir, clip: Clip, summary: dict) -> dict:
@@ -211,8 +207,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         print(f"restore-many: {len(clips)} clips"
               + (f", {len(done_before)} restored before (skipped)" if done_before else "")
               + "; no masks or keypoints: motion correction (MCM) skipped", flush=True)
-    for i in todo:
-        _notice_elevated(clips[i], "restore-many", progress)
+    elevated = {i: _elevated(clips[i], "restore-many", progress) for i in todo}
     rows: dict[str, dict] = {n: {"name": n, **_read_summary(out / n / "summary.json")}
                              for n in done_before}
     restored: dict[int, Restored] = {}
@@ -221,7 +216,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         """Clip todo[k] is done: its summary, and its files written at once."""
         i = todo[k]
         clip, name = clips[i], names[i]
-        summary = _adapt_summary(files[i] or clip.name, clip, clip, res, model)
+        summary = _adapt_summary(files[i] or clip.name, clip, clip, res, model, elevated[i])
         written = {} if out is None else _write_restored(out / name, res.clip, summary)
         restored[i] = Restored(clip=res.clip, adapt=res, corrected=False, files=written,
                                summary=summary)

@@ -63,12 +63,14 @@ def test_info_reports_the_spans(motions_dir, capsys, name, expect):
 
 def test_restore_tells_the_user(motions_dir, capsys):
     """What `restore` and `restore-many` print before adapting 01_03 (and nothing for a walk)."""
-    from mjxrestore.pipeline import _notice_elevated
+    from mjxrestore.pipeline import _elevated
 
-    _notice_elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", True)
+    seconds = _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", True)
+    np.testing.assert_allclose(seconds, [(3.7, 11.1), (21.1, 26.6)], atol=0.1)  # for summary.json
     out = capsys.readouterr().out
     assert out.startswith("restore: 01_03: ") and "3.7-11.1 s, 21.1-26.6 s" in out
     assert "cannot follow the input's height" in out
-    _notice_elevated(load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"), "restore", True)
-    _notice_elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
+    assert _elevated(load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"), "restore",
+                     True) == []
+    _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
     assert capsys.readouterr().out == ""

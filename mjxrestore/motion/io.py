@@ -151,7 +151,7 @@ def clip_summary(clip: Clip) -> dict:
     and the spans the floor cannot carry (`motion.support`)."""
     from mjxrestore.humanoid.skeleton import PARENTS, REST_OFFSETS
     from mjxrestore.motion.processing import lowest_sole_height, np_joint_positions
-    from mjxrestore.motion.support import elevated_spans
+    from mjxrestore.motion.support import in_seconds, off_floor_spans
 
     pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), REST_OFFSETS)
     root = np.asarray(clip.root_pos)
@@ -170,6 +170,7 @@ def clip_summary(clip: Clip) -> dict:
         "min_foot_height_m": float(sole.min()),
         "bone_length_spread_m": float((bones.max(axis=0) - bones.min(axis=0)).max()),
         "finite": bool(np.isfinite(pos).all() and np.isfinite(np.asarray(clip.local_rot)).all()),
-        "elevated_spans_s": [[a / clip.fps, b / clip.fps] for a, b in elevated_spans(clip)],
+        "elevated_spans_s": in_seconds(off_floor_spans(pos[..., 2].min(axis=-1), clip.fps),
+                                       clip.fps),
     }
 

@@ -29,30 +29,46 @@ def lowest_joint_height(clip) -> np.ndarray:
     return pos[..., 2].min(axis=-1)
 
 
-def elevated_spans(clip, clearance: float = CLEARANCE_M,
-                   max_flight_s: float = MAX_FLIGHT_S) -> list[tuple[int, int]]:
-    """Frame spans [start, end) in which every joint centre stays more than `clearance` m above the
-    floor for longer than `max_flight_s` (the motion rests on something other than the floor, or
-    floats); empty for a clip the floor can carry."""
-    high = lowest_joint_height(clip) > clearance
+def off_floor_spans(lowest_z, fps: float, clearance: float = CLEARANCE_M,
+                    max_flight_s: float = MAX_FLIGHT_S) -> list[tuple[int, int]]:
+    """Frame spans [start, end) in which the lowest joint centre (`lowest_z` [T], m) stays more
+    than `clearance` above the floor for longer than `max_flight_s`."""
+    high = np.asarray(lowest_z) > clearance
     spans, start = [], None
     for t, h in enumerate(np.append(high, False)):
         if h and start is None:
             start = t
         elif not h and start is not None:
-            if (t - start) / clip.fps > max_flight_s:
+            if (t - start) / fps > max_flight_s:
                 spans.append((start, t))
             start = None
     return spans
 
 
+def elevated_spans(clip, clearance: float = CLEARANCE_M,
+                   max_flight_s: float = MAX_FLIGHT_S) -> list[tuple[int, int]]:
+    """Frame spans [start, end) in which every joint centre stays more than `clearance` m above the
+    floor for longer than `max_flight_s` (the motion rests on something other than the floor, or
+    floats); empty for a clip the floor can carry."""
+    return off_floor_spans(lowest_joint_height(clip), clip.fps, clearance, max_flight_s)
+
+
+def in_seconds(spans, fps: float) -> list[list[float]]:
+    """Frame spans as [[start_s, end_s], ...] (what summary.json and `info --json` hold)."""
+    return [[a / fps, b / fps] for a, b in spans]
+
+
+def describe(seconds) -> str:
+    """'3.7-11.1 s, 21.1-26.6 s' of spans in seconds."""
+    return ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in seconds)
+
+
 def elevated_notice(clip, spans, who: str) -> str:
     """One line for the user about `spans` of `clip` (from `elevated_spans`)."""
-    fps = clip.fps
-    where = ", ".join(f"{a / fps:.1f}-{b / fps:.1f} s" for a, b in spans)
-    total = sum(b - a for a, b in spans) / fps
+    total = sum(b - a for a, b in spans) / clip.fps
     return (f"{who}: {clip.name}: the body stays over {CLEARANCE_M:.1f} m above the floor for "
-            f"longer than a jump at {where} ({total:.1f} s of {clip.duration:.1f} s): the person "
+            f"longer than a jump at {describe(in_seconds(spans, clip.fps))} ({total:.1f} s of "
+            f"{clip.duration:.1f} s): the person "
             "rests on something (a box, stairs, equipment) or the capture floats there; the "
             "simulation has only the floor, so the simulated body cannot follow the input's "
             "height there, and where it falls behind by more than the tracking threshold the "
