@@ -279,8 +279,10 @@ def adapted(bad, start, cfg, verbose: bool):
     res = adapt(bad, policy=start, config=cfg, progress=verbose)
     h = res.history
     # Scored on the whole simulated rollout (res.clip takes the input's frames after a failure).
+    # The PPO KL and learning rate show how far each update moves the pretrained controller.
     curve = {k: [float(x.get(k, float("nan"))) for x in h] for k in
-             ("reward/task", "episode/length", "env/residual_force", "episode/terminated_rate")}
+             ("reward/task", "episode/length", "env/residual_force", "episode/terminated_rate",
+              "ppo/approx_kl", "ppo/lr")}
     return res.simulated, {
         "iterations": res.iterations, "adapt_success": bool(res.success),
         "adapt_s": res.wall_time_s, "compile_s": res.compile_time_s,
