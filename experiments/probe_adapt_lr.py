@@ -1,0 +1,94 @@
+"""How far each adaptation update moves the pretrained controller, per learning rate.
+
+`adapt` fine-tunes the shipped controller with PPO on one clip. This probe adapts the given clips
+at each given `adapt.learning_rate` and reports PPO's approx KL per iteration (how far one
+update moves the policy) beside the tracked share at every evaluation, to choose the rate. It is
+a probe, not a benchmark: no timing is compared, and on CPU the config must be small.
+
+  python experiments/probe_adapt_lr.py --clips kick,spinkick --lrs 1e-4,1e-5 -c configs/cpu.yaml \
+      --out experiments/results/probe_adapt_lr_cpu.json [key=value ...]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEEPMIMIC = ROOT / "mjxrestore" / "data" / "motions" / "deepmimic"
+
+
+def clip_path(name: str) -> Path:
+    """A shipped DeepMimic clip by short name (`kick`), or any motion file path."""
+    p = Path(name)
+    if p.exists():
+        return p
+    p = DEEPMIMIC / f"humanoid3d_{name}.txt"
+    if not p.exists():
+        raise SystemExit(f"probe_adapt_lr: no motion file '{name}' (nor {p})")
+    return p
+
+
+def probe(clip, lr: float, files, overrides) -> dict:
+    """One adaptation at `lr`: the KL and reward per iteration and every evaluation."""
+    from mjxrestore import adapt
+    from mjxrestore.config import load_config
+
+    cfg = load_config(*files, overrides=list(overrides) + [f"adapt.learning_rate={lr}"])
+    t0 = time.perf_counter()
+    res = adapt(clip, config=cfg, progress=False)
+    kl = [float(h["ppo/approx_kl"]) for h in res.history]
+    return {
+        "learning_rate": lr, "seconds": time.perf_counter() - t0, "success": bool(res.success),
+        "tracked_fraction": float(res.tracked_fraction), "best_iteration": res.best_iteration,
+        "approx_kl": kl, "reward_task": [float(h["reward/task"]) for h in res.history],
+        "kl_first": kl[0] if kl else None, "kl_median": float(np.median(kl)) if kl else None,
+        "evaluations": [{"iteration": int(e["iteration"]), "tracked": float(e["tracked"]),
+                         "mpjpe_g": float(e["mpjpe_g"])} for e in res.evaluations],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", required=True, help="comma-separated clip names or paths")
+    ap.add_argument("--lrs", required=True, help="comma-separated adapt.learning_rate values")
+    ap.add_argument("-c", "--config", action="append", default=[], help="YAML config file(s)")
+    ap.add_argument("--out", required=True, help="JSON file to write (rewritten after each run)")
+    ap.add_argument("overrides", nargs="*", help="config overrides key=value")
+    args = ap.parse_args(argv)
+    lrs = [float(x) for x in args.lrs.split(",")]
+    if any(not lr > 0 for lr in lrs):
+        raise SystemExit(f"probe_adapt_lr: --lrs must be > 0, got {args.lrs}")
+
+    from mjxrestore import load_clip
+    from mjxrestore.compile_cache import enable_compilation_cache
+    from mjxrestore.motion.clip import atomic_write_text
+
+    enable_compilation_cache()
+    out = Path(args.out)
+    runs = []
+    print(f"{'clip':<12} {'lr':>8} {'KL first':>10} {'KL median':>10} "
+          f"{'tracked at evaluations':<34} {'MPJPE_g last':>12}")
+    for name in args.clips.split(","):
+        clip = load_clip(clip_path(name))
+        for lr in lrs:
+            r = probe(clip, lr, args.config, args.overrides)
+            r["clip"] = name
+            runs.append(r)
+            tracked = ", ".join(f"{e['tracked'] * 100:.1f}" for e in r["evaluations"])
+            last = r["evaluations"][-1]["mpjpe_g"] if r["evaluations"] else float("nan")
+            print(f"{name:<12} {lr:>8.0e} {r['kl_first'] or 0:>10.4g} {r['kl_median'] or 0:>10.4g} "
+                  f"{tracked:<34} {last:>12.1f}", flush=True)
+            # Atomic: a run cut off leaves the previous complete file, never half of one.
+            atomic_write_text(str(out), json.dumps({"config": args.config,
+                                                    "overrides": args.overrides, "runs": runs},
+                                                   indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
