@@ -18,19 +18,18 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-DEEPMIMIC = ROOT / "mjxrestore" / "data" / "motions" / "deepmimic"
-
 
 def clip_path(name: str) -> Path:
-    """A shipped DeepMimic clip by short name (`kick`), or any motion file path."""
-    p = Path(name)
-    if p.exists():
-        return p
-    p = DEEPMIMIC / f"humanoid3d_{name}.txt"
-    if not p.exists():
-        raise SystemExit(f"probe_adapt_lr: no motion file '{name}' (nor {p})")
-    return p
+    """Any motion file path, or a shipped clip by its short name (`kick` for the DeepMimic
+    humanoid3d_kick.txt, `01_01` for the CMU take)."""
+    from mjxrestore.rl.run import shipped_clip_paths
+
+    if Path(name).exists():
+        return Path(name)
+    for p in map(Path, shipped_clip_paths()):
+        if p.stem in (name, f"humanoid3d_{name}"):
+            return p
+    raise SystemExit(f"probe_adapt_lr: no motion file '{name}' and no shipped clip of that name")
 
 
 def probe(clip, lr: float, files, overrides) -> dict:
@@ -60,7 +59,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="JSON file to write (rewritten after each run)")
     ap.add_argument("overrides", nargs="*", help="config overrides key=value")
     args = ap.parse_args(argv)
-    lrs = [float(x) for x in args.lrs.split(",")]
+    try:
+        lrs = [float(x) for x in args.lrs.split(",")]
+    except ValueError:
+        raise SystemExit(f"probe_adapt_lr: --lrs must be comma-separated numbers, got {args.lrs}")
     if any(not lr > 0 for lr in lrs):
         raise SystemExit(f"probe_adapt_lr: --lrs must be > 0, got {args.lrs}")
 
@@ -80,9 +82,11 @@ def main(argv=None) -> int:
             r["clip"] = name
             runs.append(r)
             tracked = ", ".join(f"{e['tracked'] * 100:.1f}" for e in r["evaluations"])
-            last = r["evaluations"][-1]["mpjpe_g"] if r["evaluations"] else float("nan")
-            print(f"{name:<12} {lr:>8.0e} {r['kl_first'] or 0:>10.4g} {r['kl_median'] or 0:>10.4g} "
-                  f"{tracked:<34} {last:>12.1f}", flush=True)
+            nan = float("nan")  # no iteration ran (adapt.max_iters=0) or no evaluation
+            last = r["evaluations"][-1]["mpjpe_g"] if r["evaluations"] else nan
+            kl0, klm = (nan, nan) if r["kl_first"] is None else (r["kl_first"], r["kl_median"])
+            print(f"{name:<12} {lr:>8.0e} {kl0:>10.4g} {klm:>10.4g} {tracked:<34} {last:>12.1f}",
+                  flush=True)
             # Atomic: a run cut off leaves the previous complete file, never half of one.
             atomic_write_text(str(out), json.dumps({"config": args.config,
                                                     "overrides": args.overrides, "runs": runs},
