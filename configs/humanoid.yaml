@@ -31,6 +31,13 @@ humanoid:
   damping: 0.1
   friction: 1.0  # body geoms, sliding
   floor_friction: 1.0
+  # Contact softness of every geom, MuJoCo's solref [timeconst s, dampratio] and solimp [dmin,
+  # dmax, width m], and the friction cone (pyramidal | elliptic); impratio > 1 makes friction
+  # harder than the normal direction (less slip of a loaded foot).
+  solref: [0.02, 1.0]
+  solimp: [0.9, 0.95, 0.001]
+  cone: pyramidal
+  impratio: 1.0
 
   # Hinge limits [lo, hi] in degrees, per '<SMPL joint>_<x|y|z>'; a hinge absent from the final
   # config (e.g. HumanoidConfig(joint_limits={...}) built in code) is unlimited.

@@ -452,6 +452,11 @@ def test_yaml_matches_defaults_and_works_as_omegaconf_schema(repo_root):
     ("joint_limits", {"Pelvis_x": [0.0, 1.0]}, "Pelvis_x"),
     ("joint_limits", {"L_Knee_y": [10.0, -10.0]}, "L_Knee_y"),
     ("joint_limits", {"L_Knee_y": [0.0]}, "L_Knee_y"),
+    ("solref", [0.02], "solref"),
+    ("solimp", [0.9, 0.95, 0.0], "solimp"),
+    ("solimp", [0.99, 0.9, 0.001], "solimp"),
+    ("cone", "conical", "cone"),
+    ("impratio", 0.0, "impratio"),
 ])
 def test_config_rejects_bad_values(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -460,6 +465,22 @@ def test_config_rejects_bad_values(field, value, match):
     setattr(cfg, field, value)  # mutated after construction: caught when building
     with pytest.raises(ValueError, match=match):
         mjcf.build_mjcf(cfg)
+
+
+def test_contact_softness_and_cone_reach_every_geom():
+    """solref/solimp are set on every geom (the floor's and the body's, so their contacts use
+    them), cone and impratio on the model's options; the defaults are MuJoCo's own."""
+    default = mjcf.build_model(HumanoidConfig(contact_mode="floor"))
+    np.testing.assert_allclose(default.geom_solref, np.tile([0.02, 1.0], (default.ngeom, 1)))
+    np.testing.assert_allclose(default.geom_solimp[:, :3],
+                               np.tile([0.9, 0.95, 0.001], (default.ngeom, 1)))
+    assert default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and default.opt.impratio == 1.0
+    m = mjcf.build_model(HumanoidConfig(contact_mode="floor", solref=[0.0167, 1.0],
+                                        solimp=[0.99, 0.995, 0.001], cone="elliptic",
+                                        impratio=10.0))
+    np.testing.assert_allclose(m.geom_solref, np.tile([0.0167, 1.0], (m.ngeom, 1)))
+    np.testing.assert_allclose(m.geom_solimp[:, :3], np.tile([0.99, 0.995, 0.001], (m.ngeom, 1)))
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and m.opt.impratio == 10.0
 
 
 def test_other_offsets_scale_the_model():

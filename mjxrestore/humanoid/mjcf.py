@@ -35,6 +35,7 @@ FLOOR_GEOM = "floor"
 SOLVERS = {"newton": "Newton", "cg": "CG"}
 JACOBIANS = ("auto", "dense", "sparse")
 INTEGRATORS = {"euler": "Euler", "implicitfast": "implicitfast", "rk4": "RK4"}
+CONES = ("pyramidal", "elliptic")
 
 # Hinge limits in degrees, (lo, hi) for the x, y, z hinge of the left and midline joints; the right
 # side is their mirror image. Signs follow the geometry (x forward, y left, z up, limb along its
@@ -109,6 +110,13 @@ class HumanoidConfig:
     damping: float = 0.1
     friction: float = 1.0
     floor_friction: float = 1.0
+    # Contact softness of every geom (MuJoCo's solref [timeconst s, dampratio] and solimp [dmin,
+    # dmax, width m]) and the friction cone; MuJoCo's defaults. impratio > 1 makes friction
+    # harder than the normal force's softness (less slip of a loaded foot).
+    solref: list[float] = dataclasses.field(default_factory=lambda: [0.02, 1.0])
+    solimp: list[float] = dataclasses.field(default_factory=lambda: [0.9, 0.95, 0.001])
+    cone: str = "pyramidal"
+    impratio: float = 1.0
     joint_limits: dict[str, list[float]] = dataclasses.field(default_factory=_default_joint_limits)
     torque_limits: dict[str, float] = dataclasses.field(default_factory=dict)
 
@@ -130,6 +138,16 @@ class HumanoidConfig:
             _nonnegative(name, getattr(self, name))
         _positive("friction", self.friction)
         _positive("floor_friction", self.floor_friction)
+        _choice("cone", self.cone, CONES)
+        _positive("impratio", self.impratio)
+        ref, imp = list(self.solref), list(self.solimp)
+        if len(ref) != 2 or not all(_is_finite_number(v) for v in ref) or ref[0] == 0:
+            raise ValueError(f"HumanoidConfig.solref: expected [timeconst, dampratio] (or "
+                             f"[-stiffness, -damping]), got {ref!r}")
+        if (len(imp) != 3 or not all(_is_finite_number(v) for v in imp)
+                or not 0 < imp[0] <= imp[1] < 1 or imp[2] <= 0):
+            raise ValueError(f"HumanoidConfig.solimp: expected [dmin, dmax, width] with 0 < dmin "
+                             f"<= dmax < 1 and width > 0, got {imp!r}")
         for name in ("kp", "kd", "torque_limits", "joint_limits"):
             if not isinstance(getattr(self, name), Mapping):
                 raise ValueError(f"HumanoidConfig.{name}: expected a mapping, "
@@ -272,7 +290,7 @@ def _mjcf_root(cfg: HumanoidConfig, skeleton: Skeleton, excludes) -> ET.Element:
     ET.SubElement(root, "option", timestep=_fmt(cfg.timestep),
                   integrator=INTEGRATORS[cfg.integrator], solver=SOLVERS[cfg.solver],
                   iterations=str(cfg.iterations), ls_iterations=str(cfg.ls_iterations),
-                  jacobian=cfg.jacobian)
+                  jacobian=cfg.jacobian, cone=cfg.cone, impratio=_fmt(cfg.impratio))
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1280", offheight="720")
     asset = ET.SubElement(root, "asset")
@@ -283,7 +301,8 @@ def _mjcf_root(cfg: HumanoidConfig, skeleton: Skeleton, excludes) -> ET.Element:
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "joint", type="hinge", armature=_fmt(cfg.armature),
                   damping=_fmt(cfg.damping))
-    ET.SubElement(default, "geom", friction=_fmt([cfg.friction, 0.005, 0.0001]), condim="3")
+    ET.SubElement(default, "geom", friction=_fmt([cfg.friction, 0.005, 0.0001]), condim="3",
+                  solref=_fmt(cfg.solref), solimp=_fmt(cfg.solimp))
 
     world = ET.SubElement(root, "worldbody")
     ET.SubElement(world, "light", name="sun", directional="true", pos="0 0 6", dir="0 0.2 -1",
