@@ -30,4 +30,5 @@ ppo:
   bounds_coef: 10.0        # penalty on action means outside [-action_bound, action_bound]
   action_bound: 1.0
   kl_target: 0.01
+  kl_stop: 0.0             # > 0: a minibatch step taking the policy past this approx KL is undone
   obs_clip: 5.0            # normalised observations clipped to +-obs_clip

@@ -11,8 +11,8 @@ import optax
 from mjxrestore.rl.config import PPOConfig, ppo_hparams
 from mjxrestore.rl.networks import make_ppo_networks, sample_action, log_prob
 from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
-from mjxrestore.rl.ppo_loss import (PPOBatch, kl_adaptive_lr, normalize_advantages, ppo_loss,
-                                    ppo_loss_terms)
+from mjxrestore.rl.ppo_loss import (PPOBatch, gaussian_kl, kl_adaptive_lr,
+                                    normalize_advantages, ppo_loss, ppo_loss_terms)
 
 # Three samples; clip_eps 0.2, value_clip 0.2, value_coef 0.5, entropy_coef 0.01, bounds_coef 0.1.
 # ratios 1.5, 0.5, 1.1; advantages 1, -2, 3 (not normalised):
@@ -80,6 +80,18 @@ def test_normalized_advantages_and_gradients():
     g = jax.grad(lambda lp: ppo_loss_terms(lp, OLD_LP, ADV, VAL, OLD_VAL, TGT, ENT, _hp(),
                                            normalize_adv=False)[0])(jnp.asarray(NEW_LP))
     np.testing.assert_allclose(g, [0.0, 0.0, -1.1 * 3.0 / 3], rtol=1e-5, atol=1e-7)
+
+
+def test_gaussian_kl_by_hand():
+    """Per action dimension: equal stds, means 0 and 1 -> 1/2; std 1 -> 2, equal means ->
+    log 2 + 1/8 - 1/2 = 0.3181472; summed over the action axis, zero for equal policies, and
+    not symmetric (KL(old || new) is the update's)."""
+    m0, m1 = jnp.zeros((2, 2)), jnp.array([[1.0, 0.0], [0.0, 0.0]])
+    ls0, ls1 = jnp.zeros((2, 2)), jnp.array([[0.0, 0.0], [math.log(2.0), 0.0]])
+    np.testing.assert_allclose(gaussian_kl(m0, ls0, m1, ls1), [0.5, 0.3181472], rtol=1e-6)
+    np.testing.assert_allclose(gaussian_kl(m1, ls1, m1, ls1), [0.0, 0.0], atol=1e-7)
+    # std 2 -> 1: log(1/2) + 4/2 - 1/2 = 0.8068528, not 0.3181472
+    np.testing.assert_allclose(gaussian_kl(m0, ls1, m0, ls0)[1], 0.8068528, rtol=1e-6)
 
 
 def test_kl_adaptive_lr():

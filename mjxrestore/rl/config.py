@@ -75,6 +75,11 @@ class PPOConfig:
     bounds_coef: float = 10.0        # penalty on action means outside [-action_bound, action_bound]
     action_bound: float = 1.0
     kl_target: float = 0.01
+    # Trust region: a minibatch step after which the policy's approx KL to the rollout policy (on
+    # that minibatch) exceeds kl_stop is undone for the policy, which takes no further step in
+    # that iteration (the value function goes on learning); 0: off. Static on/off (the check
+    # costs a forward pass), traced threshold.
+    kl_stop: float = 0.0
     obs_clip: float = 5.0            # normalised observations clipped to [-obs_clip, obs_clip]
 
     def __post_init__(self):
@@ -95,7 +100,7 @@ class PPOConfig:
         _check("ppo.kl_target", self.kl_target > 0, "> 0", self.kl_target)
         _check("ppo.action_bound", self.action_bound > 0, "> 0", self.action_bound)
         for name in ("max_grad_norm", "value_clip", "value_coef", "entropy_coef", "bounds_coef",
-                     "obs_clip"):
+                     "kl_stop", "obs_clip"):
             v = getattr(self, name)
             _check(f"ppo.{name}", v >= 0, ">= 0", v)
 
@@ -159,6 +164,7 @@ class PPOHP(NamedTuple):
     bounds_coef: jax.Array
     action_bound: jax.Array
     kl_target: jax.Array
+    kl_stop: jax.Array
     obs_clip: jax.Array
 
 

@@ -9,6 +9,8 @@ the networks to a minibatch and calls it (the function a trainer differentiates)
     L_b    = E[sum_a relu(mu - b)^2 + relu(-b - mu)^2]                      (action bounds, PHC/ASE)
     loss   = L_pi + value_coef L_V - entropy_coef E[H] + bounds_coef L_b
     approx_kl = E[(ratio - 1) - log ratio]   (non-negative, unbiased estimate of KL(old || new))
+
+`gaussian_kl` is the exact KL between two diagonal Gaussian policies (what an update moved).
 """
 
 from __future__ import annotations
@@ -108,6 +110,15 @@ def ppo_loss(params: PPOParams, nets: PPONetworks, batch: PPOBatch, hp: PPOHP,
     return ppo_loss_terms(log_prob(batch.action, mean, log_std), batch.log_prob, batch.advantage,
                           values, batch.value, batch.target, entropy(log_std), hp,
                           normalize_adv=normalize_adv, action_mean=mean, mask=mask)
+
+
+def gaussian_kl(mean0, log_std0, mean1, log_std1):
+    """KL(N(mean0, std0^2) || N(mean1, std1^2)) of diagonal Gaussians, summed over the last
+    (action) axis: sum_a log(std1/std0) + (std0^2 + (mean0 - mean1)^2) / (2 std1^2) - 1/2.
+    [..., A] -> [...]. The exact policy change of an update (the old policy first)."""
+    var0, var1 = jnp.exp(2.0 * log_std0), jnp.exp(2.0 * log_std1)
+    return jnp.sum(log_std1 - log_std0 + (var0 + jnp.square(mean0 - mean1)) / (2.0 * var1) - 0.5,
+                   axis=-1)
 
 
 def kl_adaptive_lr(lr, kl, kl_target, factor=1.5, lr_min=1e-6, lr_max=1e-2):

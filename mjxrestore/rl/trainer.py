@@ -40,7 +40,7 @@ from mjxrestore.rl.config import AMPHP, PPOHP, AMPConfig, PPOConfig, amp_hparams
 from mjxrestore.rl.networks import (PPOParams, log_prob, make_discriminator,
                                     ppo_networks_from_config)
 from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
-from mjxrestore.rl.ppo_loss import PPOBatch, kl_adaptive_lr, ppo_loss
+from mjxrestore.rl.ppo_loss import PPOBatch, gaussian_kl, kl_adaptive_lr, ppo_loss
 
 AXIS = "data"
 
@@ -298,28 +298,51 @@ class Trainer:
             lambda p, b: ppo_loss(p, self.nets, _flatten(b), hp, self.ppo.normalize_adv),
             has_aux=True)
 
+        trust = self.ppo.kl_stop > 0  # static: the check costs a forward pass per minibatch
+
         def minibatch(carry, idx):
-            params, opt_state = carry
+            params, opt_state, stopped = carry
             mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
             (loss, terms), grads = grad_fn(params, mb)
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
-            params = optax.apply_updates(params, updates)
-            return (params, opt_state), {**terms, "loss": loss,
-                                         "grad_norm": _l2_norm(grads)}
+            new = optax.apply_updates(params, updates)
+            applied = jnp.ones((), jnp.float32)
+            if trust:  # undo the policy's step if it left the trust region, and stop it there
+                flat = _flatten(mb)
+                mean, log_std = self.nets.policy_apply(new.policy, flat.obs)
+                log_ratio = log_prob(flat.action, mean, log_std) - flat.log_prob
+                kl_after = jnp.mean(jnp.expm1(log_ratio) - log_ratio)
+                stopped = stopped | (kl_after > hp.kl_stop)
+                new = new._replace(policy=jax.tree_util.tree_map(
+                    lambda o, n: jnp.where(stopped, o, n), params.policy, new.policy))
+                applied = 1.0 - stopped.astype(jnp.float32)
+            return (new, opt_state, stopped), {**terms, "loss": loss,
+                                               "grad_norm": _l2_norm(grads),
+                                               "policy_step": applied}
 
         def epoch(carry, key):
-            params, opt_state = carry
+            params, opt_state, was_stopped = carry
             perm = jax.random.permutation(key, Nenv).reshape(M, Nenv // M)
-            (params, opt_state), terms = jax.lax.scan(minibatch, (params, opt_state), perm)
+            (params, opt_state, stopped), terms = jax.lax.scan(
+                minibatch, (params, opt_state, was_stopped), perm)
             if self.ppo.lr_schedule == "kl_adaptive":
-                lr = kl_adaptive_lr(get_learning_rate(opt_state), terms["approx_kl"].mean(),
+                # The epoch whose step left the trust region counts as over the target (the step
+                # was too large); the epochs after it, with the policy held, change nothing.
+                kl = jnp.where(stopped & ~was_stopped, jnp.inf,
+                               jnp.where(was_stopped, hp.kl_target, terms["approx_kl"].mean()))
+                lr = kl_adaptive_lr(get_learning_rate(opt_state), kl,
                                     hp.kl_target, self.ppo.lr_factor, self.ppo.lr_min,
                                     self.ppo.lr_max)
                 opt_state = set_learning_rate(opt_state, lr)
-            return (params, opt_state), terms
+            return (params, opt_state, stopped), terms
 
-        (params, opt_state), ppo_terms = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(r_ppo, self.ppo.num_epochs))
+        (params, opt_state, _), ppo_terms = jax.lax.scan(
+            epoch, (state.params, state.opt_state, jnp.zeros((), bool)),
+            jax.random.split(r_ppo, self.ppo.num_epochs))
+        # The policy change this iteration made, exactly, on its own observations.
+        flat_obs = batch.obs.reshape((-1,) + batch.obs.shape[2:])
+        update_kl = jnp.mean(gaussian_kl(*self.nets.policy_apply(state.params.policy, flat_obs),
+                                         *self.nets.policy_apply(params.policy, flat_obs)))
 
         # Discriminator.
         disc_params, disc_opt_state = state.disc_params, state.disc_opt_state
@@ -345,6 +368,7 @@ class Trainer:
             "episode/done_per_step": done.mean(),
             "episode/length": (traj.metrics["episode_len"] * done).sum() / n_done * self.dt,
             "ppo/lr": get_learning_rate(opt_state),
+            "ppo/update_kl": update_kl,
             "value/mean": traj.value.mean(), "value/target": targets.mean(),
         })
         metrics.update({f"ppo/{k}": v.mean() for k, v in ppo_terms.items()})
