@@ -230,3 +230,38 @@ def test_observation_invariant_to_heading_and_horizontal_shift(walk_kin):
 def test_termination_config_validated():
     with pytest.raises(ValueError, match="env.termination.mode"):
         TerminationConfig(mode="lenient")
+
+
+def test_foot_contact_slip_and_depth_by_hand():
+    """The sole points of a standing rest pose lie on the floor: sliding the whole body at
+    0.5 m/s gives slip 4 x 0.5 = 2 m/s (four points, weight 1) and depth 0; lifted by half the
+    contact band the weight is 1/2 (slip 1 m/s); lifted above it 0; sunk by 1 cm, depth
+    4 x 0.01 m and full weight. A spin about the vertical through the pelvis at 1 rad/s moves
+    each point at its horizontal distance from the axis."""
+    from mjxrestore.env.reward import SOLE_CONTACT_BAND, foot_contact
+    from mjxrestore.humanoid.skeleton import Skeleton
+    from mjxrestore.metrics import body
+
+    qpos = np.zeros(76, np.float32)
+    qpos[2], qpos[3] = Skeleton().rest_root_height(), 1.0
+    pts = np.asarray(body.sole_points(*body_state(jnp.asarray(qpos),
+                                                  jnp.zeros(75)).__getitem__(slice(0, 2))))
+    np.testing.assert_allclose(pts[:, 2], 0.0, atol=1e-5)  # the rest pose stands on its soles
+
+    def at(dz, vx=0.0, wz=0.0):
+        q = qpos.copy()
+        q[2] += dz
+        v = np.zeros(75, np.float32)
+        v[0], v[5] = vx, wz
+        return {k: float(x) for k, x in foot_contact(body_state(jnp.asarray(q),
+                                                                jnp.asarray(v))).items()}
+
+    np.testing.assert_allclose(at(0.0, vx=0.5)["slip"], 2.0, rtol=1e-4)
+    assert at(0.0, vx=0.5)["depth"] == pytest.approx(0.0, abs=1e-5)
+    np.testing.assert_allclose(at(0.5 * SOLE_CONTACT_BAND, vx=0.5)["slip"], 1.0, rtol=1e-3)
+    assert at(1.5 * SOLE_CONTACT_BAND, vx=0.5)["slip"] == 0.0
+    sunk = at(-0.01, vx=0.5)
+    np.testing.assert_allclose([sunk["slip"], sunk["depth"]], [2.0, 0.04], rtol=1e-3)
+    spin = at(0.0, wz=1.0)["slip"]
+    np.testing.assert_allclose(spin, np.sum(np.linalg.norm(pts[:, :2] - qpos[:2], axis=-1)),
+                               rtol=1e-4)

@@ -32,7 +32,10 @@ class RewardConfig:
     coefficients by default). In "relative" mode position errors use rela(p) = p - (0, 0, root_z)
     for both humanoid and reference, so a vertical offset of the reference (floating or ground
     penetration in the capture) is not imitated.
-    r_energy = -(energy_coef Σ|τ q̇| + residual_coef |residual action|^2 + action_rate_coef |Δa|^2).
+    r_energy = -(energy_coef Σ|τ q̇| + residual_coef |residual action|^2 + action_rate_coef |Δa|^2
+                 + slip_coef slip + depth_coef depth), slip and depth from the sole points
+    (`env.reward.foot_contact`: their horizontal speed on the floor, m/s, and their depth below
+    it, m): penalties on foot skate and ground penetration as the metrics measure them.
     """
 
     mode: str = "full"
@@ -49,6 +52,8 @@ class RewardConfig:
     energy_coef: float = 2e-5
     residual_coef: float = 0.05
     action_rate_coef: float = 0.0
+    slip_coef: float = 0.0           # per m/s of sole-point slip on the floor
+    depth_coef: float = 0.0          # per m of sole-point depth below the floor
 
     def __post_init__(self):
         _choice("env.reward.mode", self.mode, REWARD_MODES)

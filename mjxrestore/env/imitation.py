@@ -24,7 +24,7 @@ from mujoco import mjx
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.env.observation import BodyState, amp_features, body_state, obs_size, observation
 from mjxrestore.env.residual import residual_dim, residual_xfrc
-from mjxrestore.env.reward import reward_terms, tracking_errors
+from mjxrestore.env.reward import foot_contact, reward_terms, tracking_errors
 from mjxrestore.env.termination import termination_terms
 from mjxrestore.humanoid.mjcf import HumanoidConfig, build_model, humanoid_index, put_model
 from mjxrestore.motion.library import MotionLibrary, sample, sample_clip_ids
@@ -53,6 +53,8 @@ class EnvHP:
     energy_coef: jax.Array
     residual_coef: jax.Array
     action_rate_coef: jax.Array
+    slip_coef: jax.Array
+    depth_coef: jax.Array
     max_body_dist: jax.Array
     min_root_height: jax.Array
     d_term: jax.Array
@@ -178,7 +180,8 @@ def make_params(cfg: EnvConfig, lib: MotionLibrary, humanoid: HumanoidConfig | N
         w_linvel=f32(r.w_linvel), w_angvel=f32(r.w_angvel), k_pos=f32(r.k_pos),
         k_rot=f32(r.k_rot), k_linvel=f32(r.k_linvel), k_angvel=f32(r.k_angvel),
         energy_coef=f32(r.energy_coef), residual_coef=f32(r.residual_coef),
-        action_rate_coef=f32(r.action_rate_coef), max_body_dist=f32(t.max_body_dist),
+        action_rate_coef=f32(r.action_rate_coef), slip_coef=f32(r.slip_coef),
+        depth_coef=f32(r.depth_coef), max_body_dist=f32(t.max_body_dist),
         min_root_height=f32(t.min_root_height), d_term=f32(t.d_term),
         fall_height=f32(t.fall_height), contact_height=f32(t.contact_height),
         margin=f32(t.margin), root_force_scale=f32(res.root_force_scale),
@@ -265,8 +268,9 @@ def _observe(params: EnvParams, sim: BodyState, clip_id, time):
 
 def _zero_metrics(params: EnvParams) -> dict:
     names = ["reward/pos", "reward/rot", "reward/linvel", "reward/angvel", "reward/energy",
-             "reward/residual", "reward/action_rate", "residual_force", "power", "nonfinite",
-             "err/pos", "err/rot"]
+             "reward/residual", "reward/action_rate", "reward/foot_slip", "reward/foot_depth",
+             "residual_force", "power", "nonfinite", "err/pos", "err/rot", "foot/slip",
+             "foot/depth"]
     if params.static.strict_termination:
         names += ["term/body_far", "term/root_low"]
     else:
@@ -377,7 +381,8 @@ def step(params: EnvParams, state: EnvState, action) -> EnvState:
     ref = BodyState(ref_next.joint_pos, ref_next.joint_rot, ref_next.joint_linvel,
                     ref_next.joint_angvel)
     errors = tracking_errors(sim, ref, st.relative_reward)
-    terms = reward_terms(params.hp, errors, power, res_action, pd_action, state.prev_action)
+    feet = foot_contact(sim)
+    terms = reward_terms(params.hp, errors, power, res_action, pd_action, state.prev_action, feet)
     reward = jnp.where(finite, sum(terms.values()), 0.0).astype(jnp.float32)
     term = termination_terms(params.hp, sim, ref, st.strict_termination, st.use_height,
                              st.use_contact)
@@ -399,7 +404,9 @@ def step(params: EnvParams, state: EnvState, action) -> EnvState:
                     "power": power.astype(jnp.float32),
                     "nonfinite": (~finite).astype(jnp.float32),
                     "err/pos": jnp.sqrt(errors["pos"]).astype(jnp.float32),
-                    "err/rot": jnp.sqrt(errors["rot"]).astype(jnp.float32)})
+                    "err/rot": jnp.sqrt(errors["rot"]).astype(jnp.float32),
+                    "foot/slip": feet["slip"].astype(jnp.float32),
+                    "foot/depth": feet["depth"].astype(jnp.float32)})
     data = data.replace(qpos=qpos, qvel=qvel)
     amp = amp_features(qpos, qvel, sim).astype(jnp.float32)
     rng, r_reset = jax.random.split(state.rng)
