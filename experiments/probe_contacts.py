@@ -1,0 +1,211 @@
+"""Does the simulation skate and sink, or does the metric say so? MuJoCo's own contacts of a
+rollout against the physical metrics of the clip made from it.
+
+For each clip, the controller's deterministic rollout from frame 0 (the eval protocol, no
+adaptation) is stepped with MJX, and every control-step state is replayed in plain MuJoCo
+(`mj_forward`), which gives the truth the metrics approximate:
+  - depth: the deepest floor contact (-dist) of any geom, and of the foot/toe geoms alone (mm);
+  - slip: where each foot-floor contact point of one control step (a material point of the
+    foot) is at the next, horizontally, when it is still on the floor (within 1 mm; a heel that
+    rolled up is not counted) (mm/frame): the foot's real sliding, whatever the metric's sole
+    points and height test say;
+  - lowest: the lowest point of the MJCF geometry (box corners, capsule/sphere bottoms), whose
+    mean below-floor depth is GP's analogue on the simulated body.
+Then `metrics.physical` on the restored clip (`adapt.core.restored_clip` of the same qpos, the
+capsule proxy), and the joint-position gap between our forward kinematics of that clip and
+MuJoCo's body positions (should be ~0: the clip is the simulated motion).
+
+  JAX_PLATFORMS=cpu python experiments/probe_contacts.py --clips deepmimic/humanoid3d_walk.txt \
+      --out experiments/results/probe_contacts_cpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjxrestore.adapt.core import DEFAULT_POLICY, restored_clip
+from mjxrestore.config import load_config
+from mjxrestore.humanoid.mjcf import build_model
+from mjxrestore.humanoid.skeleton import JOINT_NAMES
+from mjxrestore.metrics.physical import clip_physical_metrics
+from mjxrestore.motion.clip import atomic_write_text
+from mjxrestore.motion.kinematics import forward_kinematics, from_qpos
+from mjxrestore.rl import evaluate as EV
+from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
+from mjxrestore.rl.run import SHIPPED_MOTIONS, load_training_clips
+
+FEET_NAMES = ("L_Ankle", "L_Foot", "R_Ankle", "R_Foot")
+CONTACT_Z = 0.001  # m: a foot point this low is still on the floor (a heel rolled up is not)
+
+
+def geom_lowest_z(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+    """Lowest world z of every geom [ngeom] (planes: +inf)."""
+    out = np.full(m.ngeom, np.inf)
+    for g in range(m.ngeom):
+        t, size = m.geom_type[g], m.geom_size[g]
+        c, R = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)
+        if t == mujoco.mjtGeom.mjGEOM_BOX:
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            out[g] = np.min((c + (signs * size) @ R.T)[:, 2])
+        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = R[:, 2] * size[1]
+            out[g] = min(c[2] - axis[2], c[2] + axis[2]) - size[0]
+        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            out[g] = c[2] - size[0]
+        elif t == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+            out[g] = c[2] - np.sqrt(np.sum((R[2] * size) ** 2))
+    return out
+
+
+def foot_contacts(m, d, feet) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(geom, point in the geom's frame, world point) of every touching foot-floor contact: the
+    foot's material point at the contact (MuJoCo's contact point lies midway into the overlap,
+    so half the depth up)."""
+    out = []
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if 0 not in (c.geom1, c.geom2) or c.dist > 0.0:
+            continue
+        g = c.geom2 if c.geom1 == 0 else c.geom1
+        if g not in feet:
+            continue
+        p = c.pos + np.array([0.0, 0.0, -0.5 * c.dist])
+        R = d.geom_xmat[g].reshape(3, 3)
+        out.append((g, R.T @ (p - d.geom_xpos[g]), p))
+    return out
+
+
+def probe_clip(m, clip, qpos, success: bool, fail: int) -> dict:
+    """One clip's rollout (qpos [T, 76] at the control rate) replayed in MuJoCo, against the
+    metrics of its restored clip."""
+    floor = 0
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FEET_NAMES]
+    d = mujoco.MjData(m)
+    n_sim = int(np.clip(fail if not success else qpos.shape[0], 2, qpos.shape[0]))  # simulated
+    touching = []
+    depth_any, depth_feet, lowest, body_gap = [], [], [], []
+    slips, prev = [], []
+    root, local = from_qpos(jnp.asarray(qpos, jnp.float32))
+    fk_pos, _ = forward_kinematics(root, local)
+    fk_pos = np.asarray(fk_pos)
+    body_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in JOINT_NAMES]
+    for t in range(qpos.shape[0]):
+        d.qpos[:] = qpos[t]
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        da, dfeet, touch = 0.0, 0.0, np.zeros(len(feet), bool)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if floor not in (c.geom1, c.geom2):
+                continue
+            other = c.geom2 if c.geom1 == floor else c.geom1
+            pen = max(-c.dist, 0.0)
+            da = max(da, pen)
+            if other in feet:
+                dfeet = max(dfeet, pen)
+                if c.dist <= 0.0:
+                    touch[feet.index(other)] = True
+        low = geom_lowest_z(m, d)
+        low[floor] = np.inf
+        lowest.append(float(low.min()))
+        depth_any.append(da)
+        depth_feet.append(dfeet)
+        touching.append(touch)
+        # slip: where a contact point of the last frame is now, if its geom still touches
+        cur = foot_contacts(m, d, feet)
+        still = {g for g, _, _ in cur}
+        if t < n_sim:
+            for g, local_p, world_p in prev:
+                now = d.geom_xpos[g] + d.geom_xmat[g].reshape(3, 3) @ local_p
+                if g in still and now[2] < CONTACT_Z:  # still on the floor (not rolled off)
+                    slips.append(float(np.linalg.norm(now[:2] - world_p[:2])))
+        prev = cur
+        body_gap.append(float(np.max(np.linalg.norm(d.xpos[body_ids] - fk_pos[t], axis=-1))))
+    touching = np.array(touching)
+    n = n_sim
+    low = np.array(lowest[:n])
+    restored = restored_clip(qpos, qpos.shape[0], clip, success, clip.fps, fail)
+    phys = clip_physical_metrics(restored)
+    phys_sim = clip_physical_metrics(restored.slice(0, n)) if n < qpos.shape[0] else phys
+    return {
+        "clip": clip.name, "frames": int(qpos.shape[0]), "success": success,
+        "simulated_frames": n,
+        "mujoco": {
+            "depth_any_mm_mean": float(1000 * np.mean(depth_any[:n])),
+            "depth_any_mm_max": float(1000 * np.max(depth_any[:n])),
+            "depth_feet_mm_mean_when_touching": float(
+                1000 * np.mean([x for x, f in zip(depth_feet[:n], touching[:n].any(1)) if f]
+                               or [0.0])),
+            "lowest_geom_below_floor_mm": float(1000 * np.mean(np.maximum(-low, 0)[low < 0]))
+            if (low < 0).any() else 0.0,
+            "lowest_geom_below_rate": float(np.mean(low < 0)),
+            "foot_slip_mm_per_frame": float(1000 * np.mean(slips)) if slips else 0.0,
+            "foot_slip_mm_per_frame_median": float(1000 * np.median(slips)) if slips else 0.0,
+            "foot_touch_share": float(touching[:n].any(1).mean()),
+        },
+        "metric_restored": {k: phys[k] for k in ("gp", "gp_rate", "float", "fs", "fs_contact",
+                                                 "sp")},
+        "metric_simulated_frames": {k: phys_sim[k] for k in ("gp", "gp_rate", "fs",
+                                                             "fs_contact")},
+        "metric_input": {k: v for k, v in clip_physical_metrics(clip).items()
+                         if k in ("gp", "gp_rate", "float", "fs", "fs_contact", "sp")},
+        "fk_vs_mujoco_body_mm_max": float(1000 * max(body_gap)),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", default=str(DEFAULT_POLICY))
+    ap.add_argument("--clips", default="deepmimic/humanoid3d_walk.txt",
+                    help="comma-separated, relative to the shipped motions folder or paths")
+    ap.add_argument("--out", default="")
+    ap.add_argument("overrides", nargs="*", help="humanoid.* / env.* overrides")
+    args = ap.parse_args()
+    paths = [p if os.path.exists(p) else str(SHIPPED_MOTIONS / p) for p in args.clips.split(",")]
+    cfg = load_config(overrides=args.overrides)
+    # The humanoid the policy was trained on, with the `humanoid.*` overrides on top.
+    _, header = load_policy_export(args.policy)
+    trained = trained_humanoid(header, cfg.humanoid)
+    keys = {o.split("=", 1)[0].split(".")[1] for o in args.overrides if o.startswith("humanoid.")}
+    humanoid = dataclasses.replace(trained, **{k: getattr(cfg.humanoid, k) for k in keys})
+    setup = EV.export_eval_setup(args.policy, paths, dataclasses.replace(cfg, humanoid=humanoid),
+                                 humanoid_from_policy=False)
+    m = build_model(setup.humanoid)
+    clips = load_training_clips(dataclasses.replace(cfg, train=dataclasses.replace(
+        cfg.train, clips=paths, mirror=False), env=dataclasses.replace(
+        cfg.env, control_hz=1.0 / (setup.env_params.static.control_dt))))
+    res = EV.evaluate(setup.env_params, setup.nets, setup.policy_params, setup.obs_stats,
+                      setup.obs_clip)
+    all_qpos = np.asarray(res["rollout"]["qpos"], np.float64)  # [steps + 1, B, 76]
+    lengths = np.asarray(setup.env_params.lib.lengths)
+    rows = []
+    for i, clip in enumerate(clips):
+        r = probe_clip(m, clip, all_qpos[: lengths[i], i], bool(res["success"][i] > 0.5),
+                       int(res["fail_frame"][i]))
+        rows.append(r)
+        mj, me = r["mujoco"], r["metric_restored"]
+        print(f"{r['clip']:<24} success {int(r['success'])} ({r['simulated_frames']}/"
+              f"{r['frames']} frames) | MuJoCo: depth mean {mj['depth_any_mm_mean']:.1f} max "
+              f"{mj['depth_any_mm_max']:.1f} mm, foot slip {mj['foot_slip_mm_per_frame']:.1f} "
+              f"(median {mj['foot_slip_mm_per_frame_median']:.1f}) mm/frame | "
+              f"metric: GP {me['gp']:.1f} mm ({me['gp_rate'] * 100:.0f}%), FS {me['fs']:.1f} "
+              f"mm/frame ({me['fs_contact'] * 100:.0f}%) | input GP "
+              f"{r['metric_input']['gp']:.1f} FS {r['metric_input']['fs']:.1f} | FK gap "
+              f"{r['fk_vs_mujoco_body_mm_max']:.2f} mm", flush=True)
+    if args.out:
+        atomic_write_text(args.out, json.dumps({"policy": args.policy,
+                                                "overrides": args.overrides,
+                                                "clips": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
