@@ -177,6 +177,23 @@ job_adapt_sweep() {
   OUT=$root
 }
 
+# <name>/bench_adapt.{json,md} per variant, logs in /root/logs (two files a variant, so up to four
+# variants a call come back): job_adapt_bench once per named set of overrides,
+# `MINUTES_EACH LIMIT_EACH "name:k=v k=v" "name2:..."`, e.g. the adaptation's trust region against
+# the old fixed step: `job_adapt_variants 2.8 200 "old:adapt.kl_stop=0 adapt.lr_schedule=fixed" "new:"`.
+job_adapt_variants() {
+  local minutes=$1 limit=$2; shift 2
+  local root=$OUT v name dir
+  mkdir -p /root/logs
+  for v in "$@"; do
+    name=${v%%:*}; dir="$root/$name"; mkdir -p "$dir"
+    # shellcheck disable=SC2086
+    OUT="$dir" job_adapt_bench "$minutes" "$limit" ${v#*:} | tail -6
+    mv "$dir/bench_adapt.log" "/root/logs/$name.log" 2>/dev/null
+  done
+  OUT=$root
+}
+
 # bench_scaling.json, bench_scaling.log: weak and strong scaling of the training iteration over
 # the GPUs of a multi-GPU kind (1, 2, 4, 8 where present), pre-training settings; `PER_DEVICE
 # GLOBAL_ENVS LIMIT`. Each row compiles its own program (~60 s on an H100), so 8 rows want ~600 s.
