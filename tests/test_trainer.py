@@ -5,6 +5,7 @@ tests (an MJX env inside a training iteration takes minutes to compile on this C
 sharded-vs-single check runs in a subprocess with two forced host devices.
 """
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -16,8 +17,10 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.rl.checkpoint import Checkpointer
-from mjxrestore.rl.optim import set_learning_rate
+from mjxrestore.rl.checkpoint import (Checkpointer, load_policy, load_train_state,
+                                     policy_from_train_state, policy_like, save_policy,
+                                     save_train_state)
+from mjxrestore.rl.optim import get_learning_rate, set_learning_rate
 from mjxrestore.rl.trainer import Trainer
 from tiny_training import NUM_ENVS, UNROLL
 
@@ -90,6 +93,54 @@ def test_checkpoint_resume_gives_the_identical_next_iteration(trainer, compiled,
     for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert float(ma["reward/total"]) == float(mb["reward/total"])
+
+
+def test_a_run_stopped_saved_and_resumed_equals_one_that_did_not_stop(trainer, compiled,
+                                                                        tmp_path):
+    """N + M iterations straight vs N, `save_train_state` (several parts), `load_train_state` into
+    a state initialised from another seed, M more: every leaf bitwise equal (parameters, both
+    optimisers' moments, counts and learning rates, normalisers, replay, envs, AMP histories,
+    RNG, iteration). The same compiled program runs both on the same CPU, so equal inputs give
+    equal outputs."""
+    N, M = 2, 2
+
+    def start(seed):  # a learning rate that is not the config's, as the KL rule leaves it
+        s = trainer.init_placed(jax.random.PRNGKey(seed))
+        return trainer.place(s._replace(opt_state=set_learning_rate(s.opt_state, 3e-3)))
+
+    def run(state, iters):
+        for _ in range(iters):
+            state, _ = compiled(state)
+        return state
+
+    straight = jax.device_get(run(start(8), N + M))
+    stopped = run(start(8), N)
+    manifest = save_train_state(tmp_path, stopped, {"iteration": N}, part_bytes=2**20)
+    assert len(manifest["parts"]) > 1 and not manifest["omitted"]
+    loaded, extra = load_train_state(tmp_path, start(9))
+    assert extra == {"iteration": N} and float(get_learning_rate(loaded.opt_state)) == \
+        np.float32(3e-3)
+    resumed = jax.device_get(run(trainer.place(loaded), M))
+    assert int(resumed.iteration) == N + M and int(resumed.opt_state.inner_state[1][0].count) \
+        == (N + M) * trainer.ppo.num_epochs * trainer.ppo.num_minibatches
+    flat, _ = jax.tree_util.tree_flatten_with_path(straight)
+    for (path, a), b in zip(flat, jax.tree_util.tree_leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b),
+                                      err_msg=jax.tree_util.keystr(path))
+
+    # The policy export from the files equals the state's, through the shipped format.
+    save_train_state(tmp_path, resumed, {"policy_header": {"iteration": N + M}})
+    params, header = policy_from_train_state(tmp_path)
+    like = policy_like({"config": {"ppo": dataclasses.asdict(trainer.ppo)},
+                        "observation_size": trainer.env_params.static.observation_size,
+                        "action_size": trainer.env_params.static.action_size})
+    path = tmp_path / "policy.msgpack"
+    save_policy(path, params, header)
+    back, _ = load_policy(path, like)
+    for a, b in zip(jax.tree_util.tree_leaves(back["policy"]),
+                    jax.tree_util.tree_leaves(resumed.params.policy)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(back["obs_stats"]["mean"], resumed.obs_stats.mean)
 
 
 def test_reweighting_evaluates_logs_and_rebinds_without_recompiling(trainer, compiled,
