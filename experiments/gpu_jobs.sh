@@ -8,6 +8,9 @@
 # A call returns at most 8 files: each job's comment says which it writes; set LOGS=/root/logs to
 # keep the logs there instead (their tails are printed, and the output's tail comes back).
 
+# Where the training state a later call resumes from lives (and job_resume_check's segments).
+PT_DIR=${PT_DIR:-/root/pt} RC_DIR=${RC_DIR:-/root/rc}
+
 _log() { grep --line-buffered -v -E "^Module |^Warp |^   (CUDA|Devices|Kernel cache|\"cuda|\"cpu)|^     /root/.cache"; }
 
 # bench_env.json, bench_env.log: env vs raw mjx.step, warp, body-floor contacts. Give it 200 s on a
@@ -37,45 +40,112 @@ job_env_grid() {
   tail -8 "${LOGS:-$OUT}/bench_env_jax.log"
 }
 
-# policy.msgpack(+.json), disc.msgpack, metrics.jsonl, eval.json, pretrain.log; resumes from
-# /root/pt when a previous call left a policy there, and leaves its own there for the next. On a
-# fresh machine /root/pt is seeded by _seed_pt. PRETRAIN_FRESH=1: start anew.
-
-# /root/pt (the training state a call leaves for the next), seeded on a fresh machine from a
-# carried .pt/ (git-excluded: policy.msgpack(+.json), disc.msgpack and eval.json from an earlier
-# call's $OUT), else from the committed training state (the shipped default controller,
-# mjxrestore/data/policies/default.msgpack(+.json, _eval.json: the clip start weights of the
-# resumed run come from that evaluation), and its discriminator,
-# experiments/results/pretrain_state/disc.msgpack), so training goes on across sessions without a
-# carry (ignored folders do not outlive a session's checkout); nothing when neither is there.
+# /root/pt (the training state a call leaves for the next: state.json + state-[ab].NN, eval.json),
+# seeded on a fresh machine from a carried .pt/ (git-excluded: those files from an earlier call's
+# $OUT; 47 MiB at 8192 envs, with the lean tree ~56 MiB, so carry it in a call of its own), else
+# from an older .pt/ of policy.msgpack(+.json), disc.msgpack and eval.json, else from the committed
+# controller (mjxrestore/data/policies/default.msgpack(+.json, _eval.json: the clip start weights
+# of the resumed run come from that evaluation) and its discriminator,
+# experiments/results/pretrain_state/disc.msgpack); the last two resume without the optimisers'
+# state (pretrain_gpu.py says so). Nothing when none is there.
 _seed_pt() {
   local shipped=mjxrestore/data/policies/default.msgpack disc=experiments/results/pretrain_state/disc.msgpack
-  [ -f /root/pt/policy.msgpack ] && return
-  mkdir -p /root/pt
-  if [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
-    cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack /root/pt/
-    if [ -f .pt/eval.json ]; then cp .pt/eval.json /root/pt/; fi
+  { [ -f $PT_DIR/state.json ] || [ -f $PT_DIR/policy.msgpack ]; } && return
+  mkdir -p $PT_DIR
+  if [ -f .pt/state.json ]; then
+    cp .pt/state.json .pt/state-[ab].* $PT_DIR/
+    if [ -f .pt/eval.json ]; then cp .pt/eval.json $PT_DIR/; fi
+  elif [ -f .pt/policy.msgpack ] && [ -f .pt/disc.msgpack ]; then
+    cp .pt/policy.msgpack .pt/policy.msgpack.json .pt/disc.msgpack $PT_DIR/
+    if [ -f .pt/eval.json ]; then cp .pt/eval.json $PT_DIR/; fi
   elif [ -f "$shipped" ] && [ -f "$disc" ]; then
-    cp "$shipped" /root/pt/policy.msgpack && cp "$shipped.json" /root/pt/policy.msgpack.json \
-      && cp "$disc" /root/pt/ && cp "${shipped%.msgpack}_eval.json" /root/pt/eval.json
+    cp "$shipped" $PT_DIR/policy.msgpack && cp "$shipped.json" $PT_DIR/policy.msgpack.json \
+      && cp "$disc" $PT_DIR/ && cp "${shipped%.msgpack}_eval.json" $PT_DIR/eval.json
   fi
 }
 
+# The training state a run wrote to folder $1 becomes /root/pt (swapped in whole, so a copy cut
+# off leaves the previous one); its metrics ($2, default $1/metrics.jsonl) are appended to
+# /root/pt/metrics_all.jsonl.
+_keep_pt() {
+  local src=$1 metrics=${2:-$1/metrics.jsonl}
+  [ -f "$src/state.json" ] || return 0
+  rm -rf $PT_DIR.new && mkdir -p $PT_DIR.new
+  cp "$src"/state.json "$src"/state-[ab].* $PT_DIR.new/ || return 1
+  if [ -f "$src/eval.json" ]; then cp "$src/eval.json" $PT_DIR.new/; fi
+  if [ -f $PT_DIR/metrics_all.jsonl ]; then cp $PT_DIR/metrics_all.jsonl $PT_DIR.new/; fi
+  if [ -f "$metrics" ]; then cat "$metrics" >> $PT_DIR.new/metrics_all.jsonl; fi
+  rm -rf $PT_DIR && mv $PT_DIR.new $PT_DIR
+}
+
+_pt_resume() {  # the --resume arguments for /root/pt (none when it holds nothing to resume from)
+  if [ -f $PT_DIR/state.json ] || { [ -f $PT_DIR/policy.msgpack ] && [ -f $PT_DIR/disc.msgpack ]; }; then
+    echo --resume $PT_DIR
+  fi
+}
+
+# state.json + state-a.NN (the whole training state: 3 parts, 47 MiB at 8192 envs), metrics.jsonl,
+# evals.jsonl, eval.json, pretrain.log: 8 files (policy.msgpack and disc.msgpack are derived from
+# the state: `pretrain_gpu.py --export-only --resume DIR --out DIR2`, as install_gpu_results.sh
+# does). Resumes from /root/pt (seeded by _seed_pt on a fresh machine) and leaves its state there
+# for the next call. PRETRAIN_FRESH=1: start anew. Carry the returned state files as .pt/ for a
+# later session.
 job_pretrain() {
   local minutes=${1:-4.5} limit=${2:-440}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
-  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then rm -rf /root/pt; else _seed_pt; fi
-  local resume=()
-  [ -f /root/pt/policy.msgpack ] && [ -f /root/pt/disc.msgpack ] && resume=(--resume /root/pt)
+  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then rm -rf $PT_DIR; else _seed_pt; fi
   # --deadline: training stops in time for the final export and eval (imports take ~15 s more).
-  timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" "${resume[@]}" --out "$OUT" \
-    --deadline $((limit - 20)) \
+  timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" $(_pt_resume) --out "$OUT" \
+    --exports none --deadline $((limit - 20)) \
     env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log > "$OUT/pretrain.log"
-  grep -E "compiled|resumed|saved|eval|clip start" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
-  if [ -f "$OUT/policy.msgpack" ]; then
-    mkdir -p /root/pt && cp "$OUT"/policy.msgpack "$OUT"/policy.msgpack.json "$OUT"/disc.msgpack /root/pt/
-    if [ -f "$OUT/eval.json" ]; then cp "$OUT/eval.json" /root/pt/; fi
-    cat "$OUT/metrics.jsonl" >> /root/pt/metrics_all.jsonl 2>/dev/null
+  grep -E "training state|compiled|resumed|saved|eval|clip start" "$OUT/pretrain.log"; grep "^it " "$OUT/pretrain.log" | tail -3
+  _keep_pt "$OUT"
+  local n; n=$(ls -A "$OUT" | wc -l); [ "$n" -le 8 ] || echo "job_pretrain: $n files in \$OUT, a call returns 8"
+}
+
+# metrics.jsonl (every segment's rows, in order), resume_check.log (every segment's log),
+# state.json + state-a.NN and eval.json of the last segment (7 files at 8192 envs): SEGMENTS runs of
+# pretrain_gpu.py back to back, each a fresh process resuming from the training state the previous
+# one wrote, so that one call shows the training curve across SEGMENTS - 1 resumes (issue 35: no
+# drop in episode length beyond run-to-run noise). `MINUTES_PER_SEGMENT SEGMENTS [overrides]`. The
+# first segment resumes from /root/pt (_seed_pt: the committed controller resumes without the
+# optimisers' state, so its first boundary shows the old restart; PRETRAIN_FRESH=1: from scratch),
+# and the last state becomes /root/pt. No evaluation but the last segment's: while segments are
+# shorter than --reweight-minutes (3) the clip start weights stay those the first one resumed with,
+# carried in the state. Each segment's limit is its minutes + RC_OVERHEAD s (build, compile, saves;
+# 150 suits a cold compile cache, the later segments load the first one's program from it), the
+# last one's RC_EVAL (60) s more, all cut to end by RC_LIMIT (570) s. Extra pretrain_gpu.py flags:
+# RC_ARGS. The curve around each resume is printed at the end (pretrain_gpu.py --curve).
+job_resume_check() {
+  local minutes=${1:-1.5} segments=${2:-3}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
+  if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then rm -rf $PT_DIR; else _seed_pt; fi
+  local root=$RC_DIR k dir limit left eval_flag log="$OUT/resume_check.log" start=$SECONDS
+  rm -rf "$root"; mkdir -p "$root"; : > "$OUT/metrics.jsonl"; : > "$log"
+  local resume; resume=$(_pt_resume)
+  for k in $(seq 1 "$segments"); do
+    dir="$root/seg$k"; mkdir -p "$dir"
+    limit=$(awk -v m="$minutes" -v o="${RC_OVERHEAD:-150}" 'BEGIN {print int(m * 60 + o)}')
+    eval_flag=--no-eval
+    if [ "$k" = "$segments" ]; then eval_flag=; limit=$((limit + ${RC_EVAL:-60})); fi
+    left=$(( ${RC_LIMIT:-570} - (SECONDS - start) ))  # the whole job ends before the call's limit
+    [ "$limit" -le "$left" ] || limit=$left
+    [ "$limit" -ge 60 ] || { echo "job_resume_check: ${left} s left, stopping before segment $k" | tee -a "$log"; break; }
+    echo "== segment $k/$segments (${resume:-fresh}), limit $limit s, at $((SECONDS - start)) s" | tee -a "$log"
+    timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" $resume --out "$dir" \
+      --exports none --deadline $((limit - 15)) $eval_flag \
+      ${RC_ARGS:-} env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log >> "$log"
+    [ -f "$dir/state.json" ] || { echo "segment $k wrote no state; stopping" | tee -a "$log"; break; }
+    if [ -f "$dir/metrics.jsonl" ]; then cat "$dir/metrics.jsonl" >> "$OUT/metrics.jsonl"; fi
+    grep -E "resumed|compiled|saved|^eval" "$log" | tail -4
+    resume="--resume $dir"
+  done
+  dir=${resume#--resume }
+  if [ -f "$dir/state.json" ]; then
+    rm -f "$OUT"/state-[ab].*; cp "$dir"/state.json "$dir"/state-[ab].* "$OUT"/
+    if [ -f "$dir/eval.json" ]; then cp "$dir/eval.json" "$OUT"/; fi
+    _keep_pt "$dir" "$OUT/metrics.jsonl"
   fi
+  python experiments/pretrain_gpu.py --curve "$OUT/metrics.jsonl" | tee -a "$log"
+  echo "job_resume_check: $((SECONDS - start)) s"
 }
 
 # ib_model.tgz, ib.log: the in-betweener trained for `minutes` (model folder tarred: orbax writes
@@ -133,8 +203,8 @@ job_correct_bench() {
   tail -30 "$OUT/bench_correct.log"
 }
 
-# bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (seeded from a
-# carried .pt/ on a fresh machine), else from a carried .pa/policy.msgpack (the policy export
+# bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (exported from
+# the training state there; seeded from a carried .pt/ on a fresh machine), else from a carried .pa/policy.msgpack (the policy export
 # alone, 13 MB: with the lean tree it fits beside bundle parts .d3+.d4 in one call; .pt does not).
 # The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first
 # 5 s of each clip (150 frames: the adaptation issue's clip length), everyday clips first, all
@@ -150,7 +220,10 @@ ADAPT_CLIPS+=",deepmimic/*.txt"
 job_adapt_bench() {
   local minutes=${1:-4} limit=${2:-330}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
   _seed_pt
-  local policy=/root/pt/policy.msgpack
+  local policy=$PT_DIR/policy.msgpack
+  if [ ! -f "$policy" ] && [ -f $PT_DIR/state.json ]; then  # the policy of the state /root/pt holds
+    python experiments/pretrain_gpu.py --export-only --resume $PT_DIR --out $PT_DIR
+  fi
   [ -f "$policy" ] || policy=.pa/policy.msgpack
   [ -f "$policy" ] || { echo "job_adapt_bench: no policy (carry .pt or .pa)"; return 1; }
   timeout "$limit" python experiments/bench_adapt.py --policy "$policy" \
