@@ -143,6 +143,26 @@ def test_a_run_stopped_saved_and_resumed_equals_one_that_did_not_stop(trainer, c
     np.testing.assert_array_equal(back["obs_stats"]["mean"], resumed.obs_stats.mean)
 
 
+def test_a_state_saved_without_envs_and_replay_resumes_with_fresh_ones(trainer, compiled,
+                                                                        tmp_path):
+    """What a GPU run writes (its env states and replay are too big for the files): the learned
+    state comes back, the envs are those of the state loaded into and the replay is empty, and
+    the next iteration runs and refills it."""
+    state, _ = _run(trainer, compiled, 10, 1)
+    host = jax.device_get(state)
+    save_train_state(tmp_path, state, omit=("replay", "env_state", "amp_hist"))
+    like = trainer.init_placed(jax.random.PRNGKey(11))
+    loaded, _ = load_train_state(tmp_path, like)
+    np.testing.assert_array_equal(np.asarray(loaded.params.value["params"]["mlp"]["out"]["kernel"]),
+                                  host.params.value["params"]["mlp"]["out"]["kernel"])
+    np.testing.assert_array_equal(np.asarray(loaded.env_state.data.qpos),
+                                  np.asarray(like.env_state.data.qpos))
+    assert int(loaded.replay.size) == 0 and int(loaded.iteration) == 1
+    nxt, m = compiled(trainer.place(loaded))
+    assert int(nxt.iteration) == 2 and int(nxt.replay.size) == NUM_ENVS * UNROLL
+    assert all(np.isfinite(float(v)) for v in m.values())
+
+
 def test_reweighting_evaluates_logs_and_rebinds_without_recompiling(trainer, compiled,
                                                                      motions_dir, tmp_path):
     """`run.reweight`: an evaluation of every clip from frame 0, one evals.jsonl row (the run's
