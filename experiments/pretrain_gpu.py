@@ -143,7 +143,8 @@ def resume_boundaries(rows, n: int = 3, keys=CURVE_KEYS) -> list[dict]:
     """Per resume in the metrics rows of runs resumed one after another (a new run's `elapsed_s`
     starts again from 0): its last iteration, the mean of each of `keys` over the `n` rows before
     and after it, and the standard deviation of the row-to-row change within the runs (the
-    noise a drop at the resume is to be judged against)."""
+    noise a drop at the resume is to be judged against: under white noise the difference of two
+    n-row means has 1/sqrt(n) of it)."""
     starts = [k for k in range(1, len(rows)) if rows[k]["elapsed_s"] < rows[k - 1]["elapsed_s"]]
     segments = [rows[a:b] for a, b in zip([0] + starts, starts + [len(rows)])]
 
