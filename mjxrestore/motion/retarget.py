@@ -14,6 +14,14 @@ pose (T-pose, A-pose, arms down). Its motion reaches SMPL-24 in four steps:
    joints (pelvis, spine, neck, head) rest upright in every rig and take `Q_j = I`.
 3. Unmapped SMPL joints (the two extra spine joints of a one-chest rig, collars, hands) keep the
    identity local rotation: they follow their parent. Local rotations are `G_parent^-1 G`.
+   A rig whose zero pose is not a standing body (LAFAN1 and many MotionBuilder exports put every
+   bone along its joint's local x, so the zero pose is a straight line: legs along the spine) is
+   "posed": its up axis cannot be read from the rest pose, so `motion_to_world` reads it from the
+   motion (the mean pelvis -> head direction over the clip), and `posed_rest_alignment` first turns
+   SMPL's standing body onto the rig's rest body frame (rest spine = up, rest hip axis = left, for
+   every joint: in the zero pose all joint frames are the same), then aligns each bone as above,
+   folding a bone that points the opposite way about the body's left axis (a leg laid along the
+   spine), so that the lateral axis of a knee or elbow stays lateral.
 4. The pelvis position is scaled by SMPL leg length / source leg length, so inches, centimetres and
    metres all come out in metres; no recentring (the horizontal start stays where the source's,
    scaled, is). Callers then resample and put the soles on the floor (`finish_clip`).
@@ -391,14 +399,166 @@ def smpl_leg_length(offsets=S.REST_OFFSETS) -> float:
                           + np.linalg.norm(off[S.JOINT_INDEX[s + "Ankle"]]) for s in ("L_", "R_")]))
 
 
+# --- rigs whose zero pose is not a standing body -----------------------------------------------
+
+_TORSO_TOP = ("Head", "Neck", "Spine3", "Spine2", "Spine1")
+
+
+def _unit(v):
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-12 else None
+
+
+def _top(joint_map):
+    return next((j for j in _TORSO_TOP if j in joint_map), None)
+
+
+def rest_is_standing(rig: SourceRig, joint_map: Mapping[str, str]) -> bool:
+    """Whether the rig's zero pose is a standing body: both legs (hip -> ankle) point within 60
+    degrees of the direction opposite to pelvis -> head. T-poses, A-poses and arms-down rests are;
+    LAFAN1's zero pose (every bone along local x, the legs laid along the spine) is not."""
+    rest = rig.rest_positions()
+    top = _top(joint_map)
+    if top is None:
+        return True  # source_to_world names what is missing
+    up = _unit(rest[rig.index(joint_map[top])] - rest[rig.index(joint_map["Pelvis"])])
+    if up is None:
+        return False
+    for side in ("L_", "R_"):
+        leg = _unit(rest[rig.index(joint_map[side + "Ankle"])]
+                    - rest[rig.index(joint_map[side + "Hip"])])
+        if leg is None or float(np.dot(leg, up)) > -0.5:
+            return False
+    return True
+
+
+def _lateral(pos, rig, joint_map, up):
+    """Right -> left across the hips (or the shoulders where the hips coincide), normal to `up`;
+    None when neither pair is apart."""
+    for a, b in (("L_Hip", "R_Hip"), ("L_Shoulder", "R_Shoulder"), ("L_Collar", "R_Collar")):
+        if a in joint_map and b in joint_map:
+            d = pos[..., rig.index(joint_map[a]), :] - pos[..., rig.index(joint_map[b]), :]
+            d = d - np.dot(d, up) * up
+            d = _unit(d)
+            if d is not None:
+                return d
+    return None
+
+
+def rest_body_frame(rig: SourceRig, joint_map: Mapping[str, str]) -> np.ndarray:
+    """B [3, 3], columns: the rig's rest forward, left and up (source units' axes, unit vectors).
+    Up is rest pelvis -> head (or the highest mapped torso joint), left the hip axis normal to it;
+    in BVH's zero pose every joint frame is the root's, so this is each joint's body frame."""
+    rest = rig.rest_positions()
+    top = _top(joint_map)
+    up = None if top is None else _unit(rest[rig.index(joint_map[top])]
+                                        - rest[rig.index(joint_map["Pelvis"])])
+    if up is None:
+        raise ClipError(f"{rig.source}: cannot find the rig's rest body axes: no mapped head, neck "
+                        f"or spine joint away from the pelvis in the zero pose")
+    left = _lateral(rest, rig, joint_map, up)
+    if left is None:
+        raise ClipError(f"{rig.source}: cannot find the rig's rest body axes: the hips and the "
+                        f"shoulders lie on the spine's line in the zero pose")
+    return np.stack([np.cross(left, up), left, up], axis=1)
+
+
+def motion_to_world(rig: SourceRig, joint_map: Mapping[str, str], pos_s: np.ndarray, up=None,
+                    left=None) -> np.ndarray:
+    """The axes rotation C [3, 3] (as `source_to_world`) for a rig whose zero pose is not
+    standing: up is the mean pelvis -> head direction over the motion's frames (source FK positions
+    `pos_s` [T, J, 3]), left the first frame's hip axis, each snapped to the nearest axis."""
+    top = _top(joint_map)
+    if up is None:
+        d = (pos_s[:, rig.index(joint_map[top])] - pos_s[:, rig.index(joint_map["Pelvis"])])
+        d = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
+        mean = d.mean(axis=0)
+        if np.linalg.norm(mean) < 0.2:
+            raise ClipError(f"{rig.source}: cannot find the up axis: the rig's zero pose is not a "
+                            f"standing body and the pelvis -> head direction has no prevailing "
+                            f"direction over the motion; pass up='y' (--up-axis y, or 'z', ...)")
+        u = _snap(mean)
+    else:
+        u = _axis_vector(up, "up", rig.source)
+    if left is None:
+        lft = _lateral(pos_s[0], rig, joint_map, u)
+        if lft is None:
+            raise ClipError(f"{rig.source}: cannot find the left axis: the hips and shoulders "
+                            f"line up with the up axis in the first frame; pass left='x' (or ...)")
+        lft = _snap(lft) if np.max(np.abs(u)) > 1.0 - 1e-9 else lft
+    else:
+        lft = _axis_vector(left, "left", rig.source)
+    lft = lft - np.dot(lft, u) * u
+    if np.linalg.norm(lft) < 1e-6:
+        raise ClipError(f"{rig.source}: up {u.tolist()} and left {lft.tolist()} axes are parallel; "
+                        f"pass up=... and left=... explicitly")
+    lft = lft / np.linalg.norm(lft)
+    return np.stack([np.cross(lft, u), lft, u])
+
+
+def _half_turn(axis):
+    return np.concatenate([[0.0], axis / np.linalg.norm(axis)])
+
+
+def posed_rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.ndarray,
+                         offsets=S.REST_OFFSETS, fold: str = "forward") -> np.ndarray:
+    """Q [24, 4] (as `rest_alignment`) for a rig whose zero pose is not a standing body.
+
+    SMPL's standing rest is first turned onto the rig's rest body frame (`rest_body_frame`): the
+    torso joints take that turn B. Down each limb, a joint takes its parent's alignment followed by
+    the minimal rotation from SMPL's bone (so turned) onto the rig's rest bone: the twist is chosen
+    once, where the limb leaves the torso, and carried down the chain as the rig's own joint frames
+    carry it. Where the first bone of a limb points more than 120 degrees away from SMPL's (LAFAN1's
+    legs lie along its spine), a half turn about the body's `fold` axis ('forward' or 'left') comes
+    first: LAFAN1 folds its thighs about the forward axis (its standing frames turn the thigh by
+    about 180 degrees about the hips' forward axis), which keeps the knees' front forward."""
+    B = np.asarray(C, dtype=np.float64) @ rest_body_frame(rig, joint_map)  # in our world axes
+    qB = processing.np_matrix_to_quat(B)
+    axis = {"forward": B[:, 0], "left": B[:, 1]}[fold]
+    rest_s = rig.rest_positions() @ np.asarray(C, dtype=np.float64).T
+    rest_t = S.Skeleton(offsets=np.asarray(offsets)).rest_positions()
+    first = rig.first_children()
+    scale = leg_length(rest_s, rig, joint_map)
+    mapped = {S.JOINT_INDEX[k] for k in joint_map}
+    Q = np.tile(qB, (S.NUM_JOINTS, 1))
+    for j in range(S.NUM_JOINTS):  # parents before children
+        name = S.JOINT_NAMES[j]
+        if j not in mapped or name in UPRIGHT_JOINTS:
+            continue
+        p = S.PARENTS[j]
+        while p >= 0 and S.JOINT_NAMES[p] not in joint_map:
+            p = S.PARENTS[p]
+        q = Q[p] if p >= 0 else qB
+        c = _smpl_chain_child(j, mapped)
+        v = None
+        if c >= 0:
+            a = rig.index(joint_map[name])
+            b = rig.index(joint_map[S.JOINT_NAMES[c]])
+            v = rest_s[b] - rest_s[a]
+            while np.linalg.norm(v) < _DEGENERATE * scale and first[b] >= 0:
+                b = first[b]
+                v = rest_s[b] - rest_s[a]
+            if np.linalg.norm(v) < _DEGENERATE * scale:
+                v = None
+        if v is None:
+            Q[j] = q
+            continue
+        u = processing.np_quat_rotate(q, rest_t[c] - rest_t[j])
+        if (p < 0 or S.JOINT_NAMES[p] in UPRIGHT_JOINTS) and \
+                np.dot(u, v) < -0.5 * np.linalg.norm(u) * np.linalg.norm(v):
+            half = _half_turn(axis)
+            q = processing.np_quat_mul(half, q)
+            u = processing.np_quat_rotate(half, u)
+        Q[j] = processing.np_quat_mul(processing.np_quat_between_vectors(u, v), q)
+    return Q
+
 # --- the retargeter ---------------------------------------------------------------------------------
 
 
-def _retarget_host(root_pos, local_rot, local_pos, offsets, C, Q, parents, src_of):
-    """The per-frame part of `retarget` (numpy, float64): source FK, axes change, G_t = G_s Q, then
-    SMPL local rotations. Returns (pelvis position [T, 3] in our axes, source units; local_rot
-    [T, 24, 4] with w >= 0)."""
-    pos_s, rot_s = _source_fk64(parents, offsets, root_pos, local_rot, local_pos)
+def _retarget_host(pos_s, rot_s, C, Q, src_of):
+    """The per-frame part of `retarget` (numpy, float64) after source FK: axes change,
+    G_t = G_s Q, then SMPL local rotations. Returns (pelvis position [T, 3] in our axes, source
+    units; local_rot [T, 24, 4] with w >= 0)."""
     qc = processing.np_matrix_to_quat(C)
     G_src = processing.np_quat_mul(processing.np_quat_mul(qc, rot_s),
                                    processing.np_quat_conj(qc))  # C G C^T, [T, J, 4]
@@ -428,15 +588,16 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
       root_pos: [T, 3] source root position (source units, axes).
       local_rot: [T, J, 4] source local rotations (w, x, y, z), joint 0 global.
       local_pos: optional [T, J, 3] per-frame translations (see `source_fk`).
-      up, left: source axes ('y', '-z', or 3-vectors); detected from the rest pose when None.
+      up, left: source axes ('y', '-z', or 3-vectors); detected when None, from the rest pose
+        when it is a standing body (`rest_is_standing`), else from the motion.
       scale: source units -> metres; default SMPL leg length / source leg length.
       offsets: [24, 3] SMPL rest offsets the result is meant for.
     Returns:
       (root_pos [T, 3], local_rot [T, 24, 4], info) as float32 numpy arrays, info = dict(C=[3, 3]
-      axes rotation, Q=[24, 4] rest alignment, scale=float).
+      axes rotation, Q=[24, 4] rest alignment, scale=float, rest='standing' or 'posed': whether
+      the axes came from the rest pose or, for a rig whose zero pose is not a standing body, from
+      the motion).
     """
-    C = source_to_world(rig, joint_map, up, left)
-    Q = rest_alignment(rig, joint_map, C, offsets)
     if scale is None:
         scale = smpl_leg_length(offsets) / leg_length(rig.rest_positions(), rig, joint_map)
     src_of = tuple(rig.index(joint_map[n]) if n in joint_map else -1 for n in S.JOINT_NAMES)
@@ -450,10 +611,17 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
     if local_pos is not None and np.shape(local_pos) != (T, rig.num_joints, 3):
         raise ClipError(f"{rig.source}: field 'motion': expected local_pos "
                         f"[{T}, {rig.num_joints}, 3], got {list(np.shape(local_pos))}")
-    pelvis, local = _retarget_host(root_pos, local_rot, local_pos, rig.offsets, C, Q,
-                                   rig.parents, src_of)
+    pos_s, rot_s = _source_fk64(rig.parents, rig.offsets, root_pos, local_rot, local_pos)
+    standing = rest_is_standing(rig, joint_map)
+    if standing:
+        C = source_to_world(rig, joint_map, up, left)
+        Q = rest_alignment(rig, joint_map, C, offsets)
+    else:
+        C = motion_to_world(rig, joint_map, pos_s, up, left)
+        Q = posed_rest_alignment(rig, joint_map, C, offsets)
+    pelvis, local = _retarget_host(pos_s, rot_s, C, Q, src_of)
     out_pos = pelvis.astype(np.float64) * float(scale)
-    info = dict(C=C, Q=Q, scale=float(scale))
+    info = dict(C=C, Q=Q, scale=float(scale), rest="standing" if standing else "posed")
     return out_pos.astype(np.float32), local.astype(np.float32), info
 
 
