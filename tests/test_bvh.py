@@ -82,8 +82,8 @@ def test_position_channels_replace_the_offset(tmp_path):
     ("Zrotation Xrotation Yrotation", "Zrotation Wrotation Yrotation", 9, "unknown channel"),
     ("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 0 90 0", 20, "motion frame 1 has 8 values"),
     ("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 x 90 0 0", 20, "must be numbers"),
-    ("Frames: 3", "Frames: 4", 17, "'Frames: 4' but the file has 3"),
-    ("Frame Time: 0.5", "Frame Time 0.5", 18, "expected 'Frame Time:"),
+    ("Frames: 3", "Frames: 30", 17, "'Frames: 30' but the file has 3"),
+    ("Frame Time: 0.5", "Frame Tim 0.5", 18, "expected 'Frame Time:"),
     ("HIERARCHY", "HIERARCHIE", 1, "expected 'HIERARCHY'"),
     ("    End Site", "    End Sight", 10, "expected 'End Site'"),
 ])

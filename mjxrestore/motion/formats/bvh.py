@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.humanoid import skeleton as S
+from mjxrestore.motion import plausibility
 from mjxrestore.motion import retarget as RT
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError, atomic_write_text
@@ -30,6 +32,11 @@ from mjxrestore.motion.processing import np_quat_mul
 _ROT = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
 _END_SUFFIX = "_End"
+# A 'Frames:' count this far off the motion lines present is an exporter's miscount (a 100-fps
+# take saying 3069 over 3,070 lines): warned about, the lines present are used. Further off, the
+# file is taken as truncated.
+FRAME_COUNT_SLACK = 10
+FRAME_COUNT_SLACK_SHARE = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,10 +176,13 @@ def _parse_joint(tk: _Tokens, name, parent, names, parents, offsets, channels, i
         if key == "JOINT":
             child, _ = tk.next("a joint name")
             _parse_joint(tk, child, j, names, parents, offsets, channels)
-        elif key == "END":
-            site, sl = tk.next("'Site'")
-            if site.upper() != "SITE":
-                tk.fail(sl, f"expected 'End Site', got 'End {site}'")
+        elif key in ("END", "ENDSITE", "END_SITE"):
+            # "End Site", "End site", "EndSite", "End Site <name>", "End {": the words up to '{'.
+            words = []
+            while tk.peek()[0] != "{":
+                words.append(tk.next("'{' after End Site")[0])
+                if len(words) > 2 or (key == "END" and words[0].upper() != "SITE"):
+                    tk.fail(line, f"expected 'End Site', got '{tok} {' '.join(words)}'")
             _parse_joint(tk, name + _END_SUFFIX, j, names, parents, offsets, channels, is_end=True)
         else:
             tk.fail(line, f"joint '{name}': expected JOINT, End Site or '}}', got '{tok}'")
@@ -182,10 +192,15 @@ def parse_bvh(path: str | os.PathLike) -> BVH:
     """Read a BVH file. Raises ClipError naming the file and line for malformed content."""
     path = os.fspath(path)
     try:
-        with open(path) as f:
-            lines = f.read().splitlines()
-    except (OSError, UnicodeDecodeError) as e:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
         raise ClipError(f"{path}: cannot read BVH file: {e}") from None
+    try:  # a UTF-8 byte order mark is dropped; names in other 8-bit encodings still read
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    lines = text.splitlines()  # LF, CRLF and CR line ends
     tk = _Tokens(path, lines)
     tok, line = tk.next("HIERARCHY")
     if tok.upper() != "HIERARCHY":
@@ -226,8 +241,12 @@ def parse_bvh(path: str | os.PathLike) -> BVH:
             raise ClipError(f"{path}: line {k + 1}: motion frame {len(rows)} has NaN/inf values")
         rows.append(row)
     if len(rows) != int(frames):
-        raise ClipError(f"{path}: line {frames_line}: 'Frames: {int(frames)}' but the file has "
-                        f"{len(rows)} motion lines")
+        off = abs(len(rows) - int(frames))
+        if not rows or off > max(FRAME_COUNT_SLACK, FRAME_COUNT_SLACK_SHARE * frames):
+            raise ClipError(f"{path}: line {frames_line}: 'Frames: {int(frames)}' but the file has "
+                            f"{len(rows)} motion lines (a truncated or damaged file?)")
+        warnings.warn(f"{path}: line {frames_line}: 'Frames: {int(frames)}' but the file has "
+                      f"{len(rows)} motion lines; using the {len(rows)} lines", stacklevel=2)
     rig = RT.SourceRig(tuple(names), tuple(parents), np.array(offsets), source=path)
     motion = np.stack(rows) if width else np.zeros((len(rows), 0))
     return BVH(rig, tuple(channels), float(frame_time), motion)
@@ -240,13 +259,15 @@ def _header_value(path, lines, n, key):
     if n >= len(lines):
         raise ClipError(f"{path}: line {n}: unexpected end of file, expected '{key}'")
     text = lines[n].strip()
-    if not text.lower().startswith(key.lower()):
+    word = key.rstrip(":").lower()
+    if not " ".join(text.lower().split()).startswith(word):
         raise ClipError(f"{path}: line {n + 1}: expected '{key} <number>', got '{text[:60]}'")
+    value = text.split(":", 1)[1] if ":" in text else text.split()[-1]
     try:
-        return float(text[len(key):].strip()), n + 1
+        return float(value.strip().lstrip("=").strip()), n + 1
     except ValueError:
         raise ClipError(f"{path}: line {n + 1}: expected a number after '{key}', got "
-                        f"'{text[len(key):].strip()[:40]}'") from None
+                        f"'{value.strip()[:40]}'") from None
 
 
 def calibration_frame(rot: np.ndarray, min_deg: float = 5.0, factor: float = 2.0) -> bool:
@@ -266,9 +287,60 @@ def calibration_frame(rot: np.ndarray, min_deg: float = 5.0, factor: float = 2.0
     return bool(step_deg[0] > min_deg and step_deg[0] > factor * step_deg[1:].max())
 
 
+# File units -> metres. 'auto' picks the one that gives the rig's legs (hip -> knee -> ankle) a
+# person's length (LEG_RANGE_M), nearest LEG_M: a leg of 87 reads as cm (0.87 m), of 34 as inches
+# (0.86 m). A rig in none of them (the CMU conversions: 1 unit is about 5.4 cm)
+# is read as legs of LEG_M.
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
+LEG_M = 0.8
+LEG_RANGE_M = (0.4, 1.3)     # hip -> knee -> ankle of a person, child to very tall
+LIMB_BONE_RANGE_M = (0.12, 0.7)  # thigh, shin, upper arm, forearm
+
+
+def detect_units(leg: float) -> tuple[str, float]:
+    """(name, metres per file unit) for a rig whose legs are `leg` file units long: the UNITS
+    entry that gives a person's legs nearest LEG_M, else ('N m', LEG_M / leg)."""
+    lo, hi = LEG_RANGE_M
+    fits = [u for u in UNITS if lo <= leg * UNITS[u] <= hi]
+    if fits:
+        u = min(fits, key=lambda u: abs(np.log(leg * UNITS[u] / LEG_M)))
+        return u, UNITS[u]
+    f = LEG_M / max(leg, 1e-12)
+    return f"{f:.4g} m", f
+
+
+def _check_bones(rig: RT.SourceRig, joint_map, units: str, f: float, path: str,
+                 hint: str) -> None:
+    """A person's leg and limb bone lengths in metres (`f` per file unit), or a ClipError
+    naming the bone."""
+    rest = rig.rest_positions()
+    leg = RT.leg_length(rest, rig, joint_map) * f
+    lo, hi = LEG_RANGE_M
+    if not lo - 1e-9 <= leg <= hi + 1e-9:
+        raise ClipError(f"{path}: the rig's legs are {leg:.3g} m long (hip -> knee -> ankle, read "
+                        f"in {units}); a person's are {lo:g}-{hi:g} m. {hint}")
+    lo, hi = LIMB_BONE_RANGE_M
+    for a, b in (("Hip", "Knee"), ("Knee", "Ankle"), ("Shoulder", "Elbow"), ("Elbow", "Wrist")):
+        for side in ("L_", "R_"):
+            if side + a in joint_map and side + b in joint_map:
+                d = np.linalg.norm(rest[rig.index(joint_map[side + b])]
+                                   - rest[rig.index(joint_map[side + a])]) * f
+                if not lo <= d <= hi:
+                    raise ClipError(f"{path}: bone {joint_map[side + a]} -> {joint_map[side + b]} "
+                                    f"(SMPL {side + a} -> {side + b}) is {d:.3g} m long; a "
+                                    f"person's is {lo:g}-{hi:g} m: the joint map looks wrong. "
+                                    f"{hint}")
+
+
+def _hint(path) -> str:
+    return (f"Try --up-axis (the file's up axis: y, z, -y, ...), --units (m, cm, mm, inch) or a "
+            f"joint map: `mjxrestore rig-map {path} > map.yaml` writes the one used, to edit and "
+            f"pass as --rig-map map.yaml")
+
+
 def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up=None, left=None,
              ground: bool | None = None, scale: float | None = None,
-             first_frame: str = "auto") -> Clip:
+             first_frame: str = "auto", units: str = "auto", check: bool = True) -> Clip:
     """A BVH file of any humanoid rig as a SMPL-24 clip.
 
     Args:
@@ -282,8 +354,14 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
       scale: file units -> metres; default SMPL leg length / the rig's leg length.
       first_frame: 'auto' drops frame 0 when it is a calibration pose (`calibration_frame`: a
         T-pose the motion jumps away from, as in the CMU conversions); 'keep' or 'drop' force it.
+      units: the file's length unit (UNITS: m, cm, mm, inch), or 'auto' (`detect_units`, from
+        the legs' length). The clip is sized to the SMPL body either way (`scale`); the unit
+        gives the rig's real size, which must be a person's.
+      check: end with the plausibility check (`motion.plausibility`): a clip that does not look
+        like a human body (lying for good, feet not lowest, pelvis 3 m up) is a ClipError.
     Returns:
-      the clip; meta has name, rig (the map used), source_fps, dropped_first_frame.
+      the clip; meta has name, rig (the map used), joint_map, units, height_m (the rig's hip ->
+      head plus leg length, metres), source_fps, dropped_first_frame.
 
     Example:
       >>> clip = load_bvh("01_01.bvh", fps=30)
@@ -291,6 +369,16 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
     path = os.fspath(path)
     bvh = parse_bvh(path)
     map_name, joint_map = RT.get_map(bvh.rig, rig_map)
+    rest = bvh.rig.rest_positions()
+    leg = RT.leg_length(rest, bvh.rig, joint_map)
+    if units == "auto":
+        units, unit_m = detect_units(leg)
+    elif units in UNITS:
+        unit_m = UNITS[units]
+    else:
+        raise ClipError(f"{path}: units {units!r}: expected 'auto' or one of {list(UNITS)}")
+    if check:
+        _check_bones(bvh.rig, joint_map, units, unit_m, path, _hint(path))
     if bvh.motion.shape[0] < 2:
         raise ClipError(f"{path}: field 'Frames': a clip needs at least 2 frames, got "
                         f"{bvh.motion.shape[0]}")
@@ -313,9 +401,27 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
     if ground is None:
         ground = map_name != "smpl"
     meta = {"name": os.path.splitext(os.path.basename(path))[0], "rig": map_name,
+            "joint_map": tuple(f"{k}={v}" for k, v in joint_map.items()), "units": units,
+            "height_m": round(float(leg + _torso_length(bvh.rig, joint_map)) * unit_m, 3),
             "source_fps": bvh.fps,
             "dropped_first_frame": drop}
-    return RT.finish_clip(root, local, path, meta, fps=bvh.fps, out_fps=fps, ground=ground)
+    clip = RT.finish_clip(root, local, path, meta, fps=bvh.fps, out_fps=fps, ground=ground)
+    if check:
+        plausibility.check_clip(clip, path, grounded=ground, hint=_hint(path))
+    return clip
+
+
+def _torso_length(rig: RT.SourceRig, joint_map) -> float:
+    """Bone lengths along the rig's chain from the pelvis to the head (or highest torso joint)."""
+    top = next((joint_map[j] for j in ("Head", "Neck", "Spine3", "Spine2", "Spine1")
+                if j in joint_map), None)
+    if top is None:
+        return 0.0
+    j, stop, total = rig.index(top), rig.index(joint_map["Pelvis"]), 0.0
+    while j > 0 and j != stop:
+        total += float(np.linalg.norm(rig.offsets[j]))
+        j = rig.parents[j]
+    return total
 
 
 # --- export -----------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ import os
 
 import numpy as np
 
+from mjxrestore.motion import plausibility
 from mjxrestore.motion import retarget as RT
 from mjxrestore.motion.clip import Clip, ClipError
 
@@ -131,13 +132,15 @@ def _local_rotations(frames: np.ndarray, path: str):
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
-def load_deepmimic(path: str | os.PathLike, fps: float = 30.0, ground: bool = True) -> Clip:
+def load_deepmimic(path: str | os.PathLike, fps: float = 30.0, ground: bool = True,
+                   check: bool = True) -> Clip:
     """A DeepMimic humanoid3d motion as a SMPL-24 clip resampled to `fps`.
 
     Args:
       path: the .txt (JSON) motion file.
       fps: output frame rate (the rows' own durations give the source times).
       ground: put the soles on the floor at contact.
+      check: end with the plausibility check (`motion.plausibility`), as every retargeted import.
     Returns:
       the clip; meta has name, loop ('wrap' for cyclic clips, 'none' otherwise).
 
@@ -153,4 +156,8 @@ def load_deepmimic(path: str | os.PathLike, fps: float = 30.0, ground: bool = Tr
     root, rot, _ = RT.retarget(RIG, frames[:, 1:4], local, JOINT_MAP, up="y", left="-z")
     meta = {"name": os.path.splitext(os.path.basename(path))[0], "loop": loop,
             "source_duration": float(times[-1])}
-    return RT.finish_clip(root, rot, path, meta, times=times, out_fps=float(fps), ground=ground)
+    clip = RT.finish_clip(root, rot, path, meta, times=times, out_fps=float(fps), ground=ground)
+    if check:
+        plausibility.check_clip(clip, path, grounded=ground,
+                                hint="The DeepMimic humanoid3d format is y up, in metres.")
+    return clip
