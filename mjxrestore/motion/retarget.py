@@ -27,7 +27,8 @@ pose (T-pose, A-pose, arms down). Its motion reaches SMPL-24 in four steps:
    scaled, is). Callers then resample and put the soles on the floor (`finish_clip`).
 
 Joint maps are `{smpl_joint: source_joint}` dicts; the built-in ones live in `rig_maps/*.yaml` and are
-chosen by matching joint names (`choose_map`).
+chosen by matching joint names (`choose_map`); a rig none fits is mapped from its tree
+(`automap.auto_map`).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 import yaml
 
 from mjxrestore.humanoid import skeleton as S
-from mjxrestore.motion import processing
+from mjxrestore.motion import automap, processing
 from mjxrestore.motion.clip import Clip, ClipError
 
 RIG_MAPS_DIR = pathlib.Path(__file__).resolve().parent / "rig_maps"
@@ -190,7 +191,8 @@ def resolve_map(rig: SourceRig, joint_map: Mapping[str, str], map_source: str = 
 
 def choose_map(rig: SourceRig) -> tuple[str, dict[str, str]]:
     """The built-in map that fits the rig best: it must find every core joint; among those, the one
-    that finds most of its joints wins. Raises ClipError listing the rig's joints when none fits."""
+    that finds most of its joints wins. When none fits, the map `automap.auto_map` reads off the
+    rig's tree ('auto'). Raises ClipError listing the rig's joints when that fails too."""
     best, best_score, tried = None, -1, []
     for name in BUILTIN_MAPS:
         full = builtin_map(name)
@@ -204,8 +206,13 @@ def choose_map(rig: SourceRig) -> tuple[str, dict[str, str]]:
         if len(found) > best_score:
             best, best_score = (name, found), len(found)
     if best is None:
-        raise ClipError(f"{rig.source}: unknown rig: no built-in joint map fits "
-                        f"({'; '.join(tried)}); {_how_to_map(rig)}")
+        try:
+            found = automap.auto_map(rig.names, rig.parents, rig.offsets, rig.source)
+            return "auto", resolve_map(rig, found, "automatic joint map")
+        except ClipError as e:
+            raise ClipError(f"{rig.source}: unknown rig: no built-in joint map fits "
+                            f"({'; '.join(tried)}), and {str(e).split(': ', 1)[-1]}; "
+                            f"{_how_to_map(rig)}") from None
     return best
 
 

@@ -1,0 +1,312 @@
+"""Real-world BVH rig styles (issue #37), hand-built from the public descriptions of those rigs:
+LAFAN1 (y up, cm, every bone along its local x: the zero pose is a straight line, legs along the
+spine), a MotionBuilder/Vicon rig (Hips, Chest, Chest2, LeftCollar, LeftShoulder = upper arm,
+LeftHip = thigh, ...; T-pose, 6 channels on every joint, CRLF and tabs), its Ab/LeftToes variant
+(z up, inches, bones along local z, a miscounted 'Frames:') and a Blender rigify-style rig (pelvis,
+spine, spine.001, thigh.L, upper_arm.L, ...; metres, bones along local y).
+
+Each file is written from a known pose: the channel values are computed from per-joint rotations
+(a standing body walking forward at 1 m/s whose left knee bends to 90 degrees at frame 20, in the
+rig's own axes), so the tests assert values: upright, soles on the floor, the unit and height, the
+SMPL left knee's angle and axis, and where the ankles are."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mjxrestore.humanoid import skeleton as S
+from mjxrestore.motion import automap
+from mjxrestore.motion import processing as P
+from mjxrestore.motion import retarget as RT
+from mjxrestore.motion.clip import ClipError
+from mjxrestore.motion.formats.bvh import load_bvh, parse_bvh
+
+J = S.JOINT_INDEX
+# Straight legs folded by half turns put some channels at gimbal lock: the angles are still exact.
+pytestmark = pytest.mark.filterwarnings("ignore:Gimbal lock")
+T, BENT = 40, 20          # frames; the frame where the left knee is bent 90 degrees
+FPS = 30.0
+SPEED = 1.0               # m/s, forward
+# A 1.75 m person (m): pelvis -> hip sideways, thigh, shin, ankle -> toe, spine segments, ...
+HIP_W, THIGH, SHIN, FOOT, TOE = 0.09, 0.43, 0.42, 0.14, 0.05
+SPINE = (0.10, 0.12, 0.12)
+NECK, HEAD, HEAD_TOP = 0.20, 0.12, 0.10
+COLLAR_UP, COLLAR_W, CLAV, UPPER, FORE, HAND = 0.18, 0.03, 0.14, 0.29, 0.25, 0.08
+ANKLE_H = 0.08
+
+
+def _knee_angle(t):
+    """Left knee flexion (degrees) at frame t: 0, rising to 90 at BENT, back to 0."""
+    return 90.0 * np.sin(np.pi * np.clip((t - 10) / 20.0, 0.0, 1.0))
+
+
+def _rot(axis, deg):
+    return Rotation.from_rotvec(np.radians(deg) * np.asarray(axis, dtype=float)).as_matrix()
+
+
+class RigSpec:
+    """A rig: names, parents, per-joint body parts, and how it rests.
+
+    posed: bones along local axis `a` (zero pose a straight line), lateral offsets along `l`; else
+    a standing T-pose with offsets in world axes. `world` = (up, left) axes of the file."""
+
+    def __init__(self, names, unit, world, posed=None, order="ZYX", all_positions=False):
+        self.names = names  # role -> joint name
+        self.unit, self.world, self.posed, self.order = unit, world, posed, order
+        self.all_positions = all_positions
+
+    def skeleton(self):
+        """(names, parents, offsets in file units, roles) in file order."""
+        n = self.names
+        up_w, left_w = (np.array(v, float) for v in self.world)
+        if self.posed:
+            a, l = (np.array(v, float) for v in self.posed)
+            down, left, fwd = -a, l, np.cross(l, a)
+        else:
+            a, down, left, fwd = up_w, -up_w, left_w, np.cross(left_w, up_w)
+        joints = [("pelvis", None, np.zeros(3))]
+
+        def bone(role, parent, vec):
+            joints.append((role, parent, vec))
+
+        for s, sign in (("L", 1.0), ("R", -1.0)):
+            bone(s + "hip", "pelvis", sign * HIP_W * left)
+            along = a if self.posed else down
+            bone(s + "knee", s + "hip", THIGH * along)
+            bone(s + "ankle", s + "knee", SHIN * along)
+            bone(s + "toe", s + "ankle", FOOT * (a if self.posed else fwd))
+            bone(s + "toe_end", s + "toe", TOE * (a if self.posed else fwd))
+        prev = "pelvis"
+        for k, length in enumerate(SPINE):
+            bone(f"spine{k}", prev, length * a)
+            prev = f"spine{k}"
+        bone("neck", prev, NECK * a)
+        bone("head", "neck", HEAD * a)
+        bone("head_end", "head", HEAD_TOP * a)
+        for s, sign in (("L", 1.0), ("R", -1.0)):
+            bone(s + "collar", prev, COLLAR_UP * a + sign * COLLAR_W * left)
+            side = a if self.posed else sign * left
+            bone(s + "shoulder", s + "collar", CLAV * side)
+            bone(s + "elbow", s + "shoulder", UPPER * side)
+            bone(s + "wrist", s + "elbow", FORE * side)
+            bone(s + "wrist_end", s + "wrist", HAND * side)
+        roles = [r for r, _, _ in joints if r in n or r.endswith("_end")]
+        keep = {r for r in roles}
+        out_names, parents, offsets = [], [], []
+        for role, parent, vec in joints:
+            if role not in keep:
+                continue
+            while parent is not None and parent not in keep:  # a joint the rig lacks
+                parent = next(p for r, p, _ in joints if r == parent)
+            out_names.append(role)
+            parents.append(-1 if parent is None else out_names.index(parent))
+            offsets.append(vec / self.unit)
+        return out_names, parents, np.array(offsets), roles
+
+    def local_rotations(self, t):
+        """Per-joint local rotation matrices at frame t, by role (missing roles: identity)."""
+        up_w, left_w = (np.array(v, float) for v in self.world)
+        fwd_w = np.cross(left_w, up_w)
+        R = {}
+        if self.posed:
+            a, l = (np.array(v, float) for v in self.posed)
+            f = np.cross(l, a)
+            # Hips: the rig's body frame (f, l, a) onto the world's (forward, left, up).
+            R["pelvis"] = np.stack([fwd_w, left_w, up_w], 1) @ np.stack([f, l, a], 1).T
+            for s in "LR":
+                R[s + "hip"] = _rot(f, 180.0)            # the leg folded down about forward
+                R[s + "ankle"] = _rot(l, 90.0)           # the foot turned forward
+            R["Lknee"] = _rot(l, -_knee_angle(t))        # the shin backwards
+            R["Lcollar"], R["Rcollar"] = _rot(-f, 90.0), _rot(f, 90.0)   # out to the sides
+            R["Lshoulder"], R["Rshoulder"] = _rot(-f, 90.0), _rot(f, 90.0)  # arms hang down
+        else:
+            R["Lknee"] = _rot(left_w, _knee_angle(t))
+        return R
+
+    def write(self, path, frames_line=None, crlf=False, tabs=False):
+        names, parents, offsets, roles = self.skeleton()
+        n = self.names
+        up_w = np.array(self.world[0], float)
+        fwd_w = np.cross(np.array(self.world[1], float), up_w)
+        kids = [[k for k, p in enumerate(parents) if p == j] for j in range(len(names))]
+        axes = {"X": "Xrotation", "Y": "Yrotation", "Z": "Zrotation"}
+        rot_ch = " ".join(axes[c] for c in self.order)
+        ind = "\t" if tabs else "  "
+        out = ["HIERARCHY"]
+
+        def emit(j, depth):
+            pad = ind * depth
+            role = names[j]
+            if role.endswith("_end"):
+                out.extend([pad + "End Site", pad + "{",
+                            pad + ind + "OFFSET " + " ".join(f"{x:.6f}" for x in offsets[j]),
+                            pad + "}"])
+                return
+            out.append(pad + ("ROOT " if j == 0 else "JOINT ") + n[role])
+            out.append(pad + "{")
+            out.append(pad + ind + "OFFSET " + " ".join(f"{x:.6f}" for x in offsets[j]))
+            pos = j == 0 or self.all_positions
+            out.append(pad + ind + f"CHANNELS {6 if pos else 3} "
+                       + ("Xposition Yposition Zposition " if pos else "") + rot_ch)
+            for k in kids[j]:
+                emit(k, depth + 1)
+            out.append(pad + "}")
+
+        emit(0, 0)
+        out += ["MOTION", f"Frames: {frames_line or T}", f"Frame Time: {1.0 / FPS:.8f}"]
+        pelvis_h = (THIGH + SHIN + ANKLE_H)
+        for t in range(T):
+            R = self.local_rotations(t)
+            row = []
+            for j, role in enumerate(names):
+                if role.endswith("_end"):
+                    continue
+                if j == 0 or self.all_positions:
+                    p = (up_w * pelvis_h + fwd_w * SPEED * t / FPS) / self.unit if j == 0 \
+                        else offsets[j]
+                    row += list(p)
+                m = R.get(role, np.eye(3))
+                row += list(Rotation.from_matrix(m).as_euler(self.order, degrees=True))
+            out.append(" ".join(f"{x:.6f}" for x in row) + (" " if tabs else ""))
+        text = ("\r\n" if crlf else "\n").join(out) + "\n"
+        path.write_bytes(text.encode())
+        return str(path)
+
+
+LAFAN = RigSpec(dict(pelvis="Hips", Lhip="LeftUpLeg", Lknee="LeftLeg", Lankle="LeftFoot",
+                     Ltoe="LeftToe", Rhip="RightUpLeg", Rknee="RightLeg", Rankle="RightFoot",
+                     Rtoe="RightToe", spine0="Spine", spine1="Spine1", spine2="Spine2",
+                     neck="Neck", head="Head", Lcollar="LeftShoulder", Lshoulder="LeftArm",
+                     Lelbow="LeftForeArm", Lwrist="LeftHand", Rcollar="RightShoulder",
+                     Rshoulder="RightArm", Relbow="RightForeArm", Rwrist="RightHand"),
+                unit=0.01, world=((0, 1, 0), (1, 0, 0)), posed=((1, 0, 0), (0, 0, 1)),
+                order="ZYX")
+VICON = RigSpec(dict(pelvis="Hips", spine0="Chest", spine2="Chest2", Lcollar="LeftCollar",
+                     Lshoulder="LeftShoulder", Lelbow="LeftElbow", Lwrist="LeftWrist",
+                     Rcollar="RightCollar", Rshoulder="RightShoulder", Relbow="RightElbow",
+                     Rwrist="RightWrist", neck="Neck", head="Head", Lhip="LeftHip",
+                     Lknee="LeftKnee", Lankle="LeftAnkle", Rhip="RightHip", Rknee="RightKnee",
+                     Rankle="RightAnkle"),
+                unit=0.01, world=((0, 1, 0), (1, 0, 0)), order="ZXY", all_positions=True)
+VICON_AB = RigSpec(dict(pelvis="Hips", spine0="Ab", spine2="Chest", neck="Neck", head="Head",
+                        Lcollar="LeftCollar", Lshoulder="LeftShoulder", Lelbow="LeftElbow",
+                        Lwrist="LeftWrist", Rcollar="RightCollar", Rshoulder="RightShoulder",
+                        Relbow="RightElbow", Rwrist="RightWrist", Lhip="LeftHip",
+                        Lknee="LeftKnee", Lankle="LeftAnkle", Ltoe="LeftToes", Rhip="RightHip",
+                        Rknee="RightKnee", Rankle="RightAnkle", Rtoe="RightToes"),
+                   unit=0.0254, world=((0, 0, 1), (0, 1, 0)), posed=((0, 0, 1), (0, 1, 0)),
+                   order="XYZ")
+RIGIFY = RigSpec(dict(pelvis="pelvis", spine0="spine", spine2="spine.001", neck="neck",
+                      head="face", Lcollar="shoulder.L", Lshoulder="upper_arm.L",
+                      Lelbow="forearm.L", Lwrist="hand.L", Rcollar="shoulder.R",
+                      Rshoulder="upper_arm.R", Relbow="forearm.R", Rwrist="hand.R",
+                      Lhip="thigh.L", Lknee="shin.L", Lankle="foot.L", Ltoe="toe.L",
+                      Rhip="thigh.R", Rknee="shin.R", Rankle="foot.R", Rtoe="toe.R"),
+                 unit=1.0, world=((0, 1, 0), (1, 0, 0)), posed=((0, 1, 0), (1, 0, 0)),
+                 order="YXZ")
+RIGS = {"lafan": LAFAN, "vicon": VICON, "vicon_ab": VICON_AB, "rigify": RIGIFY}
+UNIT_NAME = {0.01: "cm", 0.0254: "inch", 1.0: "m"}
+
+
+def _write(tmp_path, key):
+    spec = RIGS[key]
+    kw = {}
+    if key == "vicon":
+        kw = dict(crlf=True, tabs=True)
+    if key == "vicon_ab":
+        kw = dict(frames_line=T - 1)  # the exporter's miscount: one line more than it says
+    return spec.write(tmp_path / f"{key}.bvh", **kw)
+
+
+@pytest.fixture(scope="module", params=sorted(RIGS))
+def imported(request, tmp_path_factory):
+    key = request.param
+    path = _write(tmp_path_factory.mktemp(key), key)
+    with pytest.warns(UserWarning, match="motion lines") if key == "vicon_ab" else _nothing():
+        clip = load_bvh(path)
+    pos = P.np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                               S.REST_OFFSETS)
+    return key, clip, pos
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def test_the_map_names_each_rigs_own_joints(imported):
+    key, clip, _ = imported
+    spec = RIGS[key]
+    n = spec.names
+    m = dict(item.split("=", 1) for item in clip.meta["joint_map"])
+    assert clip.meta["rig"] == ("lafan" if key == "lafan" else "auto")
+    expect = {"Pelvis": "pelvis", "L_Hip": "Lhip", "R_Hip": "Rhip", "L_Knee": "Lknee",
+              "R_Knee": "Rknee", "L_Ankle": "Lankle", "R_Ankle": "Rankle", "Neck": "neck",
+              "Head": "head", "L_Collar": "Lcollar", "R_Collar": "Rcollar",
+              "L_Shoulder": "Lshoulder", "R_Shoulder": "Rshoulder", "L_Elbow": "Lelbow",
+              "R_Elbow": "Relbow", "L_Wrist": "Lwrist", "R_Wrist": "Rwrist", "Spine3": "spine2",
+              "Spine1": "spine0"}
+    for smpl, role in expect.items():
+        assert m[smpl] == n[role], (smpl, m.get(smpl))
+    if "Ltoe" in n:
+        assert m["L_Foot"] == n["Ltoe"] and m["R_Foot"] == n["Rtoe"]
+
+
+def test_units_and_height(imported):
+    key, clip, _ = imported
+    spec = RIGS[key]
+    assert clip.meta["units"] == UNIT_NAME[spec.unit]
+    spine = sum(v for k, v in enumerate(SPINE) if f"spine{k}" in spec.names)
+    height = THIGH + SHIN + spine + NECK + HEAD  # pelvis -> head plus the legs
+    assert clip.meta["height_m"] == pytest.approx(height, abs=2e-3)
+    assert clip.fps == FPS and clip.num_frames == T
+
+
+def test_upright_on_the_floor_walking_forward(imported):
+    _, clip, pos = imported
+    trunk = pos[:, J["Neck"]] - pos[:, J["Pelvis"]]
+    cos = trunk[:, 2] / np.linalg.norm(trunk, axis=-1)
+    assert np.degrees(np.arccos(cos.min())) < 12.0  # SMPL's own spine leans a few degrees
+    # Standing on straight legs: the right leg (never bent) hangs straight down.
+    leg = pos[:, J["R_Ankle"]] - pos[:, J["R_Hip"]]
+    np.testing.assert_allclose(leg / np.linalg.norm(leg, axis=-1, keepdims=True),
+                               np.tile([0, 0, -1.0], (T, 1)), atol=1e-3)
+    sole = P.lowest_sole_height(pos)
+    assert abs(np.percentile(sole, 2)) < 1e-3 and sole.min() > -0.01
+    assert 0.85 < pos[0, J["Pelvis"], 2] < 1.0
+    # Forward is our +x; the speed is the file's, sized to the SMPL body (leg length ratio).
+    step = np.diff(np.asarray(clip.root_pos)[:, :2], axis=0) * FPS
+    ratio = RT.smpl_leg_length() / (THIGH + SHIN)
+    np.testing.assert_allclose(step, np.tile([SPEED * ratio, 0.0], (T - 1, 1)), atol=1e-3)
+    # Toes ahead of the ankles at rest.
+    assert pos[0, J["L_Foot"], 0] > pos[0, J["L_Ankle"], 0] + 0.05
+
+
+def test_known_pose_left_knee_bent_90_degrees(imported):
+    _, clip, pos = imported
+    q = np.asarray(clip.local_rot)[BENT, J["L_Knee"]]
+    angle = np.degrees(2 * np.arccos(min(1.0, abs(q[0]))))
+    # SMPL's rest shin already bends 9 degrees from its thigh's line (mostly sideways, 5.5 of them
+    # backwards): its knee turns by a little less than 90 degrees to put the shin at 90 degrees.
+    assert angle == pytest.approx(84.5, abs=1.0)
+    axis = np.sign(q[0]) * q[1:] / np.linalg.norm(q[1:])
+    assert axis[1] > 0.98  # +y flexes SMPL's knee (the foot moves backwards)
+    # Thigh vertical, shin horizontal pointing backwards (-x) at SMPL's shin length.
+    shin = np.linalg.norm(S.REST_OFFSETS[J["L_Ankle"]])
+    np.testing.assert_allclose(pos[BENT, J["L_Ankle"]] - pos[BENT, J["L_Knee"]], [-shin, 0, 0],
+                               atol=2e-3)
+    thigh = pos[BENT, J["L_Knee"]] - pos[BENT, J["L_Hip"]]
+    assert thigh[2] / np.linalg.norm(thigh) < -0.999
+    # The other knee stays straight, and both are at frame 0: SMPL's knee turns by its own rest
+    # bend (thigh and shin 8.8 degrees apart), straightening it as the rig's straight leg is.
+    rest = S.Skeleton().rest_positions()
+    u, v = (rest[J["L_Knee"]] - rest[J["L_Hip"]], rest[J["L_Ankle"]] - rest[J["L_Knee"]])
+    rest_bend = np.degrees(np.arccos(u @ v / np.linalg.norm(u) / np.linalg.norm(v)))
+    for t, j in ((BENT, "R_Knee"), (0, "L_Knee"), (0, "R_Knee")):
+        q = np.asarray(clip.local_rot)[t, J[j]]
+        assert np.degrees(2 * np.arccos(min(1.0, abs(q[0])))) == pytest.approx(rest_bend, abs=0.3)
+        leg = pos[t, J[j.replace("Knee", "Ankle")]] - pos[t, J[j.replace("Knee", "Hip")]]
+        assert leg[2] / np.linalg.norm(leg) < -0.9999, (t, j)
