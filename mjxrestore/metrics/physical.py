@@ -168,18 +168,32 @@ def collision_pairs(min_bones: int = 3) -> np.ndarray:
     return pairs[~_rest_overlapping(pairs)]
 
 
-SELF_PAIRS = collision_pairs()
+@functools.cache
+def self_pairs() -> np.ndarray:
+    """`collision_pairs()`, computed on first use: it runs eager JAX ops (about 60 small XLA
+    compiles, 2-3 s), which importing this module for anything else (`mjxrestore info` reaches it
+    through the config) should not pay. Eager even when first asked for inside a jit trace."""
+    with jax.ensure_compile_time_eval():
+        return collision_pairs()
 
 
-def penetration_depths(joint_pos, joint_rot=None, pairs=SELF_PAIRS):
-    """Penetration depth max(0, r_i + r_k - dist(axis_i, axis_k)) of each pair, [..., P] metres."""
+def __getattr__(name):  # SELF_PAIRS, as before, without computing it at import
+    if name == "SELF_PAIRS":
+        return self_pairs()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def penetration_depths(joint_pos, joint_rot=None, pairs=None):
+    """Penetration depth max(0, r_i + r_k - dist(axis_i, axis_k)) of each pair, [..., P] metres
+    (`pairs` default: `self_pairs()`)."""
+    pairs = self_pairs() if pairs is None else pairs
     c = body.capsules(joint_pos, joint_rot)
     i, k = pairs[:, 0], pairs[:, 1]
     dist = segment_distance(c.a[..., i, :], c.b[..., i, :], c.a[..., k, :], c.b[..., k, :])
     return jnp.maximum(jnp.asarray(c.radius[i] + c.radius[k], dist.dtype) - dist, 0.0)
 
 
-def self_penetration(joint_pos, joint_rot=None, mask=None, pairs=SELF_PAIRS):
+def self_penetration(joint_pos, joint_rot=None, mask=None, pairs=None):
     """Self-penetration SP between non-adjacent capsules (`collision_pairs`).
 
     Per frame the deepest pair penetration d_t = max_pairs max(0, r_i + r_k - dist_ik).
