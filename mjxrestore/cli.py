@@ -11,6 +11,7 @@ EPILOG = r"""examples:
   mjxrestore info mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt
   mjxrestore convert mjxrestore/data/motions/cmu/01_01.bvh walk.npz --fps 30
   mjxrestore convert walk.npz walk.bvh
+  mjxrestore rig-map take.bvh > map.yaml
   mjxrestore config -c cpu humanoid.contact_mode=floor
   mjxrestore sweep humanoid.timestep=0.005,0.0083 humanoid.iterations=2,4
   mjxrestore restore-many mjxrestore/data/motions/deepmimic --out restored --slots 8
@@ -33,6 +34,10 @@ def _add_format_args(p):
                    "the motion jumps away from it, 'keep' or 'drop' force it")
     p.add_argument("--which", default=None, choices=["global", "incam"],
                    help="GVHMR: which parameter set to read (default global)")
+    p.add_argument("--up-axis", default=None,
+                   help="BVH: the file's up axis (y, z, -y, ...); detected if omitted")
+    p.add_argument("--units", default=None, choices=["auto", "m", "cm", "mm", "inch"],
+                   help="BVH: the file's length unit; detected from the legs' length if omitted")
 
 
 def _format_kwargs(args) -> dict:
@@ -43,6 +48,10 @@ def _format_kwargs(args) -> dict:
         kw["first_frame"] = args.first_frame
     if args.which:
         kw["which"] = args.which
+    if getattr(args, "up_axis", None):
+        kw["up"] = args.up_axis
+    if getattr(args, "units", None):
+        kw["units"] = args.units
     return kw
 
 
@@ -59,6 +68,7 @@ def cmd_info(args) -> int:
         ("file", args.clip), ("format", s["source_format"]), ("fps", f"{s['fps']:g}"),
         ("length", f"{s['frames']} frames, {s['duration_s']:.2f} s"),
         ("joints", f"{s['joints']} (SMPL-24)"),
+        *_rig_rows(clip.meta),
         ("root path length", f"{s['root_path_length_m']:.3f} m (horizontal)"),
         ("root height", f"{s['root_height_range_m'][0]:.3f} .. {s['root_height_range_m'][1]:.3f} m"),
         ("min foot height", f"{s['min_foot_height_m'] * 100:.1f} cm (sole)"),
@@ -72,6 +82,33 @@ def cmd_info(args) -> int:
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
     return 0 if s["finite"] else 1
+
+
+def _rig_rows(meta) -> list[tuple[str, str]]:
+    """`info` rows for a retargeted rig (BVH): the map used, the unit and size read."""
+    if "joint_map" not in meta:
+        return []
+    rows = [("rig", f"map '{meta['rig']}', units {meta.get('units', '?')}, "
+                    f"{meta.get('height_m', float('nan')):.2f} m pelvis -> head plus legs")]
+    pairs = list(meta["joint_map"])
+    for k in range(0, len(pairs), 4):
+        rows.append(("joint map" if k == 0 else "", ", ".join(pairs[k:k + 4])))
+    return rows
+
+
+def cmd_rig_map(args) -> int:
+    import textwrap
+
+    from mjxrestore.motion import retarget as RT
+    from mjxrestore.motion.formats.bvh import parse_bvh
+
+    bvh = parse_bvh(args.bvh)
+    name, joint_map = RT.get_map(bvh.rig, args.rig_map)
+    title = "\n".join([f"Joint map of {args.bvh} (map: {name}); edit it and pass it back with "
+                       f"--rig-map.", "The rig's joints:"]
+                      + textwrap.wrap(", ".join(bvh.rig.names), 96))
+    sys.stdout.write(RT.format_rig_map(joint_map, title))
+    return 0
 
 
 def cmd_convert(args) -> int:
@@ -434,6 +471,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     _add_format_args(p)
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("rig-map", help="print the joint map a BVH file imports with (the "
+                       "built-in or automatic one), as YAML to edit and pass back with --rig-map")
+    p.add_argument("bvh")
+    p.add_argument("--rig-map", default=None,
+                   help="start from this map (YAML file or built-in name) instead")
+    p.set_defaults(func=cmd_rig_map)
 
     p = sub.add_parser("convert", help="convert any supported motion file to a clip file "
                        "(.npz), AMASS-style npz (.amass.npz) or SMPL-24 BVH (.bvh)")

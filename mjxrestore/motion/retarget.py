@@ -216,6 +216,18 @@ def choose_map(rig: SourceRig) -> tuple[str, dict[str, str]]:
     return best
 
 
+def format_rig_map(joint_map: Mapping[str, str], title: str = "") -> str:
+    """A joint map as the YAML `load_rig_map` reads: every SMPL-24 joint in SMPL order, the ones
+    left unmapped as null (they follow their parent), `title` as a leading comment."""
+    lines = [f"# {line}" for line in title.splitlines()]
+    lines.append("# SMPL-24 joint: the rig's joint (null: unmapped, follows its parent)")
+    for name in S.JOINT_NAMES:
+        src = joint_map.get(name)
+        lines.append(f"{name}: {yaml.safe_dump(src, default_style=None).strip().splitlines()[0]}"
+                     if src is not None else f"{name}: null")
+    return "\n".join(lines) + "\n"
+
+
 def get_map(rig: SourceRig, rig_map=None) -> tuple[str, dict[str, str]]:
     """(name, resolved map) from a user map (YAML path or dict), a built-in name, or automatic."""
     if rig_map is None:
