@@ -50,10 +50,12 @@ class RigSpec:
     posed: bones along local axis `a` (zero pose a straight line), lateral offsets along `l`; else
     a standing T-pose with offsets in world axes. `world` = (up, left) axes of the file."""
 
-    def __init__(self, names, unit, world, posed=None, order="ZYX", all_positions=False):
+    def __init__(self, names, unit, world, posed=None, order="ZYX", all_positions=False,
+                 fold="forward"):
         self.names = names  # role -> joint name
         self.unit, self.world, self.posed, self.order = unit, world, posed, order
         self.all_positions = all_positions
+        self.fold = fold  # the axis a posed rig's standing frames fold its legs down about
 
     def skeleton(self):
         """(names, parents, offsets in file units, roles) in file order."""
@@ -113,10 +115,13 @@ class RigSpec:
             f = np.cross(l, a)
             # Hips: the rig's body frame (f, l, a) onto the world's (forward, left, up).
             R["pelvis"] = np.stack([fwd_w, left_w, up_w], 1) @ np.stack([f, l, a], 1).T
+            # The legs folded down about forward (LAFAN1) or left; the feet turned forward, the
+            # left shin backwards (about the rig's own lateral axis, whose sign the fold sets).
+            sign = 1.0 if self.fold == "forward" else -1.0
             for s in "LR":
-                R[s + "hip"] = _rot(f, 180.0)            # the leg folded down about forward
-                R[s + "ankle"] = _rot(l, 90.0)           # the foot turned forward
-            R["Lknee"] = _rot(l, -_knee_angle(t))        # the shin backwards
+                R[s + "hip"] = _rot(f if self.fold == "forward" else l, 180.0)
+                R[s + "ankle"] = _rot(l, sign * 90.0)
+            R["Lknee"] = _rot(l, -sign * _knee_angle(t))
             R["Lcollar"], R["Rcollar"] = _rot(-f, 90.0), _rot(f, 90.0)   # out to the sides
             R["Lshoulder"], R["Rshoulder"] = _rot(-f, 90.0), _rot(f, 90.0)  # arms hang down
         else:
@@ -204,7 +209,12 @@ RIGIFY = RigSpec(dict(pelvis="pelvis", spine0="spine", spine2="spine.001", neck=
                       Rhip="thigh.R", Rknee="shin.R", Rankle="foot.R", Rtoe="toe.R"),
                  unit=1.0, world=((0, 1, 0), (1, 0, 0)), posed=((0, 1, 0), (1, 0, 0)),
                  order="YXZ")
-RIGS = {"lafan": LAFAN, "vicon": VICON, "vicon_ab": VICON_AB, "rigify": RIGIFY}
+# Bones along local x as LAFAN1, but the legs folded about the left axis: SMPL's knees would bend
+# backwards under LAFAN1's fold, which the importer sees from the motion.
+LEFT_FOLD = RigSpec(LAFAN.names, unit=0.01, world=((0, 1, 0), (1, 0, 0)),
+                    posed=((1, 0, 0), (0, 0, 1)), order="ZYX", fold="left")
+RIGS = {"lafan": LAFAN, "lafan_left_fold": LEFT_FOLD, "vicon": VICON, "vicon_ab": VICON_AB,
+        "rigify": RIGIFY}
 UNIT_NAME = {0.01: "cm", 0.0254: "inch", 1.0: "m"}
 
 
@@ -242,7 +252,7 @@ def test_the_map_names_each_rigs_own_joints(imported):
     spec = RIGS[key]
     n = spec.names
     m = dict(item.split("=", 1) for item in clip.meta["joint_map"])
-    assert clip.meta["rig"] == ("lafan" if key == "lafan" else "auto")
+    assert clip.meta["rig"] == ("lafan" if key.startswith("lafan") else "auto")
     expect = {"Pelvis": "pelvis", "L_Hip": "Lhip", "R_Hip": "Rhip", "L_Knee": "Lknee",
               "R_Knee": "Rknee", "L_Ankle": "Lankle", "R_Ankle": "Rankle", "Neck": "neck",
               "Head": "head", "L_Collar": "Lcollar", "R_Collar": "Rcollar",

@@ -530,7 +530,9 @@ def posed_rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.nda
     carry it. Where the first bone of a limb points more than 120 degrees away from SMPL's (LAFAN1's
     legs lie along its spine), a half turn about the body's `fold` axis ('forward' or 'left') comes
     first: LAFAN1 folds its thighs about the forward axis (its standing frames turn the thigh by
-    about 180 degrees about the hips' forward axis), which keeps the knees' front forward."""
+    about 180 degrees about the hips' forward axis), which keeps the knees' front forward; a rig
+    that folds them about the left axis would bend SMPL's knees backwards, which `retarget` sees
+    (`knee_flexion`) and answers with `fold='left'`."""
     B = np.asarray(C, dtype=np.float64) @ rest_body_frame(rig, joint_map)  # in our world axes
     qB = processing.np_matrix_to_quat(B)
     axis = {"forward": B[:, 0], "left": B[:, 1]}[fold]
@@ -572,6 +574,22 @@ def posed_rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.nda
     return Q
 
 # --- the retargeter ---------------------------------------------------------------------------------
+
+
+def knee_flexion(rot_s, C, Q, src_of) -> float:
+    """Mean flexion (the +y part of the SMPL knees' local rotations, sin of half the angle) over
+    the frames, for source global rotations `rot_s` [T, J, 4] under axes C and alignment Q.
+    A leg whose rest twist is off by a half turn bends its knee backwards: negative."""
+    qc = processing.np_matrix_to_quat(C)
+    out = []
+    for side in ("L_", "R_"):
+        h, k = S.JOINT_INDEX[side + "Hip"], S.JOINT_INDEX[side + "Knee"]
+        g = [processing.np_quat_mul(processing.np_quat_mul(
+            processing.np_quat_mul(qc, rot_s[:, src_of[j]]), processing.np_quat_conj(qc)), Q[j])
+            for j in (h, k)]
+        local = processing.np_quat_mul(processing.np_quat_conj(g[0]), g[1])
+        out.append(np.sign(local[:, 0]) * local[:, 2])
+    return float(np.mean(out))
 
 
 def _retarget_host(pos_s, rot_s, C, Q, src_of):
@@ -638,6 +656,9 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
     else:
         C = motion_to_world(rig, joint_map, pos_s, up, left)
         Q = posed_rest_alignment(rig, joint_map, C, offsets)
+        Q_left = posed_rest_alignment(rig, joint_map, C, offsets, fold="left")
+        if knee_flexion(rot_s, C, Q_left, src_of) > knee_flexion(rot_s, C, Q, src_of):
+            Q = Q_left
     pelvis, local = _retarget_host(pos_s, rot_s, C, Q, src_of)
     out_pos = pelvis.astype(np.float64) * float(scale)
     info = dict(C=C, Q=Q, scale=float(scale), rest="standing" if standing else "posed")
