@@ -320,3 +320,113 @@ def test_known_pose_left_knee_bent_90_degrees(imported):
         assert np.degrees(2 * np.arccos(min(1.0, abs(q[0])))) == pytest.approx(rest_bend, abs=0.3)
         leg = pos[t, J[j.replace("Knee", "Ankle")]] - pos[t, J[j.replace("Knee", "Hip")]]
         assert leg[2] / np.linalg.norm(leg) < -0.9999, (t, j)
+
+
+# --- what the check and the mapper refuse --------------------------------------------------------
+
+
+def test_wrong_up_axis_is_an_error_that_says_what_to_try(tmp_path):
+    path = _write(tmp_path, "lafan")
+    for up in ("z", "-y", "-z"):
+        with pytest.raises(ClipError) as e:
+            load_bvh(path, up=up)
+        msg = str(e.value)
+        assert msg.startswith(path) and "does not look like a human body" in msg, msg
+        assert "--up-axis" in msg and "--units" in msg and "rig-map" in msg
+    with pytest.raises(ClipError, match="left axis"):  # x is this file's left
+        load_bvh(path, up="x")
+
+
+def test_wrong_units_is_an_error_naming_the_legs(tmp_path):
+    path = _write(tmp_path, "lafan")
+    with pytest.raises(ClipError, match=r"legs are 85 m long .*read in m.*--units"):
+        load_bvh(path, units="m")
+    assert load_bvh(path, units="cm").meta["units"] == "cm"
+    with pytest.raises(ClipError, match="units 'furlong'"):
+        load_bvh(path, units="furlong")
+
+
+def test_the_check_passes_a_clip_lying_on_the_floor_and_can_be_turned_off(tmp_path):
+    from mjxrestore.motion.plausibility import body_problems
+
+    # A standing clip turned to lie on its back on the floor (trunk horizontal, all low).
+    path = _write(tmp_path, "vicon")
+    clip = load_bvh(path)
+    pos = P.np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                               S.REST_OFFSETS)
+    pos = pos - pos[:, :1] * [1, 1, 0]  # in place
+    lying = pos[..., [2, 1, 0]]  # x <-> z: the head along +x
+    lying[..., 2] += 0.1 - lying[..., 2].min()
+    assert body_problems(lying) == []
+    lifted = lying.copy()
+    lifted[..., 2] += 1.5  # the same body floating 1.5 m up: never upright, not on the floor
+    assert "never upright" in body_problems(lifted)[0]
+    upside_down = pos.copy()
+    upside_down[..., 2] = 2.0 - upside_down[..., 2]
+    assert body_problems(upside_down)
+
+
+def test_unmappable_rigs_stay_a_clear_error(tmp_path):
+    names, parents, offsets, _ = VICON.skeleton()
+    bad = [n.replace("L", "").replace("R", "") for n in names]  # no side marks at all
+    with pytest.raises(ClipError, match="no joint name marks a side"):
+        automap.auto_map(bad, parents, offsets, "x.bvh")
+    # Legs named as arms where the tree puts legs: the part words contradict the tree.
+    roles = [VICON.names.get(n, n) for n in names]
+    swapped = [r.replace("Knee", "Elbow") if "Knee" in r else r for r in roles]
+    with pytest.raises(ClipError, match="named like an arm part"):
+        automap.auto_map(swapped, parents, offsets, "x.bvh")
+
+
+@pytest.mark.parametrize("name,side", [
+    ("LeftUpLeg", "L"), ("RightHand", "R"), ("HipLeft", "L"), ("Left_Hip", "L"), ("L_Hip", "L"),
+    ("l_hip", "L"), ("hip_r", "R"), ("thigh.L", "L"), ("upper_arm.R", "R"), ("Hip L", "L"),
+    ("LHipJoint", "L"), ("RThigh", "R"), ("mixamorig:LeftArm", "L"), ("LeftUp", "L"),
+    ("RightUp", "R"), ("Hips", None), ("LowerBack", None), ("Root", None), ("spine.001", None),
+    ("Neck", None), ("Reference", None),
+])
+def test_side_marks(name, side):
+    assert automap.side_of(name) == side
+
+
+def test_hip_means_thigh_and_shoulder_means_upper_arm_by_position(tmp_path):
+    names, parents, offsets, _ = VICON.skeleton()
+    real = [VICON.names.get(n, n) for n in names]
+    m = automap.auto_map(real, parents, offsets, "vicon.bvh")
+    assert m["L_Hip"] == "LeftHip" and m["L_Knee"] == "LeftKnee" and m["L_Ankle"] == "LeftAnkle"
+    assert m["L_Collar"] == "LeftCollar" and m["L_Shoulder"] == "LeftShoulder"
+    assert m["Spine1"] == "Chest" and m["Spine3"] == "Chest2" and "Spine2" not in m
+    # A root joint above the hips (exporters' "Reference") changes nothing.
+    ref = ["Reference"] + real
+    m2 = automap.auto_map(ref, [-1] + [p + 1 for p in parents], np.vstack([[0, 0, 0], offsets]))
+    assert m2 == m
+
+
+# --- what real exporters write -------------------------------------------------------------------
+
+
+def test_reader_takes_what_exporters_write(tmp_path):
+    text = (tmp_path / "v.bvh")
+    VICON.write(text)
+    src = text.read_text()
+    # Blank lines, trailing spaces and tabs, 'End site' spellings, a BOM, 'Frames 40' headers.
+    src = src.replace("End Site", "End site", 1).replace("\n{", "\n\n{\t ", 3)
+    src = src.replace("Frames: 40", "Frames 40")
+    body = src.split("Frame Time:")
+    src = body[0] + "Frame Time:" + body[1].replace("\n", " \t\n\n", 5)
+    (tmp_path / "w.bvh").write_bytes(b"\xef\xbb\xbf" + src.encode())
+    a, b = load_bvh(str(tmp_path / "v.bvh")), load_bvh(str(tmp_path / "w.bvh"))
+    np.testing.assert_allclose(np.asarray(a.local_rot), np.asarray(b.local_rot), atol=1e-6)
+    # A count far off the lines present is still refused (a truncated file).
+    short = src.replace("Frames 40", "Frames 80")
+    (tmp_path / "s.bvh").write_text(short)
+    with pytest.raises(ClipError, match="'Frames: 80' but the file has 40 motion lines"):
+        parse_bvh(str(tmp_path / "s.bvh"))
+
+
+def test_position_channels_on_every_joint_or_only_the_root_give_the_same_motion(tmp_path):
+    only_root = RigSpec(VICON.names, unit=0.01, world=VICON.world, order="ZXY")
+    a = load_bvh(VICON.write(tmp_path / "all.bvh"))
+    b = load_bvh(only_root.write(tmp_path / "root.bvh"))
+    np.testing.assert_allclose(np.asarray(a.local_rot), np.asarray(b.local_rot), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(a.root_pos), np.asarray(b.root_pos), atol=1e-6)

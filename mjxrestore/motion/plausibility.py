@@ -8,8 +8,9 @@ every human capture shows, on the SMPL-24 joint positions (z up, metres):
 - the trunk (pelvis -> neck) is upright in some frames, or the body stays near the floor (lying,
   crawling); a clip that turns over (flips, rolls, get-ups) must still stand or lie at some point;
 - in upright frames the head is above the pelvis and a foot is the lowest joint;
-- on a grounded clip, upright frames carry the pelvis at a standing-to-sitting height
-  (0.35-1.6 m) and the pelvis does not rise beyond 2 m for more than 5 % of the clip.
+- on a grounded clip (the soles' floor at z = 0) no joint is far below the floor in the median
+  frame, upright frames carry the pelvis at a standing-to-sitting height (0.35-1.6 m) and the
+  pelvis does not rise beyond 2 m for more than 5 % of the clip.
 
 The thresholds have margin on every shipped clip (the acrobatic DeepMimic ones included: the
 backflip is upright in 60 % of its frames, the crawl near the floor in all, getup_faceup sits
@@ -33,6 +34,7 @@ MIN_HEAD_ABOVE = 0.75   # share of upright frames with the head above the pelvis
 PELVIS_RANGE_M = (0.35, 1.6)  # pelvis height of an upright trunk, standing to sitting
 MIN_PELVIS_IN_RANGE = 0.4     # share of upright frames with the pelvis in that range
 MAX_PELVIS_M = 2.0      # 95th percentile of the pelvis height
+BELOW_FLOOR_M = 0.15    # a joint centre this far below the grounded floor in the median frame
 
 _FEET = [S.JOINT_INDEX[n] for n in ("L_Ankle", "R_Ankle", "L_Foot", "R_Foot")]
 
@@ -46,9 +48,16 @@ def body_problems(pos: np.ndarray, grounded: bool = True) -> list[str]:
     cos = trunk[:, 2] / np.maximum(np.linalg.norm(trunk, axis=-1), 1e-9)
     upright = cos > UPRIGHT_COS
     near_floor = pos[..., 2].max(axis=-1) - pos[..., 2].min(axis=-1) < NEAR_FLOOR_M
+    out = []
     if grounded:
         near_floor = pos[..., 2].max(axis=-1) < NEAR_FLOOR_M
-    out = []
+        low = float(np.median(pos[..., 2].min(axis=-1)))
+        if low < -BELOW_FLOOR_M:
+            lowest = S.JOINT_NAMES[int(np.bincount(pos[..., 2].argmin(axis=-1)).argmax())]
+            out.append(f"the body reaches {-low:.2f} m below the floor its feet stand on "
+                       f"(median frame, mostly the {lowest}): it stands upside down or the feet "
+                       f"are not where the legs end")
+            return out
     tilt = np.degrees(np.arccos(np.clip(np.median(cos), -1.0, 1.0)))
     if upright.mean() < MIN_UPRIGHT and near_floor.mean() < MIN_NEAR_FLOOR:
         out.append(f"the body is never upright: the trunk (pelvis -> neck) is upright in "
