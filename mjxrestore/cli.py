@@ -35,7 +35,7 @@ def _add_format_args(p):
     p.add_argument("--which", default=None, choices=["global", "incam"],
                    help="GVHMR: which parameter set to read (default global)")
     p.add_argument("--up-axis", default=None,
-                   help="BVH: the file's up axis (y, z, -y, ...); detected if omitted")
+                   help="BVH: the file's up axis (y, z, --up-axis=-y, ...); detected if omitted")
     p.add_argument("--units", default=None, choices=["auto", "m", "cm", "mm", "inch"],
                    help="BVH: the file's length unit; detected from the legs' length if omitted")
 

@@ -333,7 +333,7 @@ def _check_bones(rig: RT.SourceRig, joint_map, units: str, f: float, path: str,
 
 
 def _hint(path) -> str:
-    return (f"Try --up-axis (the file's up axis: y, z, -y, ...), --units (m, cm, mm, inch) or a "
+    return (f"Try --up-axis=AXIS (the file's up axis: y, z, -y, ...), --units (m, cm, mm, inch) or a "
             f"joint map: `mjxrestore rig-map {path} > map.yaml` writes the one used, to edit and "
             f"pass as --rig-map map.yaml")
 
