@@ -51,8 +51,9 @@ class RigSpec:
     a standing T-pose with offsets in world axes. `world` = (up, left) axes of the file."""
 
     def __init__(self, names, unit, world, posed=None, order="ZYX", all_positions=False,
-                 fold="forward"):
+                 fold="forward", turn=None):
         self.names = names  # role -> joint name
+        self.turn = turn  # a rotation the root applies on top (an exporter's axis change)
         self.unit, self.world, self.posed, self.order = unit, world, posed, order
         self.all_positions = all_positions
         self.fold = fold  # the axis a posed rig's standing frames fold its legs down about
@@ -166,11 +167,12 @@ class RigSpec:
             for j, role in enumerate(names):
                 if role.endswith("_end"):
                     continue
+                turn = np.eye(3) if self.turn is None or j else self.turn
                 if j == 0 or self.all_positions:
                     p = (up_w * pelvis_h + fwd_w * SPEED * t / FPS) / self.unit if j == 0 \
                         else offsets[j]
-                    row += list(p)
-                m = R.get(role, np.eye(3))
+                    row += list(turn @ p)
+                m = turn @ R.get(role, np.eye(3))
                 row += list(Rotation.from_matrix(m).as_euler(self.order, degrees=True))
             out.append(" ".join(f"{x:.6f}" for x in row) + (" " if tabs else ""))
         text = ("\r\n" if crlf else "\n").join(out) + "\n"
@@ -335,6 +337,22 @@ def test_wrong_up_axis_is_an_error_that_says_what_to_try(tmp_path):
         assert "--up-axis" in msg and "--units" in msg and "rig-map" in msg
     with pytest.raises(ClipError, match="left axis"):  # x is this file's left
         load_bvh(path, up="x")
+
+
+def test_the_error_names_the_up_axis_that_would_pass(tmp_path):
+    # Rest offsets y up (a T-pose), but the root turns the whole take to z up (+90 degrees about
+    # x), as some exporters write: the rest pose's "up" is wrong for the motion.
+    spec = RigSpec(VICON.names, unit=0.01, world=VICON.world, order="ZXY",
+                   turn=_rot([1, 0, 0], 90.0))
+    path = spec.write(tmp_path / "turned.bvh")
+    with pytest.raises(ClipError) as e:
+        load_bvh(path)
+    msg = str(e.value)
+    assert "read from the file was y; with --up-axis=z the motion passes" in msg, msg
+    clip = load_bvh(path, up="z")
+    pos = P.np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                               S.REST_OFFSETS)
+    assert pos[0, J["Head"], 2] > pos[0, J["Pelvis"], 2] + 0.5
 
 
 def test_wrong_units_is_an_error_naming_the_legs(tmp_path):

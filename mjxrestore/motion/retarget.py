@@ -451,6 +451,21 @@ def rest_is_standing(rig: SourceRig, joint_map: Mapping[str, str]) -> bool:
     return True
 
 
+def _rest_axes_agree(rig: SourceRig, joint_map: Mapping[str, str], up, left) -> bool:
+    """Whether given axes (None: not given) are the ones the standing rest itself shows. When
+    they are not (a file whose root turns the whole take, rest y up but motion z up), the rest is
+    a body turned in the world and is aligned as a posed rest."""
+    if up is None and left is None:
+        return True
+    try:
+        C = source_to_world(rig, joint_map)
+    except ClipError:
+        return False
+    ok = up is None or np.allclose(C[2], _axis_vector(up, "up", rig.source), atol=1e-6)
+    return ok and (left is None or np.allclose(C[1], _axis_vector(left, "left", rig.source),
+                                               atol=1e-6))
+
+
 def _lateral(pos, rig, joint_map, up):
     """Right -> left across the hips (or the shoulders where the hips coincide), normal to `up`;
     None when neither pair is apart."""
@@ -626,7 +641,8 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
       local_rot: [T, J, 4] source local rotations (w, x, y, z), joint 0 global.
       local_pos: optional [T, J, 3] per-frame translations (see `source_fk`).
       up, left: source axes ('y', '-z', or 3-vectors); detected when None, from the rest pose
-        when it is a standing body (`rest_is_standing`), else from the motion.
+        when it is a standing body (`rest_is_standing`), else from the motion. Axes given that
+        differ from a standing rest's own align it as a posed rest (`posed_rest_alignment`).
       scale: source units -> metres; default SMPL leg length / source leg length.
       offsets: [24, 3] SMPL rest offsets the result is meant for.
     Returns:
@@ -649,7 +665,7 @@ def retarget(rig: SourceRig, root_pos, local_rot, joint_map: Mapping[str, str], 
         raise ClipError(f"{rig.source}: field 'motion': expected local_pos "
                         f"[{T}, {rig.num_joints}, 3], got {list(np.shape(local_pos))}")
     pos_s, rot_s = _source_fk64(rig.parents, rig.offsets, root_pos, local_rot, local_pos)
-    standing = rest_is_standing(rig, joint_map)
+    standing = rest_is_standing(rig, joint_map) and _rest_axes_agree(rig, joint_map, up, left)
     if standing:
         C = source_to_world(rig, joint_map, up, left)
         Q = rest_alignment(rig, joint_map, C, offsets)

@@ -27,7 +27,7 @@ from mjxrestore.motion import plausibility
 from mjxrestore.motion import retarget as RT
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError, atomic_write_text
-from mjxrestore.motion.processing import np_quat_mul
+from mjxrestore.motion.processing import np_joint_positions, np_quat_mul
 
 _ROT = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -396,8 +396,8 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
     local_pos = trans if any(has_pos[1:]) else None
     if map_name == "smpl" and scale is None:
         scale = 1.0
-    root, local, _ = RT.retarget(bvh.rig, root_pos, rot, joint_map, local_pos=local_pos, up=up,
-                                 left=left, scale=scale)
+    root, local, info = RT.retarget(bvh.rig, root_pos, rot, joint_map, local_pos=local_pos,
+                                    up=up, left=left, scale=scale)
     if ground is None:
         ground = map_name != "smpl"
     meta = {"name": os.path.splitext(os.path.basename(path))[0], "rig": map_name,
@@ -407,8 +407,39 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
             "dropped_first_frame": drop}
     clip = RT.finish_clip(root, local, path, meta, fps=bvh.fps, out_fps=fps, ground=ground)
     if check:
-        plausibility.check_clip(clip, path, grounded=ground, hint=_hint(path))
+        try:
+            plausibility.check_clip(clip, path, grounded=ground, hint=_hint(path))
+        except ClipError as e:
+            if up is not None:
+                raise
+            used = _axis_name(info["C"][2])
+            fits = [a for a in ("y", "z", "x", "-y", "-z", "-x") if a != used
+                    and _plausible_with_up(bvh.rig, root_pos, rot, joint_map, local_pos, a,
+                                           scale, bvh.fps, ground)]
+            if not fits:
+                raise
+            raise ClipError(f"{e} The up axis read from the file was {used}; with "
+                            f"{' or '.join(f'--up-axis={a}' for a in fits)} the motion passes "
+                            f"the check.") from None
     return clip
+
+
+def _axis_name(v) -> str:
+    k = int(np.argmax(np.abs(v)))
+    return ("-" if v[k] < 0 else "") + "xyz"[k]
+
+
+def _plausible_with_up(rig, root_pos, rot, joint_map, local_pos, up, scale, fps, ground) -> bool:
+    """Whether the motion retargeted with this up axis passes the plausibility check."""
+    try:
+        root, local, _ = RT.retarget(rig, root_pos, rot, joint_map, local_pos=local_pos, up=up,
+                                     scale=scale)
+        clip = RT.finish_clip(root, local, rig.source, {}, fps=fps, ground=ground)
+        pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                                 S.REST_OFFSETS)
+    except ClipError:
+        return False
+    return not plausibility.body_problems(pos, grounded=ground)
 
 
 def _torso_length(rig: RT.SourceRig, joint_map) -> float:
