@@ -51,9 +51,11 @@ class RigSpec:
     a standing T-pose with offsets in world axes. `world` = (up, left) axes of the file."""
 
     def __init__(self, names, unit, world, posed=None, order="ZYX", all_positions=False,
-                 fold="forward", turn=None):
+                 fold="forward", turn=None, root=None, bend=True):
         self.names = names  # role -> joint name
         self.turn = turn  # a rotation the root applies on top (an exporter's axis change)
+        self.root = root  # t -> root position (m, world), instead of walking forward
+        self.bend = bend  # bend the left knee (frames 10-30)
         self.unit, self.world, self.posed, self.order = unit, world, posed, order
         self.all_positions = all_positions
         self.fold = fold  # the axis a posed rig's standing frames fold its legs down about
@@ -122,7 +124,7 @@ class RigSpec:
             for s in "LR":
                 R[s + "hip"] = _rot(f if self.fold == "forward" else l, 180.0)
                 R[s + "ankle"] = _rot(l, sign * 90.0)
-            R["Lknee"] = _rot(l, -sign * _knee_angle(t))
+            R["Lknee"] = _rot(l, -sign * _knee_angle(t) * self.bend)
             R["Lcollar"], R["Rcollar"] = _rot(-f, 90.0), _rot(f, 90.0)   # out to the sides
             R["Lshoulder"], R["Rshoulder"] = _rot(-f, 90.0), _rot(f, 90.0)  # arms hang down
         else:
@@ -171,7 +173,9 @@ class RigSpec:
                 if j == 0 or self.all_positions:
                     p = (up_w * pelvis_h + fwd_w * SPEED * t / FPS) / self.unit if j == 0 \
                         else offsets[j]
-                    row += list(turn @ p)
+                    if j == 0 and self.root is not None:
+                        p = np.asarray(self.root(t), float) / self.unit
+                    row += list(turn @ p if self.root is None or j else p)
                 m = turn @ R.get(role, np.eye(3))
                 row += list(Rotation.from_matrix(m).as_euler(self.order, degrees=True))
             out.append(" ".join(f"{x:.6f}" for x in row) + (" " if tabs else ""))
@@ -353,6 +357,24 @@ def test_the_error_names_the_up_axis_that_would_pass(tmp_path):
     pos = P.np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
                                S.REST_OFFSETS)
     assert pos[0, J["Head"], 2] > pos[0, J["Pelvis"], 2] + 0.5
+
+
+def test_a_take_lying_on_the_floor_is_not_stood_up(tmp_path):
+    # LAFAN1's rig on its back for the whole take (-90 degrees about left: the head along -z, the
+    # front up), sliding head first along the floor: the pelvis -> head direction says "up is
+    # -z", the floor (the lowest joint's level, constant along y only) says y.
+    spec = RigSpec(LAFAN.names, unit=0.01, world=LAFAN.world, posed=LAFAN.posed, order="ZYX",
+                   turn=_rot([1, 0, 0], -90.0), root=lambda t: (0.0, 0.12, -0.5 * t / FPS),
+                   bend=False)  # (a knee bent the rig's way would go into the floor)
+    clip = load_bvh(spec.write(tmp_path / "lying.bvh"))
+    pos = P.np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                               S.REST_OFFSETS)
+    assert pos[..., 2].max() < 0.6  # on the floor, not stood up
+    trunk = pos[:, J["Neck"]] - pos[:, J["Pelvis"]]
+    assert np.all(np.abs(trunk[:, 2]) / np.linalg.norm(trunk, axis=-1) < 0.2)  # horizontal
+    # Facing up: SMPL's pelvis forward axis points up.
+    fwd = P.np_quat_rotate(np.asarray(clip.local_rot)[:, 0], np.array([1.0, 0.0, 0.0]))
+    assert np.all(fwd[:, 2] > 0.95)
 
 
 def test_wrong_units_is_an_error_naming_the_legs(tmp_path):

@@ -501,17 +501,37 @@ def motion_to_world(rig: SourceRig, joint_map: Mapping[str, str], pos_s: np.ndar
                     left=None) -> np.ndarray:
     """The axes rotation C [3, 3] (as `source_to_world`) for a rig whose zero pose is not
     standing: up is the mean pelvis -> head direction over the motion's frames (source FK positions
-    `pos_s` [T, J, 3]), left the first frame's hip axis, each snapped to the nearest axis."""
+    `pos_s` [T, J, 3]) unless the floor says otherwise (FLOOR_SURE, FLOOR_DOUBT), left the first
+    frame's hip axis, each snapped to the nearest axis."""
     top = _top(joint_map)
     if up is None:
         d = (pos_s[:, rig.index(joint_map[top])] - pos_s[:, rig.index(joint_map["Pelvis"])])
         d = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
         mean = d.mean(axis=0)
-        if np.linalg.norm(mean) < 0.2:
+        # The floor: along the true up, the lowest joint stays at one level (the floor) in
+        # nearly every frame, standing, crawling or lying; along a wrong axis it travels with
+        # the body. A take that lies or crawls for most of its length (pelvis -> head mostly
+        # horizontal, along its direction of travel) is told by this, not by the head.
+        # A body lying still has a constant level along more than one axis (its back and its
+        # side): the axes are then tried in the order of BVH's conventions, y up first.
+        leg = leg_length(rig.rest_positions(), rig, joint_map)
+        spread = []
+        for k, sign in ((1, 1.0), (2, 1.0), (0, 1.0), (1, -1.0), (2, -1.0), (0, -1.0)):
+            a = np.zeros(3)
+            a[k] = sign
+            low = (pos_s @ a).min(axis=-1)
+            spread.append((float(np.percentile(low, 95) - np.percentile(low, 5)) / leg,
+                           float(mean @ a), a))
+        floors = [v for v in spread if v[0] < FLOOR_SURE and v[1] > -0.2]
+        u = _snap(mean) if np.linalg.norm(mean) >= 0.2 else None
+        head = None if u is None else next(v for v in spread if np.allclose(v[2], u))
+        if floors and (head is None or head[0] > FLOOR_DOUBT):
+            u = floors[0][2]
+        if u is None:
             raise ClipError(f"{rig.source}: cannot find the up axis: the rig's zero pose is not a "
-                            f"standing body and the pelvis -> head direction has no prevailing "
-                            f"direction over the motion; pass up='y' (--up-axis y, or 'z', ...)")
-        u = _snap(mean)
+                            f"standing body and neither the pelvis -> head direction nor the "
+                            f"floor has a prevailing direction over the motion; pass up='y' "
+                            f"(--up-axis y, or 'z', ...)")
     else:
         u = _axis_vector(up, "up", rig.source)
     if left is None:
@@ -528,6 +548,13 @@ def motion_to_world(rig: SourceRig, joint_map: Mapping[str, str], pos_s: np.ndar
                         f"pass up=... and left=... explicitly")
     lft = lft / np.linalg.norm(lft)
     return np.stack([np.cross(lft, u), lft, u])
+
+
+# motion_to_world's floor cue, in leg lengths: the lowest joint's level along an axis varying by
+# less than FLOOR_SURE (5th-95th percentile) marks the floor; along the head's axis by more than
+# FLOOR_DOUBT it is no floor (a jump's flight lifts it for fewer than 5 % of the frames).
+FLOOR_SURE = 0.15
+FLOOR_DOUBT = 0.5
 
 
 def _half_turn(axis):
