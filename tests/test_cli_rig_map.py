@@ -15,7 +15,8 @@ def test_info_prints_the_automatic_map(tmp_path, capsys):
     path = VICON.write(tmp_path / "vicon.bvh")
     assert main(["info", path]) == 0
     out = capsys.readouterr().out
-    assert "map 'auto', units cm" in out and "L_Hip=LeftHip" in out and "L_Shoulder=LeftShoulder" in out
+    assert "map 'auto', units cm" in out
+    assert "L_Hip=LeftHip" in out and "L_Shoulder=LeftShoulder" in out
 
 
 def test_rig_map_round_trip(tmp_path, capsys):
@@ -51,8 +52,8 @@ def test_up_axis_and_units_options(tmp_path, capsys):
 
 def test_unmappable_rig_is_an_error(tmp_path, capsys):
     path = tmp_path / "blob.bvh"
-    path.write_text("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n"
-                    " JOINT b\n {\n  OFFSET 0 1 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n"
+    path.write_text("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n"
+                    " CHANNELS 3 Xposition Yposition Zposition\n JOINT b\n {\n  OFFSET 0 1 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n"
                     "  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n}\nMOTION\nFrames: 2\n"
                     "Frame Time: 0.1\n0 0 0 0 0 0\n0 0 0 0 0 0\n")
     assert main(["rig-map", str(path)]) == 2

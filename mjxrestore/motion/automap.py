@@ -60,7 +60,8 @@ def side_of(name: str) -> str | None:
         return m.group(1)
     spaced = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", n)  # camelCase words
     words = [w for w in re.split(r"[\s._\-|]+", spaced.lower()) if w]
-    found = {("L" if w in ("l", "left") else "R") for w in words if w in ("l", "r", "left", "right")}
+    found = {("L" if w in ("l", "left") else "R") for w in words
+             if w in ("l", "r", "left", "right")}
     return found.pop() if len(found) == 1 else None
 
 
@@ -148,7 +149,8 @@ def auto_map(names, parents, offsets, source: str = "<rig>") -> dict[str, str]:
     pelvis = None
     for j in sorted(range(n), key=lambda j: level[j]):  # the shallowest qualifying joint
         legs = {s: _sided_child(tree, j, s) for s in ("L", "R")}
-        if all(k is not None and tree.depth[k] >= 3 for k in legs.values()) and tree.side[j] is None:
+        if tree.side[j] is None and all(k is not None and tree.depth[k] >= 3
+                                        for k in legs.values()):
             pelvis = j
             break
     if pelvis is None:
@@ -173,8 +175,8 @@ def auto_map(names, parents, offsets, source: str = "<rig>") -> dict[str, str]:
             out[p + "Foot"] = tree.names[chain[k + 3]]
         for c in chain[k:k + 3]:
             if _has(tree.names[c], _ARM_WORDS) and not _has(tree.names[c], _LEG_WORDS):
-                tree.fail(f"joint {tree.names[c]!r} sits in a leg chain (below {tree.names[pelvis]!r}) "
-                          f"but is named like an arm part")
+                tree.fail(f"joint {tree.names[c]!r} sits in a leg chain (below "
+                          f"{tree.names[pelvis]!r}) but is named like an arm part")
     # Arms: sided subtrees hanging off unsided joints above the pelvis, not the legs.
     upper = [j for j in tree.subtree(pelvis) if j not in tree.subtree(leg_roots["L"])
              and j not in tree.subtree(leg_roots["R"])]

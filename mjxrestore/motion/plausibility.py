@@ -69,7 +69,8 @@ def body_problems(pos: np.ndarray, grounded: bool = True) -> list[str]:
         lowest = pos[upright, :, 2].argmin(axis=-1)
         feet = np.isin(lowest, _FEET).mean()
         if feet < MIN_FEET_LOWEST:
-            names = [S.JOINT_NAMES[j] for j in np.bincount(lowest, minlength=24).argsort()[::-1][:2]]
+            common = np.bincount(lowest, minlength=S.NUM_JOINTS).argsort()[::-1][:2]
+            names = [S.JOINT_NAMES[j] for j in common]
             out.append(f"in the upright frames a foot is the lowest joint in only {feet:.0%} "
                        f"(mostly {', '.join(names)}): the legs do not reach the floor")
         head = (pos[upright, S.JOINT_INDEX["Head"], 2] > pelvis[upright, 2]).mean()

@@ -17,11 +17,13 @@ pose (T-pose, A-pose, arms down). Its motion reaches SMPL-24 in four steps:
    A rig whose zero pose is not a standing body (LAFAN1 and many MotionBuilder exports put every
    bone along its joint's local x, so the zero pose is a straight line: legs along the spine) is
    "posed": its up axis cannot be read from the rest pose, so `motion_to_world` reads it from the
-   motion (the mean pelvis -> head direction over the clip), and `posed_rest_alignment` first turns
-   SMPL's standing body onto the rig's rest body frame (rest spine = up, rest hip axis = left, for
-   every joint: in the zero pose all joint frames are the same), then aligns each bone as above,
-   folding a bone that points the opposite way about the body's left axis (a leg laid along the
-   spine), so that the lateral axis of a knee or elbow stays lateral.
+   motion (the mean pelvis -> head direction over the clip, or the floor where the take lies on
+   it), and `posed_rest_alignment` first turns SMPL's standing body onto the rig's rest body frame
+   (rest spine = up, rest hip axis = left, for every joint: in the zero pose all joint frames are
+   the same), then aligns each bone down its limb as above, a leg laid along the spine folded
+   down about the body's forward axis (LAFAN1) or its left axis, whichever bends SMPL's knees
+   forwards over the clip (`knee_flexion`). A standing rest given axes other than its own (the
+   root turning the whole take) is aligned the same way.
 4. The pelvis position is scaled by SMPL leg length / source leg length, so inches, centimetres and
    metres all come out in metres; no recentring (the horizontal start stays where the source's,
    scaled, is). Callers then resample and put the soles on the floor (`finish_clip`).

@@ -333,9 +333,9 @@ def _check_bones(rig: RT.SourceRig, joint_map, units: str, f: float, path: str,
 
 
 def _hint(path) -> str:
-    return (f"Try --up-axis=AXIS (the file's up axis: y, z, -y, ...), --units (m, cm, mm, inch) or a "
-            f"joint map: `mjxrestore rig-map {path} > map.yaml` writes the one used, to edit and "
-            f"pass as --rig-map map.yaml")
+    return (f"Try --up-axis=AXIS (the file's up axis: y, z, -y, ...), --units (m, cm, mm, "
+            f"inch) or a joint map: `mjxrestore rig-map {path} > map.yaml` writes the one used, "
+            f"to edit and pass as --rig-map map.yaml")
 
 
 def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up=None, left=None,
