@@ -3,7 +3,8 @@ LAFAN1 (y up, cm, every bone along its local x: the zero pose is a straight line
 spine), a MotionBuilder/Vicon rig (Hips, Chest, Chest2, LeftCollar, LeftShoulder = upper arm,
 LeftHip = thigh, ...; T-pose, 6 channels on every joint, CRLF and tabs), its Ab/LeftToes variant
 (z up, inches, bones along local z, a miscounted 'Frames:') and a Blender rigify-style rig (pelvis,
-spine, spine.001, thigh.L, upper_arm.L, ...; metres, bones along local y).
+spine, spine.001, thigh.L, upper_arm.L, ...; metres, bones along local y, and as Blender writes it: a
+standing T-pose in world axes).
 
 Each file is written from a known pose: the channel values are computed from per-joint rotations
 (a standing body walking forward at 1 m/s whose left knee bends to 90 degrees at frame 20, in the
@@ -219,8 +220,10 @@ RIGIFY = RigSpec(dict(pelvis="pelvis", spine0="spine", spine2="spine.001", neck=
 # backwards under LAFAN1's fold, which the importer sees from the motion.
 LEFT_FOLD = RigSpec(LAFAN.names, unit=0.01, world=((0, 1, 0), (1, 0, 0)),
                     posed=((1, 0, 0), (0, 0, 1)), order="ZYX", fold="left")
+# Blender's own BVH export writes the rest in world axes: rigify's names on a standing T-pose.
+RIGIFY_TPOSE = RigSpec(RIGIFY.names, unit=1.0, world=((0, 1, 0), (1, 0, 0)), order="ZXY")
 RIGS = {"lafan": LAFAN, "lafan_left_fold": LEFT_FOLD, "vicon": VICON, "vicon_ab": VICON_AB,
-        "rigify": RIGIFY}
+        "rigify": RIGIFY, "rigify_tpose": RIGIFY_TPOSE}
 UNIT_NAME = {0.01: "cm", 0.0254: "inch", 1.0: "m"}
 
 
