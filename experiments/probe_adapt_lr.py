@@ -1,8 +1,9 @@
 """How far each adaptation update moves the pretrained controller, per learning rate.
 
 `adapt` fine-tunes the shipped controller with PPO on one clip. This probe adapts the given clips
-at each given `adapt.learning_rate` and reports PPO's approx KL per iteration (how far one
-update moves the policy) beside the tracked share at every evaluation, to choose the rate. It is
+at each given `adapt.learning_rate` and reports the exact KL of each update (`ppo/update_kl`: how
+far one update moves the policy), the step size and the share of minibatch steps the trust region
+let the policy take, beside the tracked share at every evaluation, to choose the rate. It is
 a probe, not a benchmark: no timing is compared, and on CPU the config must be small.
 
   python experiments/probe_adapt_lr.py --clips kick,spinkick --lrs 1e-4,1e-5 -c configs/cpu.yaml \
@@ -40,11 +41,17 @@ def probe(clip, lr: float, files, overrides) -> dict:
     cfg = load_config(*files, overrides=list(overrides) + [f"adapt.learning_rate={lr}"])
     t0 = time.perf_counter()
     res = adapt(clip, config=cfg, progress=False)
-    kl = [float(h["ppo/approx_kl"]) for h in res.history]
+    # The exact policy change of each update (ppo/update_kl); PPO's approx KL is measured before
+    # each minibatch step, so it misses the last step and reads 0 for an update the trust region
+    # undid.
+    kl = [float(h.get("ppo/update_kl", h["ppo/approx_kl"])) for h in res.history]
     return {
         "learning_rate": lr, "seconds": time.perf_counter() - t0, "success": bool(res.success),
         "tracked_fraction": float(res.tracked_fraction), "best_iteration": res.best_iteration,
-        "approx_kl": kl, "reward_task": [float(h["reward/task"]) for h in res.history],
+        "update_kl": kl, "approx_kl": [float(h["ppo/approx_kl"]) for h in res.history],
+        "lr": [float(h["ppo/lr"]) for h in res.history],
+        "policy_step": [float(h.get("ppo/policy_step", 1.0)) for h in res.history],
+        "reward_task": [float(h["reward/task"]) for h in res.history],
         "kl_first": kl[0] if kl else None, "kl_median": float(np.median(kl)) if kl else None,
         "evaluations": [{"iteration": int(e["iteration"]), "tracked": float(e["tracked"]),
                          "mpjpe_g": float(e["mpjpe_g"])} for e in res.evaluations],

@@ -22,7 +22,15 @@ class AdaptConfig:
     unroll_length: int = 16
     num_minibatches: int = 4
     num_epochs: int = 4
-    learning_rate: float = 1e-4
+    learning_rate: float = 1e-4  # the first update's step size (then KL-adaptive)
+    # Adaptation keeps the prior: every update's policy change is bounded. A minibatch step after
+    # which the policy's approx KL to the rollout policy exceeds kl_stop is undone and the policy
+    # waits for the next iteration (`ppo.kl_stop`); the step size then follows PPO's KL-adaptive
+    # rule around `ppo.kl_target` (lr_schedule "kl_adaptive"; "fixed" keeps learning_rate). On
+    # 2026-12-23 (CPU) a fixed 1e-4 moved the shipped controller by a KL of 1,470-2,350 in its
+    # first update: the prior was overwritten in one step.
+    kl_stop: float = 0.05       # 0: no trust region
+    lr_schedule: str = "kl_adaptive"
     critic_warmup: int = 0      # first iterations train the value function only (the policy and
     #                             its observation normaliser are kept), then Adam restarts: the
     #                             pretrained critic was fitted to another reward (AMP style, all
@@ -57,6 +65,12 @@ class AdaptConfig:
             raise ValueError(f"adapt.window_s must be >= 0 (0: no windows) and "
                              f"adapt.window_overlap_s in [0, window_s), got window_s "
                              f"{self.window_s!r}, window_overlap_s {self.window_overlap_s!r}")
+        if self.kl_stop < 0:
+            raise ValueError(f"adapt.kl_stop must be >= 0 (0: no trust region), got "
+                             f"{self.kl_stop!r}")
+        if self.lr_schedule not in ("fixed", "kl_adaptive"):
+            raise ValueError(f"adapt.lr_schedule must be one of ('fixed', 'kl_adaptive'), got "
+                             f"{self.lr_schedule!r}")
         if self.learning_rate <= 0 or self.d_term <= 0 or self.success_threshold <= 0:
             raise ValueError("adapt.learning_rate, adapt.d_term and adapt.success_threshold must "
                              "be > 0")

@@ -119,7 +119,8 @@ def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
         residual=dataclasses.replace(cfg.env.residual, enabled=a.residual_forces))
     ppo = dataclasses.replace(cfg.ppo, unroll_length=a.unroll_length,
                               num_minibatches=a.num_minibatches, num_epochs=a.num_epochs,
-                              learning_rate=a.learning_rate)
+                              learning_rate=a.learning_rate, kl_stop=a.kl_stop,
+                              lr_schedule=a.lr_schedule)
     if header is not None:
         p = header["config"]["ppo"]
         ppo = dataclasses.replace(ppo, policy_sizes=list(p["policy_sizes"]),
