@@ -299,6 +299,10 @@ def cmd_eval_policy(args) -> int:
               "--config-humanoid to evaluate it on the config's humanoid", file=sys.stderr)
         return 2
     cfg = _load_cfg(args)
+    if args.held_out:
+        from mjxrestore.rl.run import held_out_paths
+
+        args.clips = list(args.clips) + held_out_paths()
     res = evaluate_export(args.policy, args.clips or None, cfg,
                           humanoid_from_policy=not args.config_humanoid)
     which = "of the config" if args.config_humanoid else "the policy was trained on"
@@ -575,6 +579,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "each clip: success rate, MPJPE_g, MPJPE, PA-MPJPE")
     p.add_argument("policy", help="policy export (policy.msgpack)")
     p.add_argument("--clips", nargs="*", default=[], help="motion files (default: shipped)")
+    p.add_argument("--held-out", action="store_true",
+                   help="evaluate on the shipped held-out split (rl.run.HELD_OUT_SPLIT: CMU "
+                   "01_01, run, dance_b, spinkick, face-up get-up), what a controller trained "
+                   "with train.holdout on it has not seen")
     p.add_argument("--json", default=None, help="also write the results here")
     p.add_argument("--config-humanoid", action="store_true",
                    help="simulate the humanoid of the config (-c, humanoid.* overrides) instead "
