@@ -136,10 +136,13 @@ class Clip:
         """Write the project's clip file (.npz). Atomic: a failure leaves no partial file.
 
         BVH and AMASS-style exports are in `mjxrestore.motion.export`; `save` picks them by
-        extension (`.bvh`, `.amass.npz`).
+        extension (`.bvh`, `.amass.npz`); any other extension is an error (`mjxrestore.outputs`),
+        not npz bytes under a name that says otherwise.
         """
+        from mjxrestore.outputs import CLIP_KINDS, kind_of
+
         path = os.fspath(path)
-        if path.endswith(".bvh") or path.endswith(".amass.npz"):
+        if kind_of(path, CLIP_KINDS, "motion file") != "clip":
             from mjxrestore.motion import export  # local: export imports kinematics
 
             return export.save_any(self, path)

@@ -44,16 +44,17 @@ def save_amass(clip: Clip, path, model=None, gender=None) -> str:
 def save_any(clip: Clip, path, **kw) -> str:
     """Save by extension: `.amass.npz` -> `save_amass`, `.bvh` -> `formats.bvh.save_bvh`,
     other `.npz` -> `Clip.save` (the project's clip file)."""
+    from mjxrestore.outputs import CLIP_KINDS, kind_of
+
     path = os.fspath(path)
-    if path.endswith(".amass.npz"):
+    kind = kind_of(path, CLIP_KINDS, "motion file")  # an unknown extension is an error
+    if kind == "amass":
         return save_amass(clip, path, **kw)
-    if path.endswith(".bvh"):
+    if kind == "bvh":
         from mjxrestore.motion.formats.bvh import save_bvh
 
         save_bvh(clip, path, **kw)
         return path
-    if path.endswith(".npz"):
-        if kw:
-            raise ValueError(f"{path}: options {sorted(kw)} do not apply to mjxrestore clip files")
-        return clip.save(path)
-    raise ValueError(f"{path}: unknown output extension (use .npz, .amass.npz or .bvh)")
+    if kw:
+        raise ValueError(f"{path}: options {sorted(kw)} do not apply to mjxrestore clip files")
+    return clip.save(path)
