@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjxrestore import stopping
 from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.adapt.windows import split_windows, stitch, window_frames
 from mjxrestore.env import imitation as E
@@ -534,6 +535,10 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             free = [c for c in range(S) if not active[c]]
         if not active.any():
             break
+        # Ctrl-C / SIGTERM under the command line (`stopping.StopOnSignal`): stop between
+        # iterations; the clips finished so far went to `on_result` already.
+        stopping.check(f"{where}: stopped at adaptation iteration {it}, {done} of {num} "
+                       f"{unit} finished")
         ts = time.perf_counter()
         first_step[0] = min(first_step[0], ts)
         states, m = _step(spec, env_params, stacked, jax.device_put(states, device),
