@@ -75,7 +75,8 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     summary = _adapt_summary(source.name, source, clip, res, model, elevated, correction)
     if corrected:  # the motion adaptation started from
         summary["physical_corrected"] = physical_summary(clip, model)
-    files = {} if out_dir is None else _write_restored(out_dir, res.clip, summary)
+    summary.update(run_record(policy, config))
+    files = {} if out_dir is None else _write_restored(out_dir, res.clip, summary, config)
     return Restored(clip=res.clip, adapt=res, corrected=corrected, files=files, summary=summary)
 
 
@@ -108,12 +109,44 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, elevated, co
     }
 
 
-def _write_restored(out_dir, clip: Clip, summary: dict) -> dict:
-    """restored.npz, restored.bvh and summary.json (written last: it marks the clip done) in
-    `out_dir`; returns their paths."""
+# The unit of every figure in a restore summary.json (its "units" key): a reader should not have
+# to look up whether "gp" is metres or millimetres.
+SUMMARY_UNITS = {
+    "frames": "frames", "fps": "frames/s", "iterations": "PPO iterations",
+    "best_iteration": "PPO iteration", "tracked_fraction": "share of the clip's frames (0-1)",
+    "windows": "count", "adapt_wall_time_s": "s", "compile_time_s": "s",
+    "elevated_spans_s": "s (start, end)", "physical.gp": "mm", "physical.gp_all": "mm",
+    "physical.gp_rate": "share of frames (0-1)", "physical.float": "mm",
+    "physical.float_rate": "share of frames (0-1)", "physical.fs": "mm/frame",
+    "physical.fs_contact": "share of sole samples (0-1)", "physical.sp": "mm",
+    "physical.sp_rate": "share of frames (0-1)", "physical.sp_share": "share (0-1)",
+}
+
+
+def run_record(policy, config) -> dict:
+    """What a restore summary records of its run: the package version, the policy it started
+    from (a path, or the shipped default's), the config file written beside it and the units."""
+    from mjxrestore import __version__
+    from mjxrestore.adapt.core import DEFAULT_POLICY
+
+    if config is not None and not policy:
+        policy = config.adapt.policy or None
+    if not isinstance(policy, (str, os.PathLike, type(None))):
+        policy = f"<{type(policy).__name__}>"  # a result or (params, header) given in Python
+    return {"version": __version__,
+            "policy": os.fspath(policy) if policy else f"{DEFAULT_POLICY} (shipped default)",
+            "config": "config.yaml", "units": SUMMARY_UNITS}
+
+
+def _write_restored(out_dir, clip: Clip, summary: dict, config=None) -> dict:
+    """restored.npz, restored.bvh, config.yaml (the resolved config, when given) and
+    summary.json (written last: it marks the clip done) in `out_dir`; returns their paths."""
+    from mjxrestore.config import load_config, save_config
+
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"npz": clip.save(out / "restored.npz"), "bvh": clip.save(out / "restored.bvh"),
+             "config": str(save_config(config or load_config(), out)),
              "summary": str(out / "summary.json")}
     atomic_write_text(files["summary"], json.dumps(summary, indent=2, default=_plain))
     return files
@@ -124,25 +157,26 @@ MOTION_SUFFIXES = (".bvh", ".txt", ".json", ".npz", ".pt", ".npy", ".pkl", ".pic
 
 def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
     """Motion files from files and folders (a folder's files of the supported suffixes, sorted,
-    recursively; files there that are not motions, e.g. a licence .txt, are left out with a
-    notice). A missing path or an empty folder is an error naming it."""
+    recursively). Only files that do not claim to be motion are left out, with a notice: those
+    of other suffixes, and a .txt that is prose, not JSON (a licence, a readme). A file that
+    claims to be motion and fails to load is an error of the run (`restore_many`), not left
+    out. A missing path or an empty folder is an error naming it."""
     from mjxrestore.motion.clip import ClipError
-    from mjxrestore.motion.io import detect_format
 
     found = []
     for item in inputs:
         path = pathlib.Path(item)
         if path.is_dir():
             here, skipped = [], []
-            for f in sorted(p for p in path.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES):
-                try:
-                    detect_format(f)
+            for f in sorted(p for p in path.rglob("*") if p.is_file()):
+                if f.suffix.lower() in MOTION_SUFFIXES and not _prose(f):
                     here.append(f)
-                except ClipError:
+                elif not f.name.startswith("."):
                     skipped.append(f.name)
             if skipped:
-                print(f"{who}: {path}: not motion files, left out: {', '.join(skipped)}",
-                      flush=True)
+                shown = ", ".join(skipped[:8]) + (f" and {len(skipped) - 8} more"
+                                                   if len(skipped) > 8 else "")
+                print(f"{who}: {path}: not motion files, left out: {shown}", flush=True)
             if not here:
                 raise ClipError(f"{path}: no motion files (expected {', '.join(MOTION_SUFFIXES)})")
             found += here
@@ -153,9 +187,23 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
     return found
 
 
+def _prose(path: pathlib.Path) -> bool:
+    """A .txt that is not JSON (its first non-blank character is not '{' or '['): a licence or
+    a readme beside DeepMimic clips. An empty one is not prose: a motion file cut short."""
+    if path.suffix.lower() != ".txt":
+        return False
+    try:
+        with open(path, "rb") as f:
+            head = f.read(256).lstrip()
+    except OSError:
+        return False
+    return bool(head) and head[:1] not in (b"{", b"[")
+
+
 def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | None = None,
                  slots: int | None = 8, progress: bool = True, smpl_model=None,
-                 skip_existing: bool = False, group_lengths: bool = True) -> list[Restored]:
+                 skip_existing: bool = False, group_lengths: bool = True,
+                 keep_going: bool = False, failed: list | None = None) -> list[Restored]:
     """PTM on many clips (`adapt_many`, `slots` clips at a time, the others waiting for a slot):
     a dataset restored on one GPU, one program per length class (`length_groups`: a clip is
     padded to less than twice its length, not to the longest clip's). Every input is loaded and
@@ -173,6 +221,11 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         interrupted run goes on where it stopped); their rows in summary.json are read back.
       group_lengths: False: every clip in one program, padded to the longest clip's bucket
         (one compilation; the better choice for a few clips of similar lengths).
+      keep_going: a motion file that fails to load is left out, listed in summary.json's
+        `failed` (and appended to `failed`, a list, as {"input", "error"}), instead of being
+        the run's error (the default: raised before anything compiles).
+    Stopped by Ctrl-C / SIGTERM under the command line (`stopping.Stopped`), the clips finished
+    so far are on disk (each with its summary.json), and `skip_existing` goes on from there.
     Returns:
       one Restored per clip adapted in this call (skipped clips have none).
     """
@@ -180,23 +233,39 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     from mjxrestore.adapt.core import adaptation_settings, resolve_policy, validate_clip
     from mjxrestore.adapt.windows import window_frames
     from mjxrestore.config import load_config
+    from mjxrestore import stopping
     from mjxrestore.metrics.physical import as_smpl_model
+    from mjxrestore.motion.clip import ClipError
     from mjxrestore.motion.io import load_clip
     from mjxrestore.motion.library import bucket_length
 
     cfg = config or load_config()
     model = None if smpl_model is None else as_smpl_model(smpl_model)
-    clips, files = [], []
+    clips, files, bad = [], [], []
     for x in inputs:
         if isinstance(x, Clip):
             clips.append(x)
             files.append(None)
             continue
         for f in motion_files([x]):
-            clips.append(load_clip(f))
+            try:
+                clips.append(load_clip(f))
+            except (ClipError, OSError) as e:  # the error names the file and the reason
+                if not keep_going:
+                    raise ClipError(f"{e} (restore-many: --keep-going leaves such files out)"
+                                    ) from None
+                bad.append({"input": str(f), "error": str(e)})
+                continue
             files.append(str(f))
+    if bad:
+        if progress:
+            print(f"restore-many: {len(bad)} file(s) failed to load, left out (--keep-going): "
+                  + "; ".join(b["error"] for b in bad), flush=True)
+        if failed is not None:
+            failed.extend(bad)
     if not clips:
-        raise ValueError("restore-many: no inputs given")
+        raise ValueError("restore-many: no inputs given" if not bad else
+                         "restore-many: no input loaded")
     names = _unique([c.name if f is None else pathlib.Path(f).stem for c, f in zip(clips, files)])
     out = None if out_dir is None else pathlib.Path(out_dir)
     if skip_existing and out is None:
@@ -217,7 +286,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         i = todo[k]
         clip, name = clips[i], names[i]
         summary = _adapt_summary(files[i] or clip.name, clip, clip, res, model, elevated[i])
-        written = {} if out is None else _write_restored(out / name, res.clip, summary)
+        summary.update(run_record(policy, cfg))
+        written = {} if out is None else _write_restored(out / name, res.clip, summary, cfg)
         restored[i] = Restored(clip=res.clip, adapt=res, corrected=False, files=written,
                                summary=summary)
         rows[name] = {"name": name, **summary}
@@ -237,18 +307,25 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
               f"{', '.join(map(str, padded))} frames), one program each", flush=True)
     results: dict[int, object] = {}
     calls = []
-    for g, length in zip(groups, padded):
-        got = adapt_many([clips[todo[k]] for k in g], policy=start, config=cfg,
-                         progress=progress, slots=slots, where="restore-many",
-                         on_result=lambda j, res, g=g: keep(g[j], res))
-        results.update(zip(g, got))
-        calls.append({"clips": [names[todo[k]] for k in g], "padded_to": length,
-                      "slots": min(slots or len(g), len(g)),
-                      "adapt_wall_time_s": got[0].batch_wall_time_s,
-                      "compile_time_s": got[0].compile_time_s})
+    try:
+        for g, length in zip(groups, padded):
+            got = adapt_many([clips[todo[k]] for k in g], policy=start, config=cfg,
+                             progress=progress, slots=slots, where="restore-many",
+                             on_result=lambda j, res, g=g: keep(g[j], res))
+            results.update(zip(g, got))
+            calls.append({"clips": [names[todo[k]] for k in g], "padded_to": length,
+                          "slots": min(slots or len(g), len(g)),
+                          "adapt_wall_time_s": got[0].batch_wall_time_s,
+                          "compile_time_s": got[0].compile_time_s})
+    except stopping.Stopped as e:  # the clips done so far are written; say what is kept
+        where = f" in {out} (each with its summary.json)" if out is not None else ""
+        go_on = "; go on with the same command and --skip-existing" if out is not None else ""
+        raise stopping.Stopped(e.signum, f"{e}: kept {len(restored) + len(done_before)} of "
+                               f"{len(clips)} clips{where}{go_on}") from None
     if out is not None:
         table = [rows[n] for n in names]
-        total = {"clips": table, "success_rate": float(np.mean([r["success"] for r in table])),
+        total = {"clips": table, "failed": bad,
+                 "success_rate": float(np.mean([r["success"] for r in table])),
                  "slots": min(slots or len(todo), len(todo)), "adapted_now": len(todo),
                  "adapt_wall_time_s": sum(c["adapt_wall_time_s"] for c in calls),
                  "compile_time_s": sum(c["compile_time_s"] for c in calls), "groups": calls}

@@ -297,8 +297,8 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     assert total["slots"] == 2
     for row, frames in zip(total["clips"], (16, 20, 18)):
         d = out / row["name"]
-        assert sorted(p.name for p in d.iterdir()) == ["restored.bvh", "restored.npz",
-                                                       "summary.json"]
+        assert sorted(p.name for p in d.iterdir()) == ["config.yaml", "restored.bvh",
+                                                       "restored.npz", "summary.json"]
         back = load_clip(d / "restored.npz")
         assert back.num_frames == frames == row["frames"] and back.fps == degraded_walk.fps
         assert row["iterations"] in (0, 1) and row["corrected"] is False
