@@ -77,7 +77,9 @@ def cmd_info(args) -> int:
 def cmd_convert(args) -> int:
     from mjxrestore.motion.io import load_clip
     from mjxrestore.motion.processing import mirror
+    from mjxrestore.outputs import CLIP_KINDS, check_file
 
+    check_file(args.output, [args.input], args.force, CLIP_KINDS, "motion file")
     clip = load_clip(args.input, format=args.format, fps=args.fps or None,
                      ground_align=not args.no_ground_align, **_format_kwargs(args))
     if args.mirror:
@@ -122,10 +124,12 @@ def _labels(args, paths) -> list[str]:
 
 def cmd_render(args) -> int:
     from mjxrestore.motion.io import load_clip
+    from mjxrestore.outputs import VIDEO_KINDS, check_file
     from mjxrestore.viz.render import render_video, video_kind
 
     try:
         video_kind(args.out)
+        check_file(args.out, args.clips, args.force, VIDEO_KINDS, "video")
         clips = [load_clip(p, fps=args.fps or None, **_format_kwargs(args)) for p in args.clips]
         labels = _labels(args, args.clips) if len(clips) > 1 or args.labels else None
         path = render_video(clips, args.out, width=args.width, height=args.height,
@@ -143,9 +147,13 @@ def cmd_plot(args) -> int:
     import json as _json
 
     from mjxrestore.motion.io import load_clip
+    from mjxrestore.outputs import PLOT_KINDS, check_file
     from mjxrestore.viz import plots
 
     try:
+        sources = [args.table] if args.kind == "metrics" else list(args.clips)
+        check_file(args.out, sources + [getattr(args, "signals", None)], args.force, PLOT_KINDS,
+                   "plot")
         if args.kind == "metrics":
             with open(args.table) as f:
                 data = _json.load(f)
@@ -203,6 +211,7 @@ def cmd_plot(args) -> int:
 
 def cmd_benchmark(args) -> int:
     from mjxrestore.bench import run_benchmark
+    from mjxrestore.outputs import check_folder
 
     stages = [s.strip() for s in args.stages.split(",") if s.strip()]
     if args.clips:  # `--clips a b key=value`: nargs="+" takes the overrides too; give them back
@@ -212,6 +221,7 @@ def cmd_benchmark(args) -> int:
         args.clips = [c for c in args.clips if c not in moved]
         args.overrides = list(args.overrides) + moved
     try:
+        check_folder(args.out, args.clips or (), args.force)
         run_benchmark(args.clips or None, degrade=args.degrade, stages=stages, out=args.out,
                       seed=args.seed, fps=args.fps, max_frames=args.max_frames or None,
                       save_clips=args.save_clips, smpl_model=args.smpl_model,
@@ -255,6 +265,10 @@ def cmd_eval_policy(args) -> int:
     # Overrides written after --clips land in it (both take any number of words): move them back.
     args.clips, moved = _split_overrides(args.clips)
     args.overrides = list(args.overrides) + moved
+    if args.json:
+        from mjxrestore.outputs import JSON_KINDS, check_file
+
+        check_file(args.json, [args.policy, *args.clips], args.force, JSON_KINDS, "results file")
     given = [o for o in args.overrides if o.split("=", 1)[0].startswith("humanoid.")]
     if given and not args.config_humanoid:
         print(f"mjxrestore eval-policy: error: {' '.join(given)}: the policy is evaluated on the "
@@ -285,9 +299,20 @@ def cmd_eval_policy(args) -> int:
 def cmd_adapt(args) -> int:
     from mjxrestore.adapt import adapt
     from mjxrestore.motion.io import load_clip
+    from mjxrestore.outputs import CLIP_KINDS, POLICY_KINDS, check_file
+    from mjxrestore.stopping import Stopped
 
+    inputs = [args.clip, args.policy]
+    check_file(args.out, inputs, args.force, CLIP_KINDS, "motion file")
+    if args.save_policy:
+        check_file(args.save_policy, inputs + [args.out], args.force, POLICY_KINDS, "policy")
     cfg = _load_cfg(args)
-    res = adapt(load_clip(args.clip, format=args.format), policy=args.policy or None, config=cfg)
+    try:
+        res = adapt(load_clip(args.clip, format=args.format), policy=args.policy or None,
+                    config=cfg)
+    except Stopped as e:
+        raise Stopped(e.signum, f"{e}: nothing written (the clip was not finished); run the "
+                      f"same command again (the compilation cache keeps its programs)") from None
     path = res.clip.save(args.out)
     if args.save_policy and res.windows:  # one controller per window (adapt.window_s)
         p = pathlib.Path(args.save_policy)
@@ -328,13 +353,29 @@ def restore_hint(summary: dict, max_iters: int) -> str | None:
     return hint
 
 
-def cmd_restore(args) -> int:
-    from mjxrestore.pipeline import restore
+RESTORE_FILES = ("restored.npz", "restored.bvh", "summary.json", "config.yaml")
 
+
+def _video_inputs(args) -> list:
+    return [args.input, args.masks, args.keypoints, args.camera, getattr(args, "policy", None),
+            args.smpl_model]
+
+
+def cmd_restore(args) -> int:
+    from mjxrestore.outputs import check_folder
+    from mjxrestore.pipeline import restore
+    from mjxrestore.stopping import Stopped
+
+    check_folder(args.out, _video_inputs(args), args.force, writes=RESTORE_FILES)
     cfg = _load_cfg(args)
-    r = restore(args.input, masks=args.masks, keypoints=args.keypoints, camera=args.camera,
-                policy=args.policy or None, config=cfg, out_dir=args.out,
-                smpl_model=args.smpl_model)
+    try:
+        r = restore(args.input, masks=args.masks, keypoints=args.keypoints, camera=args.camera,
+                    policy=args.policy or None, config=cfg, out_dir=args.out,
+                    smpl_model=args.smpl_model)
+    except Stopped as e:
+        raise Stopped(e.signum, f"{e}: nothing written to {args.out} (the clip was not "
+                      f"finished); run the same command with --force to start it again (the "
+                      f"compilation cache keeps its programs)") from None
     before, after = r.summary["physical_before"], r.summary["physical_after"]
     print(f"restored {args.input} -> {', '.join(r.files.values())}")
     print(f"  success {r.summary['success']}, {r.summary['iterations']} iterations, tracked "
@@ -349,6 +390,7 @@ def cmd_restore(args) -> int:
 
 
 def cmd_restore_many(args) -> int:
+    from mjxrestore.outputs import check_folder
     from mjxrestore.pipeline import restore_many
 
     # Overrides (key=value) may follow the inputs directly: both are positional (those after an
@@ -358,11 +400,17 @@ def cmd_restore_many(args) -> int:
     if not inputs:
         print("mjxrestore restore-many: error: no input files or folders given", file=sys.stderr)
         return 2
+    check_folder(args.out, inputs + [args.policy, args.smpl_model], args.force,
+                 skip_existing=args.skip_existing)
     cfg = _load_cfg(args)
+    failed: list[dict] = []
     results = restore_many(inputs, policy=args.policy or None, config=cfg, out_dir=args.out,
                            slots=args.slots or None, smpl_model=args.smpl_model,
                            skip_existing=args.skip_existing,
-                           group_lengths=not args.one_program)
+                           group_lengths=not args.one_program, keep_going=args.keep_going,
+                           failed=failed)
+    for f in failed:
+        print(f"failed (left out, --keep-going): {f['error']}")
     if not results:
         print(f"restore-many: every clip was restored before in {args.out}: nothing to do")
         return 0
@@ -382,12 +430,15 @@ def cmd_restore_many(args) -> int:
 
 
 def cmd_correct(args) -> int:
+    from mjxrestore.outputs import check_folder
     from mjxrestore.pipeline import correct_only
 
     if args.masks is None and args.keypoints is None:
         print("mjxrestore correct: error: neither --masks nor --keypoints given: nothing to check "
               f"{args.input} against", file=sys.stderr)
         return 2
+    check_folder(args.out, _video_inputs(args) + [args.model], args.force,
+                 writes=("corrected.npz", "corrected.bvh", "correction.json"))
     cfg = _load_cfg(args)
     _, summary, files = correct_only(args.input, masks=args.masks, keypoints=args.keypoints,
                                      camera=args.camera, model=args.model, config=cfg,
@@ -400,10 +451,16 @@ def cmd_correct(args) -> int:
     return 0
 
 
+def _add_force_arg(p, what: str = "an existing output"):
+    p.add_argument("--force", action="store_true", help=f"write over {what} (an input is "
+                   "never written over)")
+
+
 def _add_video_args(p):
     """INPUT, --out and the video's signals (restore and correct)."""
     p.add_argument("input")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (new or empty; see --force)")
+    _add_force_arg(p, "the files of an earlier run in a folder that is not empty")
     p.add_argument("--masks", default=None, help="folder of per-frame PNGs or an npz [T,H,W]")
     p.add_argument("--keypoints", default=None, help="COCO-17 keypoints (npz or JSON)")
     p.add_argument("--camera", default=None,
@@ -427,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjxrestore", description="Physically plausible human motion from video capture.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from mjxrestore import __version__
+
+    parser.add_argument("--version", action="version", version=f"mjxrestore {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("info", help="summarise a motion file (fps, length, root path, feet, NaN)")
@@ -443,6 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-ground-align", action="store_true",
                    help="keep the source's vertical placement")
     p.add_argument("--mirror", action="store_true", help="swap left and right")
+    _add_force_arg(p)
     _add_format_args(p)
     p.set_defaults(func=cmd_convert)
 
@@ -472,7 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--azimuth", type=float, default=None,
                    help="camera azimuth (degrees; default: the first clip's side)")
     p.add_argument("--gl", choices=["egl", "osmesa"], default=None,
-                   help="OpenGL backend (default: MUJOCO_GL, else egl with a GPU, osmesa without)")
+                   help="OpenGL backend (default: MUJOCO_GL, else egl, then osmesa, whichever works)")
+    _add_force_arg(p)
     _add_format_args(p)
     p.set_defaults(func=cmd_render)
 
@@ -485,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
         k = kinds.add_parser(kind, help=text)
         k.add_argument("clips", nargs="+", metavar="CLIP")
         k.add_argument("--out", required=True, help="output .png")
+        _add_force_arg(k)
         k.add_argument("--labels", default=None,
                        help="comma-separated labels (default: file names)")
         k.add_argument("--title", default=None)
@@ -498,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     k = kinds.add_parser("metrics", help="bars of a benchmark table, one row per bar")
     k.add_argument("table", help="benchmark summary.json (or a clip's clips/<name>.json)")
     k.add_argument("--out", required=True, help="output .png")
+    _add_force_arg(k)
     k.add_argument("--metrics", default=None, help="comma-separated metric keys")
     k.add_argument("--title", default=None)
     k.set_defaults(func=cmd_plot)
@@ -511,7 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stages", default="none",
                    help="comma-separated stages; 'none' is the degraded input, 'a+b' chains "
                    "(e.g. none,ptm,mcm+ptm)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (new or empty; see --force)")
+    _add_force_arg(p, "the files of an earlier run in a folder that is not empty")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--max-frames", type=int, default=0, help="keep the first N frames (0: all)")
@@ -524,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_benchmark)
     p = sub.add_parser("pretrain", help="pre-train the imitation controller (PPO+AMP); "
                        "key=v1,v2 overrides run a sweep, one run each")
+    _add_force_arg(p, "a run_dir that holds a run (train.resume=true goes on with it instead)")
     _add_config_args(p)
     p.set_defaults(func=cmd_pretrain)
 
@@ -531,7 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "each clip: success rate, MPJPE_g, MPJPE, PA-MPJPE")
     p.add_argument("policy", help="policy export (policy.msgpack)")
     p.add_argument("--clips", nargs="*", default=[], help="motion files (default: shipped)")
-    p.add_argument("--json", default=None, help="also write the results here")
+    p.add_argument("--json", default=None, help="also write the results here (.json)")
+    _add_force_arg(p)
     p.add_argument("--config-humanoid", action="store_true",
                    help="simulate the humanoid of the config (-c, humanoid.* overrides) instead "
                    "of the one the policy was trained on")
@@ -543,13 +610,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="restored clip (.npz, .bvh, .amass.npz)")
     p.add_argument("--policy", default=None, help="policy export to start from (default: the "
                    "shipped controller)")
-    p.add_argument("--save-policy", default=None, help="write the adapted policy here")
+    p.add_argument("--save-policy", default=None, help="write the adapted policy here "
+                   "(.msgpack)")
+    _add_force_arg(p)
     p.add_argument("--format", default=None)
     _add_config_args(p)
     p.set_defaults(func=cmd_adapt)
 
     p = sub.add_parser("train-inbetween", help="train the mask-conditioned diffusion "
                        "in-betweener of motion correction (orbax checkpoints in out_dir)")
+    _add_force_arg(p, "an out_dir that holds a run (resume=true goes on with it instead)")
     _add_config_args(p)
     p.set_defaults(func=cmd_train_inbetween)
 
@@ -567,7 +637,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="motion files and/or folders of them; config overrides key=value may "
                    "follow")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (new or empty; see --force and "
+                   "--skip-existing)")
+    _add_force_arg(p, "the clips of an earlier run in a folder that is not empty")
+    p.add_argument("--keep-going", action="store_true",
+                   help="a motion file that fails to load is left out (listed as failed in "
+                   "summary.json) instead of stopping the run before it starts")
     p.add_argument("--slots", type=int, default=8,
                    help="clips adapted at once (each with adapt.num_envs envs), the others "
                    "waiting for a slot that a finished clip leaves (default 8; 0: all at once)")
@@ -613,7 +688,32 @@ def _compile_cache() -> None:
               f"directory, or to '' to silence this)", file=sys.stderr)
 
 
+# Commands that stop cleanly on Ctrl-C / SIGTERM (`stopping.StopOnSignal`): where they stop,
+# or with a message when they stop at once. The trainers (pretrain, train-inbetween) hold their
+# own `GracefulStop` and report an early stop through `stopping.note_early_stop`.
+STOPPABLE = {
+    "restore": ("the next adaptation iteration", ""),
+    "restore-many": ("the next adaptation iteration (finished clips are kept)", ""),
+    "adapt": ("the next adaptation iteration", ""),
+    "benchmark": ("the next adaptation iteration or clip (finished clips are kept)", ""),
+    "correct": ("", "nothing written (the correction was not finished); run the same "
+                "command again"),
+}
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an OSError: the path(s) and the reason, without Python's error class."""
+    paths = " -> ".join(str(p) for p in (e.filename, e.filename2) if p is not None)
+    reason = e.strerror or str(e)
+    return f"{paths}: {reason}" if paths else reason
+
+
 def main(argv=None) -> int:
+    import contextlib
+    import signal
+
+    from mjxrestore import outputs, stopping
+
     parser = build_parser()
     # Overrides may come after options (`restore clip --out o adapt.num_envs=8`); argparse leaves
     # such trailing positionals unparsed, so they are added to the command's overrides here.
@@ -628,12 +728,46 @@ def main(argv=None) -> int:
 
     if args.command in COMPILING_COMMANDS:
         _compile_cache()
+    who = f"mjxrestore {args.command}"
+    outputs.forget_created()
+    stopping.take_early_stop()
+    boundary, at_once = STOPPABLE.get(args.command, (None, ""))
+    guard = (stopping.StopOnSignal(args.command, boundary, at_once) if boundary is not None
+             else contextlib.nullcontext())
+    # Everything a user did (a bad input, a bad output, a stop) ends in one line and an exit code
+    # a script can rely on: 2 for an error, 128 + the signal for a stop (130 Ctrl-C, 143 SIGTERM).
     try:
-        return args.func(args)
+        with guard:
+            code = args.func(args)
+            signum = stopping.requested()
+        if signum is not None:  # a stop that came after the last boundary: the work is done
+            print(f"{who}: {signal.Signals(signum).name} came after the last clip: everything "
+                  f"was finished and written", file=sys.stderr)
+            return 128 + signum
+        early = stopping.take_early_stop()
+        if early is not None:
+            print(f"{who}: stopped by {signal.Signals(early[0]).name} before the end: {early[1]}",
+                  file=sys.stderr)
+            return 128 + early[0]
+        return code
+    except stopping.Stopped as e:
+        outputs.remove_created()
+        print(f"{who}: stopped by {signal.Signals(e.signum).name}: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        outputs.remove_created()
+        print(f"{who}: aborted by a second Ctrl-C: files written before are kept whole (every "
+              f"write is a temporary file renamed when complete)", file=sys.stderr)
+        return 130
     # Bad input (ClipError is a ValueError; `correct` raises ValueError naming the clip and
     # field, e.g. a camera missing): the message, not a traceback.
-    except (ClipError, ConfigError, FileNotFoundError, ValueError) as e:
-        print(f"mjxrestore {args.command}: error: {e}", file=sys.stderr)
+    except (ClipError, ConfigError, ValueError) as e:
+        outputs.remove_created()
+        print(f"{who}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a path that cannot be read or written: the path and the reason
+        outputs.remove_created()
+        print(f"{who}: error: {os_error_line(e)}", file=sys.stderr)
         return 2
 
 
