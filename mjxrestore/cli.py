@@ -533,7 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--azimuth", type=float, default=None,
                    help="camera azimuth (degrees; default: the first clip's side)")
     p.add_argument("--gl", choices=["egl", "osmesa"], default=None,
-                   help="OpenGL backend (default: MUJOCO_GL, else egl, then osmesa, whichever works)")
+                   help="OpenGL backend (default: MUJOCO_GL, else EGL, then OSMesa, the first "
+                   "that works)")
     _add_force_arg(p)
     _add_format_args(p)
     p.set_defaults(func=cmd_render)

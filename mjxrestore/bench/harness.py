@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
+from mjxrestore import stopping
 from mjxrestore.bench.stages import resolve_stage
 from mjxrestore.bench.table import aggregate, to_csv, to_markdown
 from mjxrestore.motion.clip import Clip, ClipError, atomic_savez, atomic_write_text
@@ -209,44 +210,51 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
     rows = [CLEAN_ROW] + [row_name(s) for s in stages]
     per_row = {r: [] for r in rows}
     names, records = set(), []
-    for i, path in enumerate(paths, 1):
-        start = time.perf_counter()
-        clean = load_clip(path, fps=fps, ground_align=True)
-        if max_frames is not None and clean.num_frames > max_frames:
-            clean = clean.slice(0, max_frames)
-        if clean.num_frames < 3:
-            raise ClipError(f"{path}: benchmark needs >= 3 frames at {fps:g} fps, got "
-                            f"{clean.num_frames}")
-        name, k = clean.name, 2
-        while name in names:
-            name, k = f"{clean.name}-{k}", k + 1
-        names.add(name)
-        rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
-        bad, info = degrade_clip(clean, cfg, rng)
-        video = {k: np.asarray(v)
-                 for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
-        outputs = {CLEAN_ROW: clean}
-        for s in stages:
-            outputs[row_name(s)] = fns[s](bad, dict(video, config=config))
-        record = dict(clip=name, source=path, frames=clean.num_frames, fps=clean.fps,
-                      degrade=degrade, seed=seed, surface=surface,
-                      flawed_share=float(np.mean(np.asarray(info["flawed"]))),
-                      rows={r: evaluate(c, clean, video, bucket, model)
-                            for r, c in outputs.items()})
-        for r in rows:
-            per_row[r].append(record["rows"][r])
-        if save_clips:
-            folder = out / "clips" / name
-            for r, c in outputs.items():
-                c.save(str(folder / f"{r}.npz"))
-            atomic_savez(str(folder / "signals.npz"),
-                         dict(video, flawed=np.asarray(info["flawed"]),
-                              contact=np.asarray(info["contact"]), fps=np.float64(clean.fps)))
-        record["seconds"] = time.perf_counter() - start
-        _write_json(out / "clips" / f"{name}.json", record)
-        records.append(record)
-        if progress is not None:
-            progress(i, len(paths), record)
+    try:
+        for i, path in enumerate(paths, 1):
+            start = time.perf_counter()
+            clean = load_clip(path, fps=fps, ground_align=True)
+            if max_frames is not None and clean.num_frames > max_frames:
+                clean = clean.slice(0, max_frames)
+            if clean.num_frames < 3:
+                raise ClipError(f"{path}: benchmark needs >= 3 frames at {fps:g} fps, got "
+                                f"{clean.num_frames}")
+            name, k = clean.name, 2
+            while name in names:
+                name, k = f"{clean.name}-{k}", k + 1
+            names.add(name)
+            rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+            bad, info = degrade_clip(clean, cfg, rng)
+            video = {k: np.asarray(v)
+                     for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
+            outputs = {CLEAN_ROW: clean}
+            for s in stages:
+                stopping.check(f"benchmark: stopped before stage {s} of clip {name}")
+                outputs[row_name(s)] = fns[s](bad, dict(video, config=config))
+            record = dict(clip=name, source=path, frames=clean.num_frames, fps=clean.fps,
+                          degrade=degrade, seed=seed, surface=surface,
+                          flawed_share=float(np.mean(np.asarray(info["flawed"]))),
+                          rows={r: evaluate(c, clean, video, bucket, model)
+                                for r, c in outputs.items()})
+            for r in rows:
+                per_row[r].append(record["rows"][r])
+            if save_clips:
+                folder = out / "clips" / name
+                for r, c in outputs.items():
+                    c.save(str(folder / f"{r}.npz"))
+                atomic_savez(str(folder / "signals.npz"),
+                             dict(video, flawed=np.asarray(info["flawed"]),
+                                  contact=np.asarray(info["contact"]), fps=np.float64(clean.fps)))
+            record["seconds"] = time.perf_counter() - start
+            _write_json(out / "clips" / f"{name}.json", record)
+            records.append(record)
+            if progress is not None:
+                progress(i, len(paths), record)
+    except stopping.Stopped as e:  # Ctrl-C / SIGTERM: the clips done are in clips/<name>.json
+        raise stopping.Stopped(e.signum, f"{e}: kept clips/<name>.json of the {len(records)} "
+                               f"clip(s) done in {out}; the table (table.md, table.csv, "
+                               f"summary.json) needs a whole run: run the same command with "
+                               f"--force") from None
     table = {r: aggregate(per_row[r]) for r in rows}
     caption = (f"mjxrestore benchmark: {len(records)} clip(s) at {fps:g} fps, degrade preset "
                f"'{degrade}', seed {seed}. Errors against the clean clips; 'clean' is the "
