@@ -255,7 +255,7 @@ def cmd_pretrain(args) -> int:
 
     # One run per grid point (each in run_dir/runNNN), or one vmapped program over the points with
     # train.vmap_sweep=true; prints "[sweep i/n] ..." and "policy: ..." itself.
-    pretrain_grid(args.config, args.overrides)
+    pretrain_grid(args.config, args.overrides, force=args.force)
     return 0
 
 
@@ -330,8 +330,8 @@ def cmd_adapt(args) -> int:
 def cmd_train_inbetween(args) -> int:
     from mjxrestore.correct.train import train_inbetween_main
 
-    train_inbetween_main(args.overrides, config_files=tuple(args.config) or ("inbetween",))
-    return 0
+    return train_inbetween_main(args.overrides, config_files=tuple(args.config) or ("inbetween",),
+                                force=args.force)
 
 
 def restore_hint(summary: dict, max_iters: int) -> str | None:

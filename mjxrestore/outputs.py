@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import pathlib
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 
 CLIP_KINDS = {".amass.npz": "amass", ".npz": "clip", ".bvh": "bvh"}
 VIDEO_KINDS = {".mp4": "mp4", ".gif": "gif"}
@@ -142,3 +142,26 @@ def remove_created() -> None:
 def forget_created() -> None:
     """Start a new command: the folders earlier checks made are no longer its to remove."""
     _created.clear()
+
+
+def claim_run_dir(run_dir, resume: bool, force: bool, files: Callable[[pathlib.Path], list],
+                  key: str = "train.resume") -> None:
+    """A trainer's run folder, before anything compiles: one that holds a run (`files(run_dir)`
+    lists its files) is refused unless `resume` (`key`=true: go on with it) or `force` (those
+    files are deleted first); else a new run would append to the old logs, overwrite its
+    config and then fail on its checkpoints."""
+    import shutil
+
+    old = files(pathlib.Path(run_dir))
+    if not old or resume:
+        return
+    if not force:
+        names = ", ".join(p.name for p in old[:4]) + (", ..." if len(old) > 4 else "")
+        raise OutputError(f"{run_dir}: holds a run ({names}); pass {key}=true to go on with "
+                         f"it, --force to replace it (its checkpoints, logs and exports are "
+                         f"deleted), or choose another run folder")
+    for p in old:
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()

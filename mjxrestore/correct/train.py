@@ -46,7 +46,7 @@ from mjxrestore.motion import rotations as R
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion.library import bucket_length
 from mjxrestore.motion.processing import resample
-from mjxrestore.stopping import GracefulStop
+from mjxrestore.stopping import GracefulStop, note_early_stop
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 TRAIN_IMAGE_PX = 256  # side of the training cameras' image (masks are rendered into crops)
@@ -407,6 +407,10 @@ def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
     model = InbetweenModel(cfg, jax.device_get(state.ema), mean, std)
     if out_dir is not None:
         model.save(pathlib.Path(out_dir) / "model")
+    if stop.requested and int(state.step) < cfg.steps:  # the command line exits 130 / 143
+        where = f"saved in {out_dir} (checkpoints/, model/)" if out_dir is not None else "kept"
+        note_early_stop(stop, f"step {int(state.step)} of {cfg.steps} {where}; go on with the "
+                        f"same command and resume=true")
     return model, history
 
 
@@ -416,17 +420,27 @@ class InbetweenRunConfig:
 
     seed: int = 0
     out_dir: str = "runs/inbetween"
+    resume: bool = False  # go on from out_dir's checkpoints; without it a run there is refused
     inbetween: InbetweenConfig = dataclasses.field(default_factory=InbetweenConfig)
     correct: CorrectConfig = dataclasses.field(default_factory=CorrectConfig)
 
 
-def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[str] = ("inbetween",)
-                         ) -> int:
+INBETWEEN_RUN_FILES = ("checkpoints", "model", "config.yaml")
+
+
+def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[str] = ("inbetween",),
+                         force: bool = False) -> int:
     """`mjxrestore train-inbetween [key=value ...]`: train on `inbetween.clips`, write
-    `<out_dir>/config.yaml`, checkpoints and `<out_dir>/model`. Returns an exit code."""
+    `<out_dir>/config.yaml`, checkpoints and `<out_dir>/model`. Returns an exit code.
+
+    As `pretrain` does: an out_dir that holds a run is refused before anything compiles unless
+    `resume=true` (go on from its checkpoints) or `force` (its run is deleted first)."""
     from mjxrestore.config import load_config, save_config
+    from mjxrestore.outputs import claim_run_dir
 
     run = load_config(*config_files, overrides=list(overrides), schema=InbetweenRunConfig)
+    claim_run_dir(run.out_dir, run.resume, force,
+                  lambda d: [d / n for n in INBETWEEN_RUN_FILES if (d / n).exists()], "resume")
     cfg = run.inbetween
     os.makedirs(run.out_dir, exist_ok=True)
     save_config(run, run.out_dir)

@@ -32,7 +32,7 @@ from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import Checkpointer, save_policy
 from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
 from mjxrestore.rl.trainer import MemberHP, Trainer, TrainState, make_mesh
-from mjxrestore.stopping import GracefulStop
+from mjxrestore.stopping import GracefulStop, note_early_stop
 
 SHIPPED_MOTIONS = pathlib.Path(__file__).resolve().parent.parent / "data" / "motions"
 SELECT = ("eval", "reward")
@@ -230,7 +230,17 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     ckpt.close()
     if writer is not None:
         writer.close()
+    _note_stop(stop, int(state.iteration), cfg.train.iterations, run_dir)
     return export_policy(run_dir / "policy.msgpack", trainer, state, cfg)
+
+
+def _note_stop(stop: GracefulStop, it: int, total: int, run_dir) -> None:
+    """A run stopped by a signal before its last iteration: the command line exits 130 / 143
+    (a script can tell it from a finished run) and says how to go on."""
+    if stop.requested and it < total:
+        note_early_stop(stop, f"iteration {it} of {total} saved in {run_dir}/checkpoints and "
+                        f"exported as {run_dir}/policy.msgpack; go on with the same command "
+                        f"and train.resume=true")
 
 
 def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
@@ -589,6 +599,8 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
     ckpt.close()
     if writer is not None:
         writer.close()
+    if compiled is not None:
+        _note_stop(stop, it, tc.iterations, run_dir)
     return _export_members(trainer, members, states, point_cfgs, labels, it, sweep, run_dir)
 
 
@@ -629,15 +641,39 @@ def _export_members(trainer, members, states, point_cfgs, labels, it, sweep,
     return paths
 
 
+# What a training writes into its run_dir (`pretrain`, `pretrain_many`; a serial sweep's
+# runNNN/ folders hold the same): a run_dir holding any of these holds a run.
+RUN_FILES = ("checkpoints", "metrics.jsonl", "evals.jsonl", "tb", "config.yaml", "members.json",
+             "policy.msgpack", "policy.msgpack.json", "selection.json", "sweep.json")
+
+
+def run_files(run_dir) -> list[pathlib.Path]:
+    """The files and folders of an earlier training in `run_dir` (`RUN_FILES`, the per-seed
+    exports and a sweep's runNNN/ folders)."""
+    d = pathlib.Path(run_dir)
+    if not d.is_dir():
+        return []
+    found = [d / n for n in RUN_FILES if (d / n).exists()]
+    found += sorted(d.glob("policy_seed*.msgpack*")) + sorted(
+        p for p in d.glob("run[0-9][0-9][0-9]") if p.is_dir() and run_files(p))
+    return found
+
+
 def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (),
-                  progress: bool = True) -> list[str]:
+                  progress: bool = True, force: bool = False) -> list[str]:
     """`mjxrestore pretrain`: one run per point of the override grid (`key=a,b`), each in
     run_dir/run{i:03d}, or, with train.vmap_sweep=true, all points as one vmapped program
-    (`pretrain_many`). Returns the policy path of every point."""
+    (`pretrain_many`). Returns the policy path of every point. A run_dir that holds a run is
+    refused before anything compiles unless train.resume=true or `force`
+    (`outputs.claim_run_dir`).
+    A run stopped by a signal ends the sweep (`stopping.note_early_stop`)."""
     from mjxrestore.config import expand_grid, load_config
+    from mjxrestore.outputs import claim_run_dir
+    from mjxrestore.stopping import early_stop_pending
 
     points = expand_grid(overrides)
     cfgs = [load_config(*config_files, overrides=p) for p in points]
+    claim_run_dir(cfgs[0].train.run_dir, cfgs[0].train.resume, force, run_files)
     if len(points) > 1 and cfgs[0].train.vmap_sweep:
         if progress:
             print(f"[vmapped sweep] {len(points)} points x {cfgs[0].train.vmap_seeds} seed(s) "
@@ -653,6 +689,8 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
             print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
         paths.append(pretrain(cfg, progress=progress))
         print(f"policy: {paths[-1]}")
+        if early_stop_pending():  # stopped by a signal: the later points do not start
+            break
     return paths
 
 
