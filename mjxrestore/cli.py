@@ -125,7 +125,7 @@ def _labels(args, paths) -> list[str]:
 def cmd_render(args) -> int:
     from mjxrestore.motion.io import load_clip
     from mjxrestore.outputs import VIDEO_KINDS, check_file
-    from mjxrestore.viz.render import render_video, video_kind
+    from mjxrestore.viz.render import RenderError, render_video, video_kind
 
     try:
         video_kind(args.out)
@@ -136,7 +136,7 @@ def cmd_render(args) -> int:
                             fps=args.fps or None, labels=labels, follow=args.follow,
                             distance=args.distance, elevation=args.elevation,
                             azimuth=args.azimuth, backend=args.gl)
-    except ValueError as e:
+    except (ValueError, RenderError) as e:
         print(f"mjxrestore render: error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {path}: {max(c.num_frames for c in clips)} frames of {len(clips)} panel(s)")
@@ -519,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(func=func)
 
     p = sub.add_parser("render", help="render one clip, or two side by side, to .mp4 or .gif "
-                       "(headless: MUJOCO_GL=egl on GPUs, osmesa on CPUs)")
+                       "(headless OpenGL: EGL, else OSMesa)")
     p.add_argument("clips", nargs="+", metavar="CLIP", help="one or two (or more) motion files")
     p.add_argument("--out", required=True, help="output video (.mp4 or .gif)")
     p.add_argument("--fps", type=float, default=0.0, help="resample to this rate (0: the clip's)")

@@ -1,5 +1,5 @@
-"""Rendering (headless MuJoCo, OSMesa on this CPU machine: nothing is skipped when it is missing),
-video files, and the diagnostic plots."""
+"""Rendering (headless MuJoCo: EGL, else OSMesa, the first this machine has; nothing is skipped
+when both are missing), video files, and the diagnostic plots."""
 
 import numpy as np
 import pytest

@@ -10,15 +10,18 @@ in a clip stays visible instead of being followed) from a fixed distance, elevat
 default both panels use the first clip's camera, so an offset or drift of the second clip shows.
 
 Headless OpenGL: MuJoCo picks its backend from MUJOCO_GL when `mujoco` is first imported.
-`select_gl` chooses EGL where an NVIDIA GPU is present and OSMesa (Debian: `apt-get install
-libosmesa6`) otherwise, unless MUJOCO_GL already names one of them.
+Unless MUJOCO_GL (or `backend`) names one, `select_gl` takes the first that makes a context on
+this machine: EGL (NVIDIA's driver on a GPU, Mesa's on a CPU), then OSMesa; with neither, one
+line says what to install (`INSTALL_GL`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import os
+import subprocess
 import sys
 import warnings
 
@@ -26,14 +29,44 @@ import numpy as np
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 _FILE_KINDS = {".mp4": "mp4", ".gif": "gif"}
+INSTALL_GL = ("install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri; it "
+              "runs on a CPU) or OSMesa (apt-get install libosmesa6), or on a GPU its driver's "
+              "EGL, then choose with --gl or MUJOCO_GL=egl|osmesa")
+
+
+class RenderError(RuntimeError):
+    """No OpenGL context for MuJoCo's renderer; the message says which backend and what to
+    install."""
 
 
 # --- OpenGL backend ------------------------------------------------------------------------------
 
+_PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
 
+
+@functools.cache
+def gl_works(backend: str) -> bool:
+    """Whether MuJoCo makes a `backend` context here, tried in a child process (about a second,
+    once per process): PyOpenGL fixes its platform at its first import, so a failed try in this
+    process would pin it, and MuJoCo's half-made context prints a traceback when collected."""
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env["MUJOCO_GL"] = backend
+    try:
+        return subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True,
+                              timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+@functools.cache
 def default_gl() -> str:
-    """The headless backend for this machine: 'egl' with an NVIDIA driver, else 'osmesa'."""
-    return "egl" if os.path.exists("/dev/nvidiactl") else "osmesa"
+    """The headless backend for this machine: the first of EGL (NVIDIA's, or Mesa's on a CPU)
+    and OSMesa that makes a context; a RenderError saying what to install when neither does."""
+    for backend in ("egl", "osmesa"):
+        if gl_works(backend):
+            return backend
+    raise RenderError(f"render: no headless OpenGL here (neither EGL nor OSMesa made a "
+                      f"context): {INSTALL_GL}")
 
 
 def select_gl(backend: str | None = None) -> str:
@@ -49,11 +82,13 @@ def select_gl(backend: str | None = None) -> str:
     want = (backend or (env if env in GL_BACKENDS else default_gl())).lower()
     if want not in GL_BACKENDS:
         raise ValueError(f"render: OpenGL backend must be one of {GL_BACKENDS}, got {want!r}")
+    if want != "glfw" and not gl_works(want):
+        raise RenderError(f"render: cannot create a {want} OpenGL context here: {INSTALL_GL}")
     platform = os.environ.get("PYOPENGL_PLATFORM", "").lower()
     opengl_loaded = "OpenGL" in sys.modules
     if want != "glfw" and platform not in ("", want):
         if opengl_loaded:
-            raise RuntimeError(f"render: PyOpenGL is already loaded for platform {platform!r}; "
+            raise RenderError(f"render: PyOpenGL is already loaded for platform {platform!r}; "
                                f"cannot switch to {want!r} in this process (set MUJOCO_GL={want} "
                                f"before importing mujoco)")
         del os.environ["PYOPENGL_PLATFORM"]
@@ -61,7 +96,7 @@ def select_gl(backend: str | None = None) -> str:
     ctx = sys.modules.get("mujoco.rendering.classic.gl_context")
     if ctx is not None and getattr(ctx, "_MUJOCO_GL", None) != want:
         if opengl_loaded and platform and platform != want:
-            raise RuntimeError(f"render: MuJoCo already rendered with {platform!r}; cannot "
+            raise RenderError(f"render: MuJoCo already rendered with {platform!r}; cannot "
                                f"switch to {want!r} in this process")
         importlib.reload(ctx)
     import mujoco  # noqa: F401 - first import reads MUJOCO_GL set above
@@ -78,10 +113,9 @@ def _renderer(model, height: int, width: int):
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as e:  # noqa: BLE001 - re-raised with what to install
-        raise RuntimeError(
-            f"render: cannot create a {os.environ.get('MUJOCO_GL')} OpenGL context ({e}). "
-            f"Headless rendering needs OSMesa (Debian: apt-get install libosmesa6) or EGL with a "
-            f"GPU driver; choose with MUJOCO_GL=osmesa|egl") from e
+        reason = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+        raise RenderError(f"render: cannot create a {os.environ.get('MUJOCO_GL')} OpenGL context "
+                          f"({reason}): {INSTALL_GL}") from None
 
 
 # --- camera --------------------------------------------------------------------------------------
