@@ -62,6 +62,8 @@ def _make_folder(folder: pathlib.Path) -> None:
     while not p.exists() and p != p.parent:
         missing.append(p)
         p = p.parent
+    if not p.is_dir():
+        raise OutputError(f"{p}: exists and is not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
