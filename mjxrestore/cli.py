@@ -374,8 +374,8 @@ def cmd_restore(args) -> int:
                     smpl_model=args.smpl_model)
     except Stopped as e:
         raise Stopped(e.signum, f"{e}: nothing written to {args.out} (the clip was not "
-                      f"finished); run the same command with --force to start it again (the "
-                      f"compilation cache keeps its programs)") from None
+                      f"finished); run the same command again (the compilation cache keeps "
+                      f"its programs)") from None
     before, after = r.summary["physical_before"], r.summary["physical_after"]
     print(f"restored {args.input} -> {', '.join(r.files.values())}")
     print(f"  success {r.summary['success']}, {r.summary['iterations']} iterations, tracked "
@@ -757,8 +757,8 @@ def main(argv=None) -> int:
         return e.exit_code
     except KeyboardInterrupt:
         outputs.remove_created()
-        print(f"{who}: aborted by a second Ctrl-C: files written before are kept whole (every "
-              f"write is a temporary file renamed when complete)", file=sys.stderr)
+        print(f"{who}: interrupted (Ctrl-C): files written before are kept whole (every write "
+              f"is a temporary file renamed when complete)", file=sys.stderr)
         return 130
     # Bad input (ClipError is a ValueError; `correct` raises ValueError naming the clip and
     # field, e.g. a camera missing): the message, not a traceback.

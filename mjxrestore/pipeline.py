@@ -281,9 +281,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
                              for n in done_before}
     restored: dict[int, Restored] = {}
 
-    def keep(k: int, res) -> None:
-        """Clip todo[k] is done: its summary, and its files written at once."""
-        i = todo[k]
+    def keep(i: int, res) -> None:
+        """Clip i is done: its summary, and its files written at once."""
         clip, name = clips[i], names[i]
         summary = _adapt_summary(files[i] or clip.name, clip, clip, res, model, elevated[i])
         summary.update(run_record(policy, cfg))
@@ -293,29 +292,38 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         rows[name] = {"name": name, **summary}
 
     # Every clip at the control rate, checked (named errors) before the first group compiles.
+    # The groups, their padded lengths and slot counts are those of all the clips, the ones
+    # restored before included: a run that goes on after a stop (skip_existing) then compiles
+    # the programs the stopped run compiled, which JAX's persistent cache serves, instead of
+    # new ones for the clips left (idle slots stand for the clips done).
     start = resolve_policy(policy or cfg.adapt.policy or None)
     hz = adaptation_settings(cfg, cfg.adapt, start[1] if start else None)[0].control_hz
-    lengths = [validate_clip(clips[i], hz, "restore-many").num_frames for i in todo]
+    lengths = [validate_clip(c, hz, "restore-many").num_frames for c in clips]
     if cfg.adapt.window_s > 0:  # long clips go in as windows of this length
         window = window_frames(cfg.adapt.window_s, cfg.adapt.window_overlap_s, hz)[0]
         lengths = [min(n, window) for n in lengths]
-    groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [list(range(len(todo)))]
+    everyone = list(range(len(clips)))
+    groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [everyone]
     groups = [g for g in groups if g]
-    padded = [bucket_length(max(lengths[k] for k in g), cfg.adapt.bucket) for g in groups]
-    if progress and len(groups) > 1:
-        print(f"restore-many: {len(todo)} clips in {len(groups)} length groups (padded to "
-              f"{', '.join(map(str, padded))} frames), one program each", flush=True)
+    padded = [bucket_length(max(lengths[i] for i in g), cfg.adapt.bucket) for g in groups]
+    widths = [min(slots or len(g), len(g)) for g in groups]
+    left = set(todo)
+    plan = [([i for i in g if i in left], n, w) for g, n, w in zip(groups, padded, widths)]
+    plan = [p for p in plan if p[0]]
+    if progress and len(plan) > 1:
+        print(f"restore-many: {len(todo)} clips in {len(plan)} length groups (padded to "
+              f"{', '.join(str(n) for _, n, _ in plan)} frames), one program each", flush=True)
     results: dict[int, object] = {}
     calls = []
     try:
-        for g, length in zip(groups, padded):
-            got = adapt_many([clips[todo[k]] for k in g], policy=start, config=cfg,
+        for g, length, width in plan:
+            got = adapt_many([clips[i] for i in g], policy=start, config=cfg,
                              progress=progress, slots=slots, where="restore-many",
-                             on_result=lambda j, res, g=g: keep(g[j], res))
+                             on_result=lambda j, res, g=g: keep(g[j], res), pad_to=length,
+                             min_slots=width if cfg.adapt.window_s <= 0 else 0)
             results.update(zip(g, got))
-            calls.append({"clips": [names[todo[k]] for k in g], "padded_to": length,
-                          "slots": min(slots or len(g), len(g)),
-                          "adapt_wall_time_s": got[0].batch_wall_time_s,
+            calls.append({"clips": [names[i] for i in g], "padded_to": length,
+                          "slots": width, "adapt_wall_time_s": got[0].batch_wall_time_s,
                           "compile_time_s": got[0].compile_time_s})
     except stopping.Stopped as e:  # the clips done so far are written; say what is kept
         where = f" in {out} (each with its summary.json)" if out is not None else ""
@@ -332,7 +340,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         atomic_write_text(str(out / "summary.json"), json.dumps(total, indent=2, default=_plain))
     # The returned results carry the calls' final times (the ones passed as clips finished had
     # the times so far).
-    return [dataclasses.replace(restored[todo[k]], adapt=results[k]) for k in range(len(todo))]
+    return [dataclasses.replace(restored[i], adapt=results[i]) for i in todo]
 
 
 def _read_summary(path: pathlib.Path) -> dict:

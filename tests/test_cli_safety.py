@@ -243,7 +243,7 @@ def _fake_adapt_many(stop_after: int | None, signum=signal.SIGINT, seen=None):
     process, as a user's Ctrl-C would come."""
 
     def adapt_many(clips, policy=None, config=None, progress=True, slots=None, where="",
-                   on_result=None):
+                   on_result=None, **program):
         results = []
         for j, clip in enumerate(clips):
             stopping.check(f"{where}: stopped at adaptation iteration {j}, {j} of {len(clips)} "
@@ -252,7 +252,7 @@ def _fake_adapt_many(stop_after: int | None, signum=signal.SIGINT, seen=None):
                 clip=clip, success=True, iterations=0, best_iteration=0, tracked_fraction=1.0,
                 windows=None, wall_time_s=0.1, batch_wall_time_s=0.1, compile_time_s=0.0)
             if seen is not None:
-                seen.append(clip.name)
+                seen.append((clip.name, program))
             if on_result is not None:
                 on_result(j, res)
             results.append(res)
@@ -273,7 +273,7 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
     data.mkdir()
     for name in ("a", "b", "c"):
         shutil.copy("walk.txt", data / f"{name}.txt")
-    argv = ["restore-many", "three", "--out", "out", "--one-program", *CPU]
+    argv = ["restore-many", "three", "--out", "out", "--one-program", "--slots", "3", *CPU]
     monkeypatch.setattr(A, "adapt_many", _fake_adapt_many(stop_after=1))
     assert main(argv) == 130
     err = capsys.readouterr().err
@@ -293,7 +293,9 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
     monkeypatch.setattr(A, "adapt_many", _fake_adapt_many(stop_after=None, seen=seen))
     assert main(argv + ["--skip-existing"]) == 0
     assert "1 restored before (skipped)" in capsys.readouterr().out
-    assert len(seen) == 2  # b and c only
+    # b and c only, in the program of the stopped run (3 slots, padded as before: the
+    # compilation cache serves it)
+    assert len(seen) == 2 and all(p == {"pad_to": 64, "min_slots": 3} for _, p in seen), seen
     total = json.loads(pathlib.Path("out/summary.json").read_text())
     assert [r["name"] for r in total["clips"]] == ["a", "b", "c"] and total["failed"] == []
     after = snapshot(work / "out")
@@ -311,12 +313,12 @@ def test_interrupted_restore_says_nothing_was_written(work, capsys, monkeypatch)
 
     def stopped(*a, **kw):
         os.kill(os.getpid(), signal.SIGINT)
-        stopping.check("restore: stopped at adaptation iteration 3, 0 of 1 clips finished")
+        stopping.check("adapt: stopped at adaptation iteration 3")
 
     monkeypatch.setattr(A, "adapt", stopped)
     assert main(["restore", "walk.txt", "--out", "r", *CPU]) == 130
     line = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "nothing written to r" in line and "--force" in line
+    assert "nothing written to r" in line and "run the same command again" in line
     assert not pathlib.Path("r").exists()  # the folder the check made is gone again
 
 
@@ -341,3 +343,30 @@ def test_pretrain_stopped_before_its_end_exits_143(work, capsys, monkeypatch):
     assert line == ("mjxrestore pretrain: stopped by SIGTERM before the end: iteration 20 of 400 "
                     "saved in runs/x/checkpoints")
     assert main(["pretrain", "train.run_dir=fresh"]) == 0  # the note was taken with the first
+
+
+def test_correct_stops_at_once_and_a_plain_ctrl_c_is_one_line(work, capsys, monkeypatch):
+    """`correct` (seconds) stops where it is on the first signal; a command without a stop of
+    its own (convert) gets one line for Ctrl-C, exit 130, and no temporary file is left."""
+    import mjxrestore.pipeline as P
+    from mjxrestore.motion.clip import Clip
+
+    def correct_only(*a, **kw):
+        os.kill(os.getpid(), signal.SIGTERM)
+        pytest.fail("the signal did not stop the command")
+
+    monkeypatch.setattr(P, "correct_only", correct_only)
+    assert main(["correct", "walk.txt", "--out", "c", "--keypoints", "k.json"]) == 143
+    line = capsys.readouterr().err.strip()
+    assert line == ("mjxrestore correct: stopped by SIGTERM: nothing written (the correction "
+                    "was not finished); run the same command again")
+    assert not pathlib.Path("c").exists()
+
+    def interrupted(self, path):
+        raise KeyboardInterrupt
+
+    before = snapshot(work)
+    monkeypatch.setattr(Clip, "save", interrupted)
+    assert main(["convert", "walk.txt", "new.npz"]) == 130
+    assert "interrupted (Ctrl-C)" in capsys.readouterr().err
+    assert snapshot(work) == before

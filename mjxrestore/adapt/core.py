@@ -277,7 +277,8 @@ def _at_fps(clip: Clip, src: Clip) -> Clip:
 
 def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool = True,
                where: str = "adapt_many", slots: int | None = None,
-               on_result: Callable[[int, AdaptResult], None] | None = None) -> list[AdaptResult]:
+               on_result: Callable[[int, AdaptResult], None] | None = None,
+               pad_to: int = 0, min_slots: int = 0) -> list[AdaptResult]:
     """Adapt several clips at once: one program vmapped over `slots` clips (default: all of
     them), each with its own parameters, optimiser state and `adapt.num_envs` envs. Clips are
     padded to one bucketed length (so new clips of similar length reuse the compiled program).
@@ -293,6 +294,12 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     leaves its slot (e.g. to write it at once: a long dataset run then keeps what it has
     finished); its batch and compile times are those so far.
 
+    `pad_to` (frames at the control rate) and `min_slots` give the program at least that padded
+    length and that many slots (idle ones when there are fewer clips), so that a later call
+    with fewer clips compiles the same programs as an earlier one did (JAX's persistent cache
+    then serves them: `restore-many --skip-existing` after a stop). An idle slot costs its
+    share of the step's compute; on a GPU the slots run side by side.
+
     With `adapt.window_s` > 0, a clip longer than that is cut into windows of that length
     sharing `adapt.window_overlap_s` (`windows.split_windows`); every window is adapted as a clip
     of its own (all windows of all clips through the slots) and the clip's result stitches its
@@ -306,7 +313,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     cfg = config or load_config()
     a = cfg.adapt
     if a.window_s <= 0 or not clips:
-        return _adapt_clips(clips, policy, cfg, progress, where, slots, on_result)
+        return _adapt_clips(clips, policy, cfg, progress, where, slots, on_result,
+                            pad_to=pad_to, min_slots=min_slots)
     plan = []  # per clip: its windows' frame ranges (one range: the whole clip, not split)
     for c in clips:
         if not isinstance(c, Clip):
@@ -339,7 +347,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         print(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "
               f"({a.window_overlap_s:g} s shared)", flush=True)
     final = _adapt_clips(windows, policy, cfg, progress, where, slots, window_done,
-                         unit="windows")
+                         unit="windows", pad_to=pad_to)
     parts.update(enumerate(final))  # the final times
     return [join(i) for i in range(len(clips))]
 
@@ -371,9 +379,10 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
-                 slots: int | None, on_result, unit: str = "clips") -> list[AdaptResult]:
+                 slots: int | None, on_result, unit: str = "clips", pad_to: int = 0,
+                 min_slots: int = 0) -> list[AdaptResult]:
     """`adapt_many` on whole clips (no windows; `unit`: what the progress lines call them);
-    `cfg` a root config."""
+    `cfg` a root config; `pad_to`, `min_slots` see `adapt_many`."""
     from mjxrestore.metrics.host import to_host
 
     a = cfg.adapt
@@ -387,8 +396,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     sources = list(clips)
     clips = [validate_clip(c, env_cfg.control_hz, where) for c in sources]
     num = len(clips)
-    S = num if slots is None else min(slots, num)
-    L = bucket_length(max(c.num_frames for c in clips), a.bucket)
+    S = max(num if slots is None else min(slots, num), min_slots)
+    L = bucket_length(max([c.num_frames for c in clips] + [pad_to]), a.bucket)
     libs = [build_library([c], fps=env_cfg.control_hz, pad_to=L) for c in clips]
     humanoid = adaptation_humanoid(cfg, a, start[1] if start else None)
     env_params = E.make_params(env_cfg, libs[0], humanoid, copies=S)  # S env batches at once
@@ -398,7 +407,7 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     # not depend on the batch it is adapted in (adapt_many([a, b])[0] starts as adapt(a) does).
     per_slot = lambda x: jnp.broadcast_to(x, (S,) + jnp.shape(x))  # noqa: E731
     keys = per_slot(jax.random.PRNGKey(cfg.seed))
-    slot_clip = list(range(S))  # the clip each slot adapts
+    slot_clip = list(range(min(S, num))) + [-1] * (S - num)  # each slot's clip (-1: idle)
     queue = list(range(S, num))   # clips waiting for a slot
 
     def slot_libraries():
@@ -440,6 +449,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     if progress:
         what = f"{clips[0].name}: {clips[0].num_frames} frames" if num == 1 else \
             f"{num} {unit} padded to {L} frames" + (f", {S} at a time" if S < num else "")
+        if S > num:
+            what += f" in {S} slots ({S - num} idle: the program of the earlier run's clips)"
         print(f"{where} {what}, {a.num_envs} envs{' per clip' if num > 1 else ''}, compiled in "
               f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
               f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
@@ -497,6 +508,7 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     def admit(new: list[int]):
         """Iteration 0 of the clips just put in slots `new`: the starting controller's
         evaluation; a clip tracked from the start (or max_iters 0) leaves its slot at once."""
+        new = [c for c in new if slot_clip[c] >= 0]  # idle slots (min_slots) stay inactive
         evs = _many_evaluations(m_eval, [clips[q] for q in slot_clip], 0)
         for c, params in zip(new, _host_policies(states, new)):
             q = slot_clip[c]
@@ -537,8 +549,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             break
         # Ctrl-C / SIGTERM under the command line (`stopping.StopOnSignal`): stop between
         # iterations; the clips finished so far went to `on_result` already.
-        stopping.check(f"{where}: stopped at adaptation iteration {it}, {done} of {num} "
-                       f"{unit} finished")
+        stopping.check(f"{where}: stopped at adaptation iteration {it}"
+                       + (f", {done} of {num} {unit} finished" if num > 1 else ""))
         ts = time.perf_counter()
         first_step[0] = min(first_step[0], ts)
         states, m = _step(spec, env_params, stacked, jax.device_put(states, device),
