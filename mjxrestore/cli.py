@@ -694,9 +694,9 @@ def _compile_cache() -> None:
 # own `GracefulStop` and report an early stop through `stopping.note_early_stop`.
 STOPPABLE = {
     "restore": ("the next adaptation iteration", ""),
-    "restore-many": ("the next adaptation iteration (finished clips are kept)", ""),
+    "restore-many": ("the next adaptation iteration", ""),
     "adapt": ("the next adaptation iteration", ""),
-    "benchmark": ("the next adaptation iteration or clip (finished clips are kept)", ""),
+    "benchmark": ("the next adaptation iteration or clip", ""),
     "correct": ("", "nothing written (the correction was not finished); run the same "
                 "command again"),
 }
