@@ -400,6 +400,13 @@ def cmd_restore_many(args) -> int:
     if not inputs:
         print("mjxrestore restore-many: error: no input files or folders given", file=sys.stderr)
         return 2
+    out = pathlib.Path(args.out).resolve()
+    for folder in (pathlib.Path(i) for i in inputs):
+        if folder.is_dir() and folder.resolve() in out.parents:
+            print(f"mjxrestore restore-many: error: {args.out}: inside the input folder {folder}, "
+                  f"whose scan (recursive) would take the restored clips for inputs; choose an "
+                  f"--out outside it", file=sys.stderr)
+            return 2
     check_folder(args.out, inputs + [args.policy, args.smpl_model], args.force,
                  skip_existing=args.skip_existing)
     cfg = _load_cfg(args)

@@ -123,6 +123,10 @@ CASES = [
     (["restore-many", "good", "--out", "new", *CPU], 2, "empty.npz"),
     (["restore-many", "bad", "--out", "new", "--keep-going", *CPU], 2,
      "no input loaded"),
+    (["restore-many", "good", "--out", "good/restored", *CPU], 2,
+     "good/restored: inside the input folder good"),
+    (["restore-many", "good", "--out", "good", "--skip-existing", *CPU], 2,
+     "good: is an input of this command"),
     # Case 5: a trainer's folder that holds a run.
     (["pretrain", "train.run_dir=run"], 2, "run: holds a run (metrics.jsonl, config.yaml); pass "
      "train.resume=true to go on with it, --force to replace it"),
