@@ -409,6 +409,11 @@ def test_length_groups_pad_each_clip_less_than_twice():
         assert all(longest < 2 * max(n, 32) for n in lengths[g])
 
 
+def summary_name(total: dict, frames: int) -> str:
+    """The folder name of the clip of `frames` frames in a restore-many summary."""
+    return next(r["name"] for r in total["clips"] if r["frames"] == frames)
+
+
 def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, motions_dir,
                                                                 tmp_path, monkeypatch):
     """The orchestration alone (adapt_many replaced by a recorder that returns the inputs as
@@ -424,9 +429,12 @@ def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, m
 
     calls = []
 
+    programs = []
+
     def recorder(clips, policy=None, config=None, progress=True, where="", slots=None,
-                 on_result=None):
+                 on_result=None, pad_to=0, min_slots=0):
         calls.append([c.num_frames for c in clips])
+        programs.append((pad_to, min_slots))
         out = [AdaptResult(clip=c, success=True, iterations=0, wall_time_s=0.5,
                            compile_time_s=2.0, tracked_fraction=1.0, history=[],
                            evaluations=[], policy={}, header={}, simulated=c,
@@ -446,9 +454,25 @@ def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, m
     assert [r["frames"] for r in total["clips"]] == [20, 39, 16, 24]
     assert [g["padded_to"] for g in total["groups"]] == [16, 32, 48]
     assert [g["slots"] for g in total["groups"]] == [1, 2, 1]
+    assert programs == [(16, 1), (32, 2), (48, 1)]  # each call's program: padding, slots
     assert total["adapt_wall_time_s"] == 3 * 1.5 and total["compile_time_s"] == 3 * 2.0
     one = restore_many(clips, config=cfg, slots=2, progress=False, group_lengths=False)
     assert calls[3:] == [[20, 39, 16, 24]] and len(one) == 4
+    # Going on (skip_existing) with the 20- and 39-frame clips' results lost: the 20-frame clip
+    # is adapted alone, yet in its class's program (two slots, padded to 32), which the
+    # compilation cache holds from the first run.
+    calls.clear()
+    programs.clear()
+    restore_many(clips, config=cfg, out_dir=tmp_path / "out", slots=2, progress=False,
+                 skip_existing=True)
+    assert calls == [] and programs == []  # all four were done
+    import shutil
+
+    shutil.rmtree(tmp_path / "out" / summary_name(total, 39))
+    (tmp_path / "out" / summary_name(total, 20) / "summary.json").unlink()
+    restore_many(clips, config=cfg, out_dir=tmp_path / "out", slots=2, progress=False,
+                 skip_existing=True)
+    assert calls == [[20], [39]] and programs == [(32, 2), (48, 1)]
 
     calls.clear()
     with pytest.raises(ClipError, match="clip too short: 2 frames"):
