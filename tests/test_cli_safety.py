@@ -374,3 +374,25 @@ def test_correct_stops_at_once_and_a_plain_ctrl_c_is_one_line(work, capsys, monk
     assert main(["convert", "walk.txt", "new.npz"]) == 130
     assert "interrupted (Ctrl-C)" in capsys.readouterr().err
     assert snapshot(work) == before
+
+
+def test_claim_run_dir_resume_or_force(tmp_path):
+    """A trainer's folder holding a run: refused, taken as it is with resume, or emptied of
+    that run's files (only those) with --force."""
+    from mjxrestore.rl.run import run_files
+
+    run = tmp_path / "run"
+    (run / "checkpoints" / "4").mkdir(parents=True)
+    (run / "metrics.jsonl").write_text("{}\n")
+    (run / "policy_seed1.msgpack").write_bytes(b"x")
+    (run / "run000").mkdir()
+    (run / "run000" / "config.yaml").write_text("seed: 0\n")
+    (run / "notes.txt").write_text("mine")
+    assert outputs.claim_run_dir(tmp_path / "fresh", False, False, run_files) is None
+    with pytest.raises(outputs.OutputError, match="run: holds a run"):
+        outputs.claim_run_dir(run, False, False, run_files)
+    before = snapshot(run)
+    outputs.claim_run_dir(run, True, False, run_files)  # resume: nothing touched
+    assert snapshot(run) == before
+    outputs.claim_run_dir(run, False, True, run_files)
+    assert sorted(p.name for p in run.iterdir()) == ["notes.txt"]
