@@ -396,3 +396,23 @@ def test_claim_run_dir_resume_or_force(tmp_path):
     assert snapshot(run) == before
     outputs.claim_run_dir(run, False, True, run_files)
     assert sorted(p.name for p in run.iterdir()) == ["notes.txt"]
+
+
+def test_interrupted_benchmark_keeps_the_clips_done(work, capsys, monkeypatch, motions_dir):
+    """Ctrl-C during the first clip's stage: that clip is finished and written, the second is
+    not started, the table is not written (it would be over part of the clips), exit 130."""
+    from mjxrestore.bench import stages
+
+    def ctrl_c(clip, info):
+        os.kill(os.getpid(), signal.SIGINT)
+        return clip
+
+    monkeypatch.setitem(stages.STAGES, "ctrl_c", ctrl_c)
+    clips = [str(motions_dir / "deepmimic" / f"humanoid3d_{n}.txt") for n in ("walk", "run")]
+    assert main(["benchmark", "--clips", *clips, "--stages", "none,ctrl_c", "--out", "b",
+                 "--max-frames", "12"]) == 130
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("mjxrestore benchmark: stopped by SIGINT: benchmark: stopped before "
+                           "stage none of clip humanoid3d_run: kept clips/<name>.json of the 1 ")
+    assert sorted(p.name for p in pathlib.Path("b").rglob("*")) == ["clips",
+                                                                   "humanoid3d_walk.json"]
