@@ -246,6 +246,19 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     assert summary["physical_before"] != summary["physical_after"]
     assert summary["corrected"] is False and summary["correction"] is None
     assert summary["elevated_spans_s"] == []  # the floor carries the walk throughout
+    # What the run was (issue 38): version, policy, the config beside it, every figure's unit.
+    from mjxrestore import __version__
+
+    assert summary["version"] == __version__ and summary["policy"] == policy
+    assert summary["config"] == "config.yaml"
+    assert load_config(out / "config.yaml").adapt.num_envs == 8
+    units = summary["units"]
+    assert units["physical.gp"] == "mm" and units["physical.fs"] == "mm/frame"
+    figures = [k for k, v in summary.items() if isinstance(v, (int, float)) and
+               not isinstance(v, bool)] + [f"physical.{k}" for k, v in
+                                           summary["physical_before"].items()
+                                           if isinstance(v, float)]
+    assert set(figures) <= set(units), set(figures) - set(units)
 
     # With the video's keypoints (the camera from the clip's extras): MCM runs with the config's
     # `correct` section first (programs compiled above are reused: same settings and bucket).
