@@ -68,6 +68,8 @@ def _make_folder(folder: pathlib.Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
         raise OutputError(f"{folder}: exists and is not a folder") from None
+    except OSError as e:
+        raise OutputError(f"{folder}: cannot create the folder ({e.strerror or e})") from None
     _created.extend(reversed(missing))
     try:
         fd, probe = tempfile.mkstemp(prefix=".write-check-", dir=folder)
