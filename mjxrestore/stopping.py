@@ -89,10 +89,10 @@ def note_early_stop(stop: GracefulStop, message: str) -> None:
         _early.append((stop.signum, message))
 
 
-def early_stop_pending() -> bool:
-    """A trainer stopped early (`note_early_stop`) and the command line has not taken it yet: a
-    sweep starts no further run."""
-    return bool(_early)
+def early_stops() -> int:
+    """How many early stops are noted and not taken yet: a sweep that sees the count grow
+    during one of its runs starts no further run."""
+    return len(_early)
 
 
 def take_early_stop() -> tuple[int, str] | None:

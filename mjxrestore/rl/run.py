@@ -669,11 +669,12 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
     A run stopped by a signal ends the sweep (`stopping.note_early_stop`)."""
     from mjxrestore.config import expand_grid, load_config
     from mjxrestore.outputs import claim_run_dir
-    from mjxrestore.stopping import early_stop_pending
+    from mjxrestore.stopping import early_stops
 
     points = expand_grid(overrides)
     cfgs = [load_config(*config_files, overrides=p) for p in points]
     claim_run_dir(cfgs[0].train.run_dir, cfgs[0].train.resume, force, run_files)
+    stops = early_stops()
     if len(points) > 1 and cfgs[0].train.vmap_sweep:
         if progress:
             print(f"[vmapped sweep] {len(points)} points x {cfgs[0].train.vmap_seeds} seed(s) "
@@ -689,7 +690,7 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
             print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
         paths.append(pretrain(cfg, progress=progress))
         print(f"policy: {paths[-1]}")
-        if early_stop_pending():  # stopped by a signal: the later points do not start
+        if early_stops() > stops:  # stopped by a signal: the later points do not start
             break
     return paths
 
