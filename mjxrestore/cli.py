@@ -299,13 +299,18 @@ def cmd_eval_policy(args) -> int:
 def cmd_adapt(args) -> int:
     from mjxrestore.adapt import adapt
     from mjxrestore.motion.io import load_clip
-    from mjxrestore.outputs import CLIP_KINDS, POLICY_KINDS, check_file
+    from mjxrestore.outputs import CLIP_KINDS, POLICY_KINDS, OutputError, check_file
     from mjxrestore.stopping import Stopped
 
     inputs = [args.clip, args.policy]
     check_file(args.out, inputs, args.force, CLIP_KINDS, "motion file")
     if args.save_policy:
-        check_file(args.save_policy, inputs + [args.out], args.force, POLICY_KINDS, "policy")
+        sp = check_file(args.save_policy, inputs + [args.out], args.force, POLICY_KINDS,
+                        "policy")
+        earlier = sorted(sp.parent.glob(f"{sp.stem}.window*{sp.suffix}"))  # adapt.window_s
+        if earlier and not args.force:
+            raise OutputError(f"{earlier[0]}: exists (a window's policy of an earlier run); "
+                              f"pass --force to replace it")
     cfg = _load_cfg(args)
     try:
         res = adapt(load_clip(args.clip, format=args.format), policy=args.policy or None,

@@ -59,6 +59,7 @@ def work(tmp_path, motions_dir, monkeypatch):
     assert main(["convert", "walk.txt", "old.npz"]) == 0
     pathlib.Path("old.gif").write_bytes(b"GIF89a not really")
     pathlib.Path("old.png").write_bytes(b"\x89PNG not really")
+    pathlib.Path("old.window0.msgpack").write_bytes(b"an earlier window's policy")
     pathlib.Path("afile").write_text("a file, not a folder")
     pathlib.Path("done").mkdir()
     (pathlib.Path("done") / "summary.json").write_text('{"success": true}')
@@ -109,6 +110,8 @@ CASES = [
     (["adapt", "walk.txt", "--out", "old.npz", *CPU], 2, "old.npz: exists; pass --force"),
     (["adapt", "walk.txt", "--out", "new.npz", "--save-policy", "p.txt", *CPU], 2,
      "p.txt: unknown policy extension '.txt'; supported: .msgpack"),
+    (["adapt", "walk.txt", "--out", "new.npz", "--save-policy", "old.msgpack", *CPU], 2,
+     "old.window0.msgpack: exists (a window's policy of an earlier run); pass --force"),
     (["render", "walk.txt", "--out", "old.gif"], 2, "old.gif: exists; pass --force"),
     (["render", "walk.txt", "--out", "x.avi"], 2, "output must end in .mp4 or .gif"),
     (["plot", "feet", "walk.txt", "--out", "old.png"], 2, "old.png: exists; pass --force"),
