@@ -362,8 +362,10 @@ RESTORE_FILES = ("restored.npz", "restored.bvh", "summary.json", "config.yaml")
 
 
 def _video_inputs(args) -> list:
+    """The files restore and correct read (config files too: `-c out/config.yaml` with
+    `--out out --force` must not write over the config it reads)."""
     return [args.input, args.masks, args.keypoints, args.camera, getattr(args, "policy", None),
-            args.smpl_model]
+            args.smpl_model, *args.config]
 
 
 def cmd_restore(args) -> int:

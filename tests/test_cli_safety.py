@@ -103,6 +103,8 @@ CASES = [
      "done: not empty (1 entry: summary.json); pass --force"),
     (["restore", "done/summary.json", "--out", "done", "--force", *CPU], 2,
      "done/summary.json: is an input of this command and would be written over in done"),
+    (["restore", "walk.txt", "--out", "run", "--force", "-c", "run/config.yaml"], 2,
+     "run/config.yaml: is an input of this command and would be written over in run"),
     (["correct", "walk.txt", "--out", "afile", "--keypoints", "k.json"], 2,
      "afile: exists and is not a folder"),
     (["adapt", "walk.txt", "--out", "walk.txt", *CPU], 2, "walk.txt: is an input"),
