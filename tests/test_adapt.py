@@ -14,9 +14,14 @@ from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
 from mjxrestore.motion.io import load_clip
 
+# These tests repair a controller broken by 0.5 rad on every hinge (`offset_controller`) in 12
+# iterations at a step of 3e-3: a policy change far beyond the trust region that keeps a
+# pretrained prior (adapt.kl_stop), so it is off here, with a fixed step; the trust region is
+# tested in test_trust_region.py and by `test_default_adaptation_bounds_every_update` below.
 OVERRIDES = ["adapt.num_envs=8", "adapt.max_iters=12", "adapt.eval_every=4",
              "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
-             "adapt.learning_rate=3e-3", "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
+             "adapt.learning_rate=3e-3", "adapt.kl_stop=0", "adapt.lr_schedule=fixed",
+             "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]",
              "ppo.log_std_init=-1.5", "humanoid.contact_mode=feet"]
 
 
@@ -189,7 +194,8 @@ def test_adapt_many_with_fewer_slots_than_clips_queues_them(degraded_walk):
     for clip, res in zip(clips, queued):
         assert res.clip.num_frames == clip.num_frames
         assert np.all(np.isfinite(np.asarray(res.clip.root_pos)))
-        assert res.iterations == (0 if res.evaluations[0]["success"] else 3)
+        won = [e["iteration"] for e in res.evaluations if e["success"]]
+        assert res.iterations == (min(won) if won else 3)
         assert len(res.history) == res.iterations
     # Times: one for the call, and each clip's own time in its slot within it; the third clip
     # entered after the first had left, and a clip that adapted spent time on it.
@@ -592,3 +598,18 @@ def test_pretrained_policy_gains_residual_outputs_that_start_at_zero():
     back = expand_to(fitted, pre)
     np.testing.assert_allclose(np.asarray(small.policy.apply(back, obs)[0]), np.asarray(mean_pre),
                                atol=1e-6)
+
+
+def test_default_adaptation_bounds_every_update():
+    """By default adaptation runs PPO with the trust region (every update within a KL of
+    adapt.kl_stop of the rollout policy) and the KL-adaptive step; switching them off is one
+    override each. (What the bound does to an update: test_trust_region.py.)"""
+    cfg = load_config()
+    _, ppo, _ = adaptation_settings(cfg, cfg.adapt, None)
+    assert ppo.kl_stop == cfg.adapt.kl_stop == 0.05 and ppo.lr_schedule == "kl_adaptive"
+    assert cfg.ppo.kl_stop == 0.0  # pre-training's PPO is unchanged
+    off = load_config(overrides=["adapt.kl_stop=0", "adapt.lr_schedule=fixed"])
+    _, ppo, _ = adaptation_settings(off, off.adapt, None)
+    assert ppo.kl_stop == 0.0 and ppo.lr_schedule == "fixed"
+    with pytest.raises(ValueError, match="adapt.kl_stop"):
+        load_config(overrides=["adapt.kl_stop=-1"])

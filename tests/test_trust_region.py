@@ -82,11 +82,13 @@ def test_trust_region_bounds_the_policy_change(base):
     # At lr 0.01 the unbounded update moves the policy by far more than the bound ...
     assert float(m_free["ppo/update_kl"]) > 20 * KL_STOP, float(m_free["ppo/update_kl"])
     assert float(m_free["ppo/policy_step"]) == 1.0
-    # ... the bounded one keeps the exact KL near it (the bound is on each minibatch's approx KL)
-    # and stops taking policy steps; the value function learns in both.
+    # ... the bounded one keeps the exact KL near it (the bound is on each minibatch's approx KL):
+    # its first step scaled back inside, then no more policy steps; the value function learns in
+    # both, and the policy did move.
     assert float(m_b["ppo/update_kl"]) < 2 * KL_STOP, float(m_b["ppo/update_kl"])
     assert float(m_b["ppo/policy_step"]) < 1.0
     assert _moved(state.params.value, new_b.params.value) > 1e-3
+    assert float(m_b["ppo/update_kl"]) > 1e-5  # cut back, not undone (that would be 0)
     assert float(m_b["ppo/update_kl"]) < float(m_free["ppo/update_kl"])
 
 

@@ -24,8 +24,8 @@ class AdaptConfig:
     num_epochs: int = 4
     learning_rate: float = 1e-4  # the first update's step size (then KL-adaptive)
     # Adaptation keeps the prior: every update's policy change is bounded. A minibatch step after
-    # which the policy's approx KL to the rollout policy exceeds kl_stop is undone and the policy
-    # waits for the next iteration (`ppo.kl_stop`); the step size then follows PPO's KL-adaptive
+    # which the policy's approx KL to the rollout policy exceeds kl_stop is cut back inside
+    # by a line search (undone if none is inside) and the policy waits for the next iteration (`ppo.kl_stop`); the step size then follows PPO's KL-adaptive
     # rule around `ppo.kl_target` (lr_schedule "kl_adaptive"; "fixed" keeps learning_rate). On
     # 2026-12-23 (CPU) a fixed 1e-4 moved the shipped controller by a KL of 1,470-2,350 in its
     # first update: the prior was overwritten in one step.

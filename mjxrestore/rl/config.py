@@ -76,9 +76,10 @@ class PPOConfig:
     action_bound: float = 1.0
     kl_target: float = 0.01
     # Trust region: a minibatch step after which the policy's approx KL to the rollout policy (on
-    # that minibatch) exceeds kl_stop is undone for the policy, which takes no further step in
-    # that iteration (the value function goes on learning); 0: off. Static on/off (the check
-    # costs a forward pass), traced threshold.
+    # that minibatch) exceeds kl_stop is cut back inside by a line search (1/2, 1/4, ... of it;
+    # undone if none is inside), and the policy takes no further step in that iteration (the
+    # value function goes on learning); 0: off. Static on/off (the search costs 13 forward
+    # passes of the policy per minibatch), traced threshold.
     kl_stop: float = 0.0
     obs_clip: float = 5.0            # normalised observations clipped to [-obs_clip, obs_clip]
 

@@ -43,6 +43,8 @@ from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_
 from mjxrestore.rl.ppo_loss import PPOBatch, gaussian_kl, kl_adaptive_lr, ppo_loss
 
 AXIS = "data"
+# Step fractions the trust region's line search tries (`ppo.kl_stop`): 1, 1/2, ..., 1/4096.
+BACKTRACK = (2.0 ** -np.arange(13)).astype(np.float32)
 
 
 def _l2_norm(tree) -> jax.Array:
@@ -307,15 +309,28 @@ class Trainer:
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
             new = optax.apply_updates(params, updates)
             applied = jnp.ones((), jnp.float32)
-            if trust:  # undo the policy's step if it left the trust region, and stop it there
+            if trust:  # keep the policy within kl_stop of the rollout policy on this minibatch
                 flat = _flatten(mb)
-                mean, log_std = self.nets.policy_apply(new.policy, flat.obs)
-                log_ratio = log_prob(flat.action, mean, log_std) - flat.log_prob
-                kl_after = jnp.mean(jnp.expm1(log_ratio) - log_ratio)
-                stopped = stopped | (kl_after > hp.kl_stop)
+
+                def kl_of(policy):
+                    mean, log_std = self.nets.policy_apply(policy, flat.obs)
+                    log_ratio = log_prob(flat.action, mean, log_std) - flat.log_prob
+                    return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
+
+                # A backtracking line search, as TRPO's: the largest of the step, half of it,
+                # a quarter, ... 1/4096 that stays inside (none: the step is undone). A step
+                # that had to be shortened ends the policy's steps for this iteration.
+                def kl_at(alpha):
+                    return kl_of(jax.tree_util.tree_map(lambda o, n: o + alpha * (n - o),
+                                                        params.policy, new.policy))
+
+                fractions = jnp.asarray(BACKTRACK)
+                inside = jax.vmap(kl_at)(fractions) <= hp.kl_stop
+                alpha = jnp.where(stopped | ~jnp.any(inside), 0.0, fractions[jnp.argmax(inside)])
                 new = new._replace(policy=jax.tree_util.tree_map(
-                    lambda o, n: jnp.where(stopped, o, n), params.policy, new.policy))
-                applied = 1.0 - stopped.astype(jnp.float32)
+                    lambda o, n: o + alpha * (n - o), params.policy, new.policy))
+                applied = alpha.astype(jnp.float32)
+                stopped = stopped | ~inside[0]
             return (new, opt_state, stopped), {**terms, "loss": loss,
                                                "grad_norm": _l2_norm(grads),
                                                "policy_step": applied}
