@@ -431,9 +431,20 @@ def cmd_restore(args) -> int:
     hint = restore_hint(r.summary, cfg.adapt.max_iters)
     if hint:
         print(hint)
+    force = r.summary.get("residual_force_n")
+    if force is not None:
+        print(f"  residual root force used: mean {force['mean']:.0f} N, max {force['max']:.0f} N")
+    sim = r.summary.get("physical_simulated") or {}
+    partial = sim and sim["frames"] < r.summary["frames"]
+    units = {"gp": "mm", "gp_all": "mm", "float": "mm", "fs": "mm/frame", "sp": "mm"}
+    print(f"  {'metric':<14} {'input':>9}    {'restored':>9}" + (
+        f"  {'simulated ' + str(sim['frames']) + ' frames':>22}" if partial else ""))
     for k in sorted(before):
         if isinstance(before[k], float):
-            print(f"  {k:<14} {before[k]:9.2f} -> {after[k]:9.2f}")
+            line = f"  {k:<14} {before[k]:9.2f} -> {after[k]:9.2f}"
+            if partial:
+                line += f"  {sim[k]:22.2f}"
+            print(line + (f"  {units[k]}" if k in units else ""))
     return 0
 
 

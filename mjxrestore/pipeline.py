@@ -105,8 +105,23 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, elevated, co
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
         "physical_after": physical_summary(res.clip, model),
+        "physical_simulated": _simulated_physics(res, model),
+        "residual_force_n": None if res.residual_force_n is None else
+        {"mean": res.residual_force_n[0], "max": res.residual_force_n[1]},
         "elevated_spans_s": elevated,
     }
+
+
+def _simulated_physics(res, model) -> dict | None:
+    """The physical metrics of the restored motion's simulated frames alone: after a tracking
+    failure the output's frames are the input's (cross-faded), which must not pass as physical
+    motion. None when fewer than two frames were simulated; `frames` says how many were."""
+    frames = int(res.clip.meta.get("tracked_frames", res.clip.num_frames))
+    if frames < 2:
+        return None
+    out = physical_summary(res.clip.slice(0, frames), model)
+    out["frames"] = frames
+    return out
 
 
 # The unit of every figure in a restore summary.json (its "units" key): a reader should not have
@@ -115,7 +130,9 @@ SUMMARY_UNITS = {
     "frames": "frames", "fps": "frames/s", "iterations": "PPO iterations",
     "best_iteration": "PPO iteration", "tracked_fraction": "share of the clip's frames (0-1)",
     "windows": "count", "adapt_wall_time_s": "s", "compile_time_s": "s",
-    "elevated_spans_s": "s (start, end)", "physical.gp": "mm", "physical.gp_all": "mm",
+    "elevated_spans_s": "s (start, end)", "residual_force_n": "N (norm of the root force)",
+    "physical_simulated.frames": "frames (the simulated ones, from frame 0)",
+    "physical.gp": "mm", "physical.gp_all": "mm",
     "physical.gp_rate": "share of frames (0-1)", "physical.float": "mm",
     "physical.float_rate": "share of frames (0-1)", "physical.fs": "mm/frame",
     "physical.fs_contact": "share of sole samples (0-1)", "physical.sp": "mm",

@@ -252,6 +252,15 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     assert summary["physical_before"] != summary["physical_after"]
     assert summary["corrected"] is False and summary["correction"] is None
     assert summary["elevated_spans_s"] == []  # the floor carries the walk throughout
+    # The residual root force the result's rollout used (issue 36): the controller's new residual
+    # outputs start at 0 N; and the metrics of the simulated frames alone.
+    force = summary["residual_force_n"]
+    assert 0.0 <= force["mean"] <= force["max"] < 1.0, force
+    sim = summary["physical_simulated"]
+    assert 2 <= sim["frames"] <= summary["frames"]
+    assert set(sim) == set(summary["physical_after"]) | {"frames"}
+    if sim["frames"] == summary["frames"]:
+        assert sim["gp"] == summary["physical_after"]["gp"]
     # What the run was (issue 38): version, policy, the config beside it, every figure's unit.
     from mjxrestore import __version__
 
@@ -613,3 +622,33 @@ def test_default_adaptation_bounds_every_update():
     assert ppo.kl_stop == 0.0 and ppo.lr_schedule == "fixed"
     with pytest.raises(ValueError, match="adapt.kl_stop"):
         load_config(overrides=["adapt.kl_stop=-1"])
+
+
+def test_a_residual_force_that_holds_the_body_up_is_reported(degraded_walk):
+    """A controller whose residual output pushes the pelvis up with 1000 N (more than the body's
+    weight, ~620 N) lifts the simulated body off the floor: the result reports that force, and
+    the simulated frames float (issue 36: help from outside must not pass as physical motion).
+    The policy has the adaptation network's shapes, so the evaluation program is the one the
+    restore test compiled."""
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
+    params, header = offset_controller(cfg)
+    out = params["policy"]["params"]["mean"]["out"]
+    kernel = np.zeros(out["kernel"].shape[:-1] + (75,), np.float32)
+    kernel[:, :69] = out["kernel"]
+    bias = np.zeros(75, np.float32)
+    bias[:69] = out["bias"] - 1.0  # PD targets back on the reference (offset_controller adds 1)
+    bias[69 + 2] = 1.0  # root force z: +1 x 1000 N, upwards in the heading frame
+    out["kernel"], out["bias"] = kernel, bias
+    policy = params["policy"]["params"]
+    for k, v in policy.items():
+        if k == "log_std":
+            policy[k] = np.concatenate([v, np.full(6, v[0], v.dtype)])
+    header = dict(header, action_size=75)
+    res = adapt(degraded_walk, policy=(params, header), config=cfg, progress=False)
+    mean, peak = res.residual_force_n
+    assert mean == pytest.approx(1000.0, rel=1e-3) and peak == pytest.approx(1000.0, rel=1e-3)
+    from mjxrestore.metrics.physical import clip_physical_metrics
+
+    frames = int(res.clip.meta["tracked_frames"])
+    lifted = clip_physical_metrics(res.simulated.slice(0, max(frames, 8)))
+    assert lifted["float_rate"] > 0.3 and lifted["float"] > 30.0, lifted

@@ -62,6 +62,9 @@ class AdaptResult:
     slot_span_s: (entered, left): when the clip entered and left its slot, in seconds after the
     call's first evaluation (compilation included); a windowed clip's span from its first
     window's entry to its last window's exit.
+    residual_force_n: (mean, max) norm of the residual root force (N) over the steps of the
+    rollout the result is (0 without residual forces): the external help the simulated body got,
+    which its motion does not show; a windowed clip's over its windows (mean of means, max).
     """
 
     clip: Clip
@@ -79,6 +82,7 @@ class AdaptResult:
     batch_wall_time_s: float | None = None
     windows: list | None = None
     slot_span_s: tuple[float, float] | None = None
+    residual_force_n: tuple[float, float] | None = None
 
     def save_policy(self, path) -> str:
         if self.windows:
@@ -376,7 +380,9 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
         compile_time_s=parts[0].compile_time_s, tracked_fraction=tracked, history=[],
         evaluations=[], policy={}, header={}, simulated=sim, best_iteration=None,
         batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts,
-        slot_span_s=(entered, left))
+        slot_span_s=(entered, left),
+        residual_force_n=(float(np.mean([p.residual_force_n[0] for p in parts])),
+                          float(max(p.residual_force_n[1] for p in parts))))
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
@@ -489,7 +495,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             batch_wall_time_s=wall, compile_time_s=compile_s, tracked_fraction=b["tracked"],
             history=histories[q], evaluations=evaluations[q], policy=best_params[q],
             header=_header(base, cfg, int(iters[q])), simulated=sim, best_iteration=best_it[q],
-            slot_span_s=(float(entered[q] - t1), float(left[q] - t1)))
+            slot_span_s=(float(entered[q] - t1), float(left[q] - t1)),
+            residual_force_n=(b["residual_force_mean_n"], b["residual_force_max_n"]))
 
     def finished(q: int, iterations: int):
         """A clip leaves its slot: with many clips, say which and how it went; `on_result`."""
@@ -730,8 +737,15 @@ def _evaluation(base: Trainer, steps: int, threshold: float):
         out = EV.rollout(ep.replace(lib=lib), base.nets, state.params.policy, stats,
                          jnp.zeros((1,), jnp.int32), steps, key,
                          base.ppo.obs_clip if normalize else None)
-        m, _ = EV.tracking_metrics(out, lib, steps, threshold)
-        return {k: v[0] for k, v in m.items()}, out["qpos"][:, 0]
+        m, mask = EV.tracking_metrics(out, lib, steps, threshold)
+        m = {k: v[0] for k, v in m.items()}
+        # The residual root force the rollout used (N) over the clip's steps: what held the body
+        # up or pushed it along, which the restored motion does not show.
+        valid = mask[0, 1:]
+        force = out["residual_force"][:, 0]
+        m["residual_force_mean"] = jnp.sum(force * valid) / jnp.maximum(jnp.sum(valid), 1.0)
+        m["residual_force_max"] = jnp.max(force * valid)
+        return m, out["qpos"][:, 0]
 
     return run
 
@@ -763,12 +777,16 @@ def _many_evaluations(m_eval, clips, iteration) -> list[dict]:
     success = np.asarray(m_eval["success"]) > 0.5
     fail = np.asarray(m_eval["fail_frame"])
     mpjpe = np.asarray(m_eval["mpjpe_g"])
+    f_mean = np.asarray(m_eval["residual_force_mean"])
+    f_max = np.asarray(m_eval["residual_force_max"])
     its = np.broadcast_to(np.asarray(iteration, int), (len(clips),))
     return [{"iteration": int(its[c]), "success": bool(success[c]),
              "tracked": tracked_share(int(fail[c]), clip.num_frames),
-             "fail_frame": int(fail[c]), "mpjpe_g": float(mpjpe[c])}
+             "fail_frame": int(fail[c]), "mpjpe_g": float(mpjpe[c]),
+             "residual_force_mean_n": float(f_mean[c]), "residual_force_max_n": float(f_max[c])}
             for c, clip in enumerate(clips)]
 
 
 def _eval_row(ev: dict) -> dict:
-    return {k: ev[k] for k in ("iteration", "success", "tracked", "mpjpe_g")}
+    return {k: ev[k] for k in ("iteration", "success", "tracked", "mpjpe_g",
+                               "residual_force_mean_n", "residual_force_max_n")}
