@@ -19,11 +19,28 @@ import sys
 import threading
 
 
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _install(handler) -> dict:
+    """`handler` for SIGINT and SIGTERM; returns the handlers it replaced ({} outside the main
+    thread, where Python cannot install any)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.signal(s, handler) for s in SIGNALS}
+
+
+def _restore(previous: dict) -> None:
+    for s, old in previous.items():
+        signal.signal(s, old)
+    previous.clear()
+
+
 class GracefulStop:
     """Context manager; `requested` turns true at the first SIGINT/SIGTERM inside the block.
     Outside the main thread (where Python cannot install handlers) it never turns true."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = SIGNALS
 
     def __init__(self, what: str = "training"):
         self.what = what
@@ -41,15 +58,11 @@ class GracefulStop:
               file=sys.stderr, flush=True)
 
     def __enter__(self) -> "GracefulStop":
-        if threading.current_thread() is threading.main_thread():
-            for s in self.SIGNALS:
-                self._previous[s] = signal.signal(s, self._handle)
+        self._previous = _install(self._handle)
         return self
 
     def __exit__(self, *exc) -> None:
-        for s, old in self._previous.items():
-            signal.signal(s, old)
-        self._previous.clear()
+        _restore(self._previous)
 
 
 # --- the command line's stop ----------------------------------------------------------------------
@@ -126,13 +139,9 @@ class StopOnSignal:
 
     def __enter__(self) -> "StopOnSignal":
         _signal.clear()
-        if threading.current_thread() is threading.main_thread():
-            for s in GracefulStop.SIGNALS:
-                self._previous[s] = signal.signal(s, self._handle)
+        self._previous = _install(self._handle)
         return self
 
     def __exit__(self, *exc) -> None:
-        for s, old in self._previous.items():
-            signal.signal(s, old)
-        self._previous.clear()
+        _restore(self._previous)
         _signal.clear()

@@ -259,7 +259,8 @@ def _fake_adapt_many(stop_after: int | None, signum=signal.SIGINT, seen=None):
                            f"clips finished")
             res = types.SimpleNamespace(
                 clip=clip, success=True, iterations=0, best_iteration=0, tracked_fraction=1.0,
-                windows=None, wall_time_s=0.1, batch_wall_time_s=0.1, compile_time_s=0.0)
+                windows=None, wall_time_s=0.1, batch_wall_time_s=0.1, compile_time_s=0.0,
+                residual_force_n=(0.0, 0.0))
             if seen is not None:
                 seen.append((clip.name, program))
             if on_result is not None:

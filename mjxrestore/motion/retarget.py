@@ -362,6 +362,22 @@ def _smpl_chain_child(j: int, mapped: set[int]) -> int:
     return -1
 
 
+def _rig_rest_bone(rig, joint_map, rest_s, first, scale, name: str, c: int):
+    """The rig's rest bone [3] from SMPL joint `name`'s source joint to that of its chain child
+    `c` (-1: none); a zero-length one (CMU's hands sit on their finger bases) is measured to the
+    first joint further down the source chain that is not at the same place. None when there is
+    no child or no such joint."""
+    if c < 0:
+        return None
+    a = rig.index(joint_map[name])
+    b = rig.index(joint_map[S.JOINT_NAMES[c]])
+    v = rest_s[b] - rest_s[a]
+    while np.linalg.norm(v) < _DEGENERATE * scale and first[b] >= 0:
+        b = first[b]
+        v = rest_s[b] - rest_s[a]
+    return None if np.linalg.norm(v) < _DEGENERATE * scale else v
+
+
 def rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.ndarray,
                    offsets=S.REST_OFFSETS) -> np.ndarray:
     """Q [24, 4]: for each mapped SMPL limb joint, the rotation (in our world frame) taking SMPL's
@@ -379,16 +395,7 @@ def rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.ndarray,
         if j not in mapped or name in UPRIGHT_JOINTS:
             continue
         c = _smpl_chain_child(j, mapped)
-        v = None
-        if c >= 0:
-            a = rig.index(joint_map[name])
-            b = rig.index(joint_map[S.JOINT_NAMES[c]])
-            v = rest_s[b] - rest_s[a]
-            while np.linalg.norm(v) < _DEGENERATE * scale and first[b] >= 0:
-                b = first[b]
-                v = rest_s[b] - rest_s[a]
-            if np.linalg.norm(v) < _DEGENERATE * scale:
-                v = None
+        v = _rig_rest_bone(rig, joint_map, rest_s, first, scale, name, c)
         if v is not None:
             u = rest_t[c] - rest_t[j]
             Q[j] = processing.np_quat_between_vectors(u, v)
@@ -595,16 +602,7 @@ def posed_rest_alignment(rig: SourceRig, joint_map: Mapping[str, str], C: np.nda
             p = S.PARENTS[p]
         q = Q[p] if p >= 0 else qB
         c = _smpl_chain_child(j, mapped)
-        v = None
-        if c >= 0:
-            a = rig.index(joint_map[name])
-            b = rig.index(joint_map[S.JOINT_NAMES[c]])
-            v = rest_s[b] - rest_s[a]
-            while np.linalg.norm(v) < _DEGENERATE * scale and first[b] >= 0:
-                b = first[b]
-                v = rest_s[b] - rest_s[a]
-            if np.linalg.norm(v) < _DEGENERATE * scale:
-                v = None
+        v = _rig_rest_bone(rig, joint_map, rest_s, first, scale, name, c)
         if v is None:
             Q[j] = q
             continue
