@@ -106,7 +106,8 @@ def test_a_clips_result_from_its_windows_cuts_its_simulation_after_a_fall_and_sp
     parts = [AdaptResult(clip=c, success=k > 0, iterations=3 * (k + 1), wall_time_s=own[k],
                          compile_time_s=5.0, tracked_fraction=[0.5, 1.0, 1.0][k], history=[],
                          evaluations=[], policy={}, header={}, simulated=s, best_iteration=0,
-                         batch_wall_time_s=21.0, slot_span_s=spans[k])
+                         batch_wall_time_s=21.0, slot_span_s=spans[k],
+                         residual_force_n=[(10.0, 20.0), (30.0, 50.0), (20.0, 40.0)][k])
              for k, (c, s) in enumerate(zip(clips, sims))]
     res = _stitched(src, ranges, parts)
     sim, clip = np.asarray(res.simulated.root_pos), np.asarray(res.clip.root_pos)
@@ -119,3 +120,4 @@ def test_a_clips_result_from_its_windows_cuts_its_simulation_after_a_fall_and_sp
     assert not res.success and res.iterations == 9
     assert res.tracked_fraction == pytest.approx(0.5 * 12 / 36 + 24 / 36)
     assert res.slot_span_s == (0.0, 20.0) and res.wall_time_s == pytest.approx(18.0)
+    assert res.residual_force_n == (20.0, 50.0)  # the windows' mean of means, their max

@@ -381,8 +381,9 @@ def _stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
         evaluations=[], policy={}, header={}, simulated=sim, best_iteration=None,
         batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts,
         slot_span_s=(entered, left),
-        residual_force_n=(float(np.mean([p.residual_force_n[0] for p in parts])),
-                          float(max(p.residual_force_n[1] for p in parts))))
+        residual_force_n=None if any(p.residual_force_n is None for p in parts) else
+        (float(np.mean([p.residual_force_n[0] for p in parts])),
+         float(max(p.residual_force_n[1] for p in parts))))
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
