@@ -139,8 +139,8 @@ def remove_created() -> None:
         p = _created.pop()
         try:
             p.rmdir()
-        except OSError:
-            pass
+        except OSError:  # not empty (the command wrote there) or gone: it stays as it is
+            continue
 
 
 def forget_created() -> None:

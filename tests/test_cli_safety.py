@@ -155,10 +155,19 @@ def test_refused_before_any_work_with_one_line_and_nothing_written(work, capsys,
     assert snapshot(work) == before  # no file changed, none added (no empty folder left)
 
 
-def test_an_unwritable_output_is_refused_before_any_work(work, capsys):
+def test_an_unwritable_output_is_refused_before_any_work(work, capsys, monkeypatch):
     folder = _unwritable_folder(work)
-    if folder is None:
-        pytest.skip("no folder here that this process cannot write in")
+    if folder is None:  # root where /sys takes files: a read-only folder whose probe write fails
+        folder = str(work / "readonly")
+        os.mkdir(folder)
+        real = tempfile.mkstemp
+
+        def refuse(*args, dir=None, **kw):
+            if dir is not None and str(dir).startswith(folder):
+                raise PermissionError(13, "Permission denied")
+            return real(*args, dir=dir, **kw)
+
+        monkeypatch.setattr("mjxrestore.outputs.tempfile.mkstemp", refuse)
     before = snapshot(work)
     for argv in (["convert", "walk.txt", f"{folder}/x.npz"],
                  ["restore", "walk.txt", "--out", f"{folder}/new", *CPU]):

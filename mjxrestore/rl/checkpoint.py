@@ -167,7 +167,7 @@ def save_train_state(directory, state, extra: dict | None = None, *, omit=(),
             old = _read_manifest(directory)
             slot = "b" if old["parts"] and old["parts"][0]["file"].startswith("state-a") else "a"
         except (ValueError, KeyError, IndexError):
-            pass
+            slot = "a"  # an unreadable earlier manifest: its parts are not a state to keep
     leaves, chunks = [], []
     for path, top, x in table:
         stored = top not in omit
