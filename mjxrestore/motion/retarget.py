@@ -304,13 +304,7 @@ def source_to_world(rig: SourceRig, joint_map: Mapping[str, str], up=None, left=
         lft = _snap(d) if np.max(np.abs(u)) > 1.0 - 1e-9 else d / np.linalg.norm(d)
     else:
         lft = _axis_vector(left, "left", rig.source)
-    lft = lft - np.dot(lft, u) * u
-    if np.linalg.norm(lft) < 1e-6:
-        raise ClipError(f"{rig.source}: up {u.tolist()} and left {lft.tolist()} axes are parallel; "
-                        f"pass up=... and left=... explicitly")
-    lft = lft / np.linalg.norm(lft)
-    fwd = np.cross(lft, u)
-    return np.stack([fwd, lft, u])
+    return _frame(u, lft, rig.source)
 
 
 # --- kinematics of the source rig ------------------------------------------------------------------
@@ -475,6 +469,17 @@ def _rest_axes_agree(rig: SourceRig, joint_map: Mapping[str, str], up, left) -> 
                                                atol=1e-6))
 
 
+def _frame(u, lft, source) -> np.ndarray:
+    """Rows (forward, left, up) of a right-handed frame from unit `u` and a `lft` direction made
+    orthogonal to it; `u` and `lft` parallel is an error naming `source`."""
+    lft = lft - np.dot(lft, u) * u
+    if np.linalg.norm(lft) < 1e-6:
+        raise ClipError(f"{source}: up {u.tolist()} and left {lft.tolist()} axes are parallel; "
+                        f"pass up=... and left=... explicitly")
+    lft = lft / np.linalg.norm(lft)
+    return np.stack([np.cross(lft, u), lft, u])
+
+
 def _lateral(pos, rig, joint_map, up):
     """Right -> left across the hips (or the shoulders where the hips coincide), normal to `up`;
     None when neither pair is apart."""
@@ -551,12 +556,7 @@ def motion_to_world(rig: SourceRig, joint_map: Mapping[str, str], pos_s: np.ndar
         lft = _snap(lft) if np.max(np.abs(u)) > 1.0 - 1e-9 else lft
     else:
         lft = _axis_vector(left, "left", rig.source)
-    lft = lft - np.dot(lft, u) * u
-    if np.linalg.norm(lft) < 1e-6:
-        raise ClipError(f"{rig.source}: up {u.tolist()} and left {lft.tolist()} axes are parallel; "
-                        f"pass up=... and left=... explicitly")
-    lft = lft / np.linalg.norm(lft)
-    return np.stack([np.cross(lft, u), lft, u])
+    return _frame(u, lft, rig.source)
 
 
 # motion_to_world's floor cue, in leg lengths: the lowest joint's level along an axis varying by
