@@ -96,6 +96,7 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, elevated, co
     """summary.json of a restored clip: what adaptation did (`res`, an AdaptResult, from `clip`,
     which is `source` or its correction), the physical metrics of the input and the result
     (`restore` adds the corrected motion's) and the input's `elevated` spans (`_elevated`)."""
+    after = physical_summary(res.clip, model)
     return {
         "input": name, "frames": clip.num_frames, "fps": clip.fps,
         "corrected": correction is not None, "correction": correction, "success": res.success,
@@ -104,22 +105,24 @@ def _adapt_summary(name: str, source: Clip, clip: Clip, res, model, elevated, co
         "adapt_wall_time_s": res.wall_time_s,
         "compile_time_s": res.compile_time_s,
         "physical_before": physical_summary(source, model),
-        "physical_after": physical_summary(res.clip, model),
-        "physical_simulated": _simulated_physics(res, model),
+        "physical_after": after,
+        "physical_simulated": _simulated_physics(res, model, after),
         "residual_force_n": None if res.residual_force_n is None else
         {"mean": res.residual_force_n[0], "max": res.residual_force_n[1]},
         "elevated_spans_s": elevated,
     }
 
 
-def _simulated_physics(res, model) -> dict | None:
+def _simulated_physics(res, model, after: dict) -> dict | None:
     """The physical metrics of the restored motion's simulated frames alone: after a tracking
     failure the output's frames are the input's (cross-faded), which must not pass as physical
-    motion. None when fewer than two frames were simulated; `frames` says how many were."""
+    motion. `after`: those of the whole output, which they are when every frame was simulated.
+    None when fewer than two frames were simulated; `frames` says how many were."""
     frames = int(res.clip.meta.get("tracked_frames", res.clip.num_frames))
     if frames < 2:
         return None
-    out = physical_summary(res.clip.slice(0, frames), model)
+    out = dict(after) if frames >= res.clip.num_frames else \
+        physical_summary(res.clip.slice(0, frames), model)
     out["frames"] = frames
     return out
 

@@ -52,7 +52,7 @@ def foot_contact(sim: BodyState) -> dict:
       depth: sum over sole points of max(0, -z) (m): how far they are below the floor.
     """
     pts = body.sole_points(sim.pos, sim.rot)  # [4, 3]
-    joints = jnp.asarray(body._SOLE_JOINT)
+    joints = jnp.asarray(body.SOLE_JOINTS)
     vel = sim.lin[..., joints, :] + jnp.cross(sim.ang[..., joints, :], pts - sim.pos[..., joints, :])
     z = pts[..., 2]
     w = jnp.clip(1.0 - z / SOLE_CONTACT_BAND, 0.0, 1.0)

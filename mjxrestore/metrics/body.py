@@ -34,7 +34,7 @@ _ANKLES = (JOINT_INDEX["L_Ankle"], JOINT_INDEX["R_Ankle"])
 _TOES = (JOINT_INDEX["L_Foot"], JOINT_INDEX["R_Foot"])
 # Sole points, in this order: the one map from foot contact points to joints.
 SOLE_POINTS: tuple[str, ...] = ("L_heel", "L_toe", "R_heel", "R_toe")
-_SOLE_JOINT = np.array([_ANKLES[0], _TOES[0], _ANKLES[1], _TOES[1]])
+SOLE_JOINTS = np.array([_ANKLES[0], _TOES[0], _ANKLES[1], _TOES[1]])  # the joint of each point
 _SOLE_DEPTH = np.array([SOLE_BELOW_ANKLE, TOE_SOLE_DEPTH, SOLE_BELOW_ANKLE, TOE_SOLE_DEPTH])
 
 
@@ -94,8 +94,8 @@ def sole_points(joint_pos, joint_rot=None):
       joint_rot: optional [..., 24, 4] global joint rotations; without them "below" is world -z.
     """
     joint_pos = jnp.asarray(joint_pos)
-    base = joint_pos[..., _SOLE_JOINT, :]
-    down = _down(joint_rot, _SOLE_JOINT, base.shape)
+    base = joint_pos[..., SOLE_JOINTS, :]
+    down = _down(joint_rot, SOLE_JOINTS, base.shape)
     return base + jnp.asarray(_SOLE_DEPTH, base.dtype)[:, None] * down
 
 
@@ -115,7 +115,7 @@ def capsules(joint_pos, joint_rot=None) -> Capsules:
     b = jnp.where((_KIND == 1)[:, None], leaf_end, end_joint)
     # Feet: capsule axis raised by the radius above the heel and toe sole points.
     soles = sole_points(joint_pos, joint_rot)  # [..., 4, 3]
-    up = -_down(joint_rot, _SOLE_JOINT, soles.shape)
+    up = -_down(joint_rot, SOLE_JOINTS, soles.shape)
     raised = soles + FOOT_RADIUS * up  # [..., 4, 3]: heel/toe axis points of both feet
     for side, ankle in enumerate(_ANKLES):
         k = int(np.nonzero((_KIND == 2) & (CAPSULE_BODY == ankle))[0][0])
