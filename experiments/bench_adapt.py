@@ -80,7 +80,7 @@ from mjxrestore.motion.library import bucket_length, build_library
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.checkpoint import load_policy_export
+from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid_section
 from mjxrestore.rl.networks import ppo_networks_from_config
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -189,7 +189,7 @@ def humanoid_mismatch(cfg, header) -> list[str]:
     """Humanoid settings on which the simulated body differs from the one the policy was trained
     on (empty unless adapt.humanoid_from_policy=false and the config differs)."""
     mine = to_dict(adaptation_humanoid(cfg, cfg.adapt, header))
-    theirs = header.get("config", {}).get("humanoid", {})
+    theirs = trained_humanoid_section(header)
     return sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
 
 

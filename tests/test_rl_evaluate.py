@@ -6,11 +6,12 @@ import json
 import jax
 import numpy as np
 
+from mjxrestore.adapt.settings import DEFAULT_POLICY
 from mjxrestore.cli import main
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.env.observation import obs_size
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.checkpoint import save_policy
+from mjxrestore.rl.checkpoint import save_policy, trained_humanoid
 from mjxrestore.rl.evaluate import export_eval_setup
 from mjxrestore.rl.networks import ppo_networks_from_config
 
@@ -51,6 +52,24 @@ def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_p
                  for s in (trained, mine)]
     assert colliding[0] > colliding[1] == 4, colliding  # feet: the four foot/toe boxes
     assert trained.names == ["humanoid3d_walk"]
+
+
+def test_a_header_older_than_the_contact_options_keeps_the_contacts_it_was_trained_with():
+    """The shipped controller's header predates humanoid.solref/solimp/cone/impratio: it trained
+    on MuJoCo's defaults, so a config with other contact settings must not change its physics,
+    while a header that records them gets its own."""
+    base = load_config(overrides=["humanoid.solref=[0.01,1.5]", "humanoid.impratio=5",
+                                  "humanoid.cone=elliptic"]).humanoid
+    old = json.loads((DEFAULT_POLICY.parent / (DEFAULT_POLICY.name + ".json")).read_text())
+    assert "solref" not in old["config"]["humanoid"]
+    h = trained_humanoid(old, base)
+    assert (list(h.solref), list(h.solimp), h.cone, h.impratio) == (
+        [0.02, 1.0], [0.9, 0.95, 0.001], "pyramidal", 1.0)
+    assert h.kp == old["config"]["humanoid"]["kp"]
+    new = {"config": {"humanoid": {**old["config"]["humanoid"], "solref": [0.015, 1.0],
+                                   "impratio": 3.0}}}
+    h = trained_humanoid(new, base)
+    assert (list(h.solref), h.impratio, h.cone) == ([0.015, 1.0], 3.0, "pyramidal")
 
 
 def test_eval_policy_command(tmp_path, motions_dir, capsys):

@@ -399,11 +399,25 @@ def load_policy_export(path: str | os.PathLike) -> tuple[Any, dict]:
     return load_policy(path, policy_like(header))
 
 
+# Humanoid settings that policy headers record only since they became options (2026-12-24): a
+# header without them was trained with these values (MuJoCo's defaults, which the model used
+# before), so that a later change of the defaults never changes an older controller's physics.
+UNRECORDED_HUMANOID = {"solref": [0.02, 1.0], "solimp": [0.9, 0.95, 0.001], "cone": "pyramidal",
+                       "impratio": 1.0}
+
+
+def trained_humanoid_section(header: dict | None) -> dict:
+    """The header's `humanoid` section with the settings it predates filled in
+    (`UNRECORDED_HUMANOID`); empty when the header has no such section."""
+    saved = (header or {}).get("config", {}).get("humanoid")
+    return {**UNRECORDED_HUMANOID, **saved} if saved else {}
+
+
 def trained_humanoid(header: dict | None, base):
     """`base` (a HumanoidConfig) with the fields of the humanoid a policy export was trained on
-    (its header's `humanoid` section: contact mode, gains, limits), so that the policy meets the
-    dynamics it learned; `base` itself when the header has no such section."""
-    saved = (header or {}).get("config", {}).get("humanoid")
+    (its header's `humanoid` section: contact mode, gains, limits, contact softness), so that the
+    policy meets the dynamics it learned; `base` itself when the header has no such section."""
+    saved = trained_humanoid_section(header)
     if not saved:
         return base
     names = {f.name for f in dataclasses.fields(base)}
