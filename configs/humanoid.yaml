@@ -6,7 +6,7 @@ humanoid:
   # feet: only the foot/toe boxes touch the floor | floor: every body geom touches the floor |
   # full: floor plus self-collision (pairs touching in the rest pose excluded).
   contact_mode: feet
-  timestep: 0.008333333333333333  # 1/120 s
+  timestep: 0.004166666666666667  # 1/240 s: lets contacts be stiff (solref below)
   integrator: implicitfast  # euler | implicitfast | rk4; implicitfast treats kd implicitly
   solver: newton  # newton | cg
   iterations: 4
@@ -33,8 +33,9 @@ humanoid:
   floor_friction: 1.0
   # Contact softness of every geom, MuJoCo's solref [timeconst s, dampratio] and solimp [dmin,
   # dmax, width m], and the friction cone (pyramidal | elliptic); impratio > 1 makes friction
-  # harder than the normal direction (less slip of a loaded foot).
-  solref: [0.02, 1.0]
+  # harder than the normal direction (less slip of a loaded foot). A time constant of 0.01 s
+  # (MuJoCo's default 0.02) needs the 1/240 s step: MuJoCo keeps it at least two steps.
+  solref: [0.01, 1.0]
   solimp: [0.9, 0.95, 0.001]
   cone: pyramidal
   impratio: 1.0

@@ -72,6 +72,7 @@ from mjxrestore.degrade import degrade, preset
 from mjxrestore.env import imitation as E
 from mjxrestore.env.observation import BodyState
 from mjxrestore.env.termination import termination_terms
+from mjxrestore.humanoid.mjcf import SOLVER_FIELDS
 from mjxrestore.metrics.imitation import imitation_metrics, tracked_share
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.io import detect_format, load_clip
@@ -187,10 +188,14 @@ def row_config(cfg, row: Row):
 
 def humanoid_mismatch(cfg, header) -> list[str]:
     """Humanoid settings on which the simulated body differs from the one the policy was trained
-    on (empty unless adapt.humanoid_from_policy=false and the config differs)."""
+    on (empty unless adapt.humanoid_from_policy=false and the config differs); with
+    adapt.solver_from_policy=false the solver's (`SOLVER_FIELDS`) are the config's as asked, not
+    listed, and the meta records both."""
     mine = to_dict(adaptation_humanoid(cfg, cfg.adapt, header))
     theirs = trained_humanoid_section(header)
-    return sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+    asked = () if cfg.adapt.solver_from_policy else SOLVER_FIELDS
+    return sorted(k for k in set(mine) | set(theirs)
+                  if k not in asked and mine.get(k) != theirs.get(k))
 
 
 # --- scoring ------------------------------------------------------------------------------------
@@ -701,7 +706,10 @@ def main(argv=None):
         "policy_iteration": header.get("iteration"),
         "policy_action_size": header.get("action_size"),
         "policy_sizes": header["config"]["ppo"]["policy_sizes"],
-        "humanoid_differs_from_policy": mismatch, "degrade": args.degrade, "seed": args.seed,
+        "humanoid_differs_from_policy": mismatch,
+        "simulation": {k: to_dict(adaptation_humanoid(cfg, cfg.adapt, header))[k]
+                       for k in SOLVER_FIELDS},
+        "simulation_trained": {k: trained_humanoid_section(header).get(k) for k in SOLVER_FIELDS}, "degrade": args.degrade, "seed": args.seed,
         "fps": fps, "clips": paths, "rows": [dataclasses.asdict(ROW_BY_NAME[n]) for n in rows],
         "adapt": dataclasses.asdict(cfg.adapt), "config": to_dict(cfg), "minutes": args.minutes,
         "max_frames": args.max_frames or None,

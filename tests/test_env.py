@@ -68,7 +68,7 @@ def test_sizes_documented(plain_env, adapt_env):
     assert params.static.observation_size == obs_size(1) == 358 + 576
     assert params.static.action_size == 69
     assert adapt_env[0].static.action_size == 69 + 6
-    assert params.static.substeps == 4  # 120 Hz physics, 30 Hz control
+    assert params.static.substeps == 8  # 240 Hz physics, 30 Hz control
 
 
 def test_reference_replay_tracks_walk_for_half_a_second(plain_env, walk_kin):

@@ -123,7 +123,8 @@ def test_gains_ranges_and_joint_options(models):
     np.testing.assert_allclose(m.dof_damping[6:], cfg.damping)
     np.testing.assert_array_equal(m.dof_armature[:6], 0.0)  # the free joint is not a motor
     np.testing.assert_array_equal(m.dof_damping[:6], 0.0)
-    assert m.opt.timestep == pytest.approx(1 / 120)
+    assert m.opt.timestep == pytest.approx(1 / 240)
+    np.testing.assert_allclose(m.geom_solref[0], [0.01, 1.0])
     assert m.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
     assert (m.opt.iterations, m.opt.ls_iterations) == (4, 8)
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -469,9 +470,10 @@ def test_config_rejects_bad_values(field, value, match):
 
 def test_contact_softness_and_cone_reach_every_geom():
     """solref/solimp are set on every geom (the floor's and the body's, so their contacts use
-    them), cone and impratio on the model's options; the defaults are MuJoCo's own."""
+    them), cone and impratio on the model's options; the defaults are MuJoCo's own but for the
+    time constant (0.01 s, MuJoCo's 0.02: the 1/240 s step allows it)."""
     default = mjcf.build_model(HumanoidConfig(contact_mode="floor"))
-    np.testing.assert_allclose(default.geom_solref, np.tile([0.02, 1.0], (default.ngeom, 1)))
+    np.testing.assert_allclose(default.geom_solref, np.tile([0.01, 1.0], (default.ngeom, 1)))
     np.testing.assert_allclose(default.geom_solimp[:, :3],
                                np.tile([0.9, 0.95, 0.001], (default.ngeom, 1)))
     assert default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and default.opt.impratio == 1.0

@@ -72,6 +72,28 @@ def test_a_header_older_than_the_contact_options_keeps_the_contacts_it_was_train
     assert (list(h.solref), h.impratio, h.cone) == ([0.015, 1.0], 3.0, "pyramidal")
 
 
+def test_adaptation_can_simulate_the_trained_body_on_the_configs_solver():
+    """A controller trained at 1/120 s on soft contacts restores on its whole training physics
+    by default; `adapt.solver_from_policy=false` simulates its body (gains, contact mode) with
+    the config's step and contact softness; eval-policy's humanoid stays the training's."""
+    from mjxrestore.adapt.settings import adaptation_humanoid
+
+    old = json.loads((DEFAULT_POLICY.parent / (DEFAULT_POLICY.name + ".json")).read_text())
+    trained = old["config"]["humanoid"]
+    over = ["humanoid.contact_mode=feet", "humanoid.kp.legs=123"]
+    cfg = load_config(overrides=over)
+    h = adaptation_humanoid(cfg, cfg.adapt, old)
+    assert (h.contact_mode, h.kp["legs"]) == (trained["contact_mode"], trained["kp"]["legs"])
+    assert (h.timestep, list(h.solref)) == (trained["timestep"], [0.02, 1.0])
+    cfg2 = load_config(overrides=over + ["adapt.solver_from_policy=false"])
+    h2 = adaptation_humanoid(cfg2, cfg2.adapt, old)
+    assert (h2.contact_mode, h2.kp["legs"]) == (trained["contact_mode"], trained["kp"]["legs"])
+    assert (h2.timestep, list(h2.solref)) == (cfg.humanoid.timestep, list(cfg.humanoid.solref))
+    assert trained["timestep"] != h2.timestep
+    h3 = trained_humanoid(old, cfg2.humanoid)
+    assert (h3.timestep, list(h3.solref)) == (trained["timestep"], [0.02, 1.0])
+
+
 def test_eval_policy_command(tmp_path, motions_dir, capsys):
     """The table and JSON of a controller whose targets are 0.5 rad off on the real walk: it
     loses the clip (no success, a failure frame inside the clip, metres of error); a humanoid

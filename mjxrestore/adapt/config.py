@@ -47,6 +47,10 @@ class AdaptConfig:
     policy: str = ""            # policy export to start from; "" = the shipped default
     humanoid_from_policy: bool = True  # simulate the humanoid the policy was trained on (its
     #                                    contact mode, gains, limits), not the `humanoid` section
+    solver_from_policy: bool = True  # also its step, solver and contact softness (the
+    #   humanoid's SOLVER_FIELDS); false: the config's, e.g. a controller trained at 1/120 s
+    #   restoring on today's stiffer contacts (clean clips: as many tracked, a third of the
+    #   ground penetration; the degraded example: lost on CPU; BENCHMARKS.md)
 
     def __post_init__(self):
         if not isinstance(self.max_iters, int) or self.max_iters < 0:

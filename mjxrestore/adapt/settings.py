@@ -17,6 +17,7 @@ import numpy as np
 
 from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.adapt.result import AdaptResult
+from mjxrestore.humanoid.mjcf import SOLVER_FIELDS
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.processing import resample
 from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
@@ -76,9 +77,14 @@ def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
 
 def adaptation_humanoid(cfg, a: AdaptConfig, header: dict | None):
     """The humanoid to adapt on: the one the policy was pre-trained on (its header's `humanoid`
-    section: contact mode, gains, limits), so that the controller meets the dynamics it learned;
-    `cfg.humanoid` when there is no policy or `adapt.humanoid_from_policy` is off."""
-    return trained_humanoid(header, cfg.humanoid) if a.humanoid_from_policy else cfg.humanoid
+    section: contact mode, gains, limits, step and contact softness), so that the controller
+    meets the dynamics it learned; with `adapt.solver_from_policy=false` that body on the
+    config's solver settings (`SOLVER_FIELDS`); `cfg.humanoid` when there is no policy or
+    `adapt.humanoid_from_policy` is off."""
+    if not a.humanoid_from_policy:
+        return cfg.humanoid
+    return trained_humanoid(header, cfg.humanoid, keep=() if a.solver_from_policy
+                            else SOLVER_FIELDS)
 
 
 def resolve_policy(policy) -> tuple[Any, dict] | None:

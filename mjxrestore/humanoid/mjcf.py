@@ -84,6 +84,13 @@ def _default_kd() -> dict[str, float]:
     return {"legs": 80.0, "toes": 50.0, "torso": 100.0, "neck_arms": 50.0, "hands": 30.0}
 
 
+# The simulation's accuracy settings (step, solver, contact softness), as opposed to the body a
+# controller learned to move (contact mode, gains, limits, friction): adaptation takes these from
+# the config, so that a controller trained on a coarser simulation restores on the current one.
+SOLVER_FIELDS = ("timestep", "integrator", "solver", "iterations", "ls_iterations", "jacobian",
+                 "solref", "solimp", "cone", "impratio")
+
+
 @dataclasses.dataclass
 class HumanoidConfig:
     """Everything that shapes the simulated humanoid and its physics options.
@@ -95,10 +102,15 @@ class HumanoidConfig:
     The integrator is "implicitfast" because it treats the actuators' kd damping implicitly: with
     "euler" only joint damping is implicit, and kd / inertia of light bodies (hands, toes) times a
     1/120 s step is far beyond explicit stability, so the default gains blow up.
+    The step is 1/240 s so that contacts can be stiff: MuJoCo keeps a contact's time constant at
+    least two steps, and at 1/120 s (0.02 s, its default) a walking controller's feet sank ~10 mm
+    and slid 15-17 mm a control step; at 1/240 s with a 0.01 s time constant they sink ~3 mm
+    (experiments/probe_contacts.py, BENCHMARKS.md "Physics of the restored motion").
+    `SOLVER_FIELDS` are the simulation's accuracy settings, as opposed to the body.
     """
 
     contact_mode: str = "feet"
-    timestep: float = 1.0 / 120.0
+    timestep: float = 1.0 / 240.0
     integrator: str = "implicitfast"
     solver: str = "newton"
     iterations: int = 4
@@ -111,9 +123,10 @@ class HumanoidConfig:
     friction: float = 1.0
     floor_friction: float = 1.0
     # Contact softness of every geom (MuJoCo's solref [timeconst s, dampratio] and solimp [dmin,
-    # dmax, width m]) and the friction cone; MuJoCo's defaults. impratio > 1 makes friction
-    # harder than the normal force's softness (less slip of a loaded foot).
-    solref: list[float] = dataclasses.field(default_factory=lambda: [0.02, 1.0])
+    # dmax, width m]) and the friction cone. The time constant is 2.4 steps (MuJoCo's default is
+    # 0.02 s); the rest are MuJoCo's defaults. impratio > 1 makes friction harder than the
+    # normal force's softness (less slip of a loaded foot).
+    solref: list[float] = dataclasses.field(default_factory=lambda: [0.01, 1.0])
     solimp: list[float] = dataclasses.field(default_factory=lambda: [0.9, 0.95, 0.001])
     cone: str = "pyramidal"
     impratio: float = 1.0

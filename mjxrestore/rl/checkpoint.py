@@ -25,6 +25,7 @@ import json
 import os
 import pathlib
 import re
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import jax
@@ -413,12 +414,14 @@ def trained_humanoid_section(header: dict | None) -> dict:
     return {**UNRECORDED_HUMANOID, **saved} if saved else {}
 
 
-def trained_humanoid(header: dict | None, base):
+def trained_humanoid(header: dict | None, base, keep: Sequence[str] = ()):
     """`base` (a HumanoidConfig) with the fields of the humanoid a policy export was trained on
     (its header's `humanoid` section: contact mode, gains, limits, contact softness), so that the
-    policy meets the dynamics it learned; `base` itself when the header has no such section."""
+    policy meets the dynamics it learned; `base` itself when the header has no such section.
+    Fields named in `keep` stay `base`'s (adaptation keeps the config's solver settings,
+    `mjxrestore.humanoid.mjcf.SOLVER_FIELDS`)."""
     saved = trained_humanoid_section(header)
     if not saved:
         return base
-    names = {f.name for f in dataclasses.fields(base)}
+    names = {f.name for f in dataclasses.fields(base)} - set(keep)
     return dataclasses.replace(base, **{k: v for k, v in saved.items() if k in names})
