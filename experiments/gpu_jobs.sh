@@ -103,7 +103,7 @@ job_pretrain() {
 }
 
 # metrics.jsonl (every segment's rows, in order), resume_check.log (every segment's log),
-# state.json + state-a.NN and eval.json of the last segment (7 files at 8192 envs): SEGMENTS runs of
+# state.json + state-a.NN and eval.json of the last segment (8 files at 8192 envs with the snapshot): SEGMENTS runs of
 # pretrain_gpu.py back to back, each a fresh process resuming from the training state the previous
 # one wrote, so that one call shows the training curve across SEGMENTS - 1 resumes (issue 35: no
 # drop in episode length beyond run-to-run noise). `MINUTES_PER_SEGMENT SEGMENTS [overrides]`. The
@@ -114,7 +114,10 @@ job_pretrain() {
 # carried in the state. Each segment's limit is its minutes + RC_OVERHEAD s (build, compile, saves;
 # 150 suits a cold compile cache, the later segments load the first one's program from it), the
 # last one's RC_EVAL (60) s more, all cut to end by RC_LIMIT (570) s. Extra pretrain_gpu.py flags:
-# RC_ARGS. The curve around each resume is printed at the end (pretrain_gpu.py --curve).
+# RC_ARGS. The curve around each resume is printed at the end (pretrain_gpu.py --curve). The
+# segments save the envs' snapshot (--state-mib RC_STATE_MIB, 64: four parts at 8192 envs, so 8
+# files come back), so their envs continue their episodes across the resumes; RC_STATE_MIB=48
+# restarts them as job_pretrain's resumes do.
 job_resume_check() {
   local minutes=${1:-1.5} segments=${2:-3}; if [ $# -ge 2 ]; then shift 2; else shift $#; fi
   if [ "${PRETRAIN_FRESH:-0}" = 1 ]; then rm -rf $PT_DIR; else _seed_pt; fi
@@ -131,7 +134,7 @@ job_resume_check() {
     [ "$limit" -ge 60 ] || { echo "job_resume_check: ${left} s left, stopping before segment $k" | tee -a "$log"; break; }
     echo "== segment $k/$segments (${resume:-fresh}), limit $limit s, at $((SECONDS - start)) s" | tee -a "$log"
     timeout "$limit" python experiments/pretrain_gpu.py --minutes "$minutes" $resume --out "$dir" \
-      --exports none --deadline $((limit - 15)) $eval_flag \
+      --exports none --deadline $((limit - 15)) $eval_flag --state-mib "${RC_STATE_MIB:-64}" \
       ${RC_ARGS:-} env.num_envs=8192 humanoid.contact_mode=floor env.impl=warp "$@" 2>&1 | _log >> "$log"
     [ -f "$dir/state.json" ] || { echo "segment $k wrote no state; stopping" | tee -a "$log"; break; }
     if [ -f "$dir/metrics.jsonl" ]; then cat "$dir/metrics.jsonl" >> "$OUT/metrics.jsonl"; fi

@@ -9,11 +9,15 @@ the package ships:
   moments, step counts, the KL-adaptive learning rate), the observation normaliser, the
   discriminator, its optimiser and the AMP normaliser, RNG, iteration, and in the manifest the clip
   start weights in use and the policy header. 47.1 MiB at the GPU config ([1024,512,256] nets,
-  8192 envs: three parts). The env states (1.27 GiB at 8192 envs), AMP histories (5 MiB) and the
-  AMP replay buffer (253 MiB at amp.replay_size=200000) are written only while the whole state
-  stays within --state-mib; otherwise a resumed run starts its envs anew (a fresh reset from
-  `seed`) and its replay empty (the first discriminator update then uses fresh policy samples
-  only; at 8192 envs x 32 steps one iteration refills all 200,000 slots).
+  8192 envs: three parts). The envs' snapshot (physics state, clip, time and step count of each
+  env: 5 MiB at 8192 envs, `saved_form`) and the AMP replay buffer (253 MiB at
+  amp.replay_size=200000) are written only while the whole state stays within --state-mib (48:
+  neither at the GPU config, whose three parts then fit a call's 8 returned files with the logs;
+  64: the snapshot too, four parts). With the snapshot a resumed run's envs continue their
+  episodes (their AMP histories rebuilt from the reference); without it they start anew (a fresh
+  reset from `seed`), which biases the first logged episode lengths (only short episodes can have
+  ended). A resumed replay starts empty (the first discriminator update then uses fresh policy
+  samples only; at 8192 envs x 32 steps one iteration refills all 200,000 slots).
 - policy.msgpack (+ .json header) and disc.msgpack (`--exports`): the policy export the package
   ships and the discriminator, both also derivable from the state (`--export-only`).
 - metrics.jsonl (training curve), evals.jsonl (reweighting evaluations) and eval.json
@@ -69,9 +73,16 @@ def final_reserve(initial: float, eval_times: list[float]) -> float:
     return max(20.0, 2.0 * eval_times[-1] + 10.0)
 
 
-# Fields of the training state written only while the whole state stays within --state-mib, in
-# this order (an env state is useless without its AMP history, and the other way round).
-OPTIONAL_FIELDS = (("replay",), ("env_state", "amp_hist"))
+# Fields of the saved training state (`saved_form`) written only while the whole state stays
+# within --state-mib, in this order: the envs' snapshot (5 MiB at 8192 envs), the AMP replay.
+OPTIONAL_FIELDS = (("env_state",), ("replay",))
+
+
+def saved_form(trainer, state):
+    """The training state as its files hold it: the envs as a snapshot (`env.imitation.
+    EnvSnapshot`, 5 MiB at 8192 envs, instead of 1.27 GiB of physics buffers) and no AMP
+    histories (rebuilt from the reference on resume, as at a reset)."""
+    return state._replace(env_state=trainer.env_snapshot(state), amp_hist=None)
 EXPORTS = ("policy", "disc")
 
 
@@ -101,11 +112,18 @@ def resume_state(trainer, cfg, clips, state, directory, use_weights: bool):
     names = [c.name for c in clips]
     weights = None
     if has_train_state(directory):
-        loaded, extra = load_train_state(directory, state)  # omitted fields: `state`'s
-        state = trainer.place(loaded)
-        omitted = extra.get("omitted", [])
+        # omitted fields: `state`'s; a state saved before the env snapshot existed omitted its
+        # envs and AMP histories, so it loads here too
+        loaded, extra = load_train_state(directory, saved_form(trainer, state))
+        omitted = [f for f in extra.get("omitted", []) if f != "amp_hist"]
+        resumed = state._replace(**{f: getattr(loaded, f) for f in loaded._fields
+                                    if f not in ("env_state", "amp_hist")})
+        if "env_state" not in omitted:
+            resumed = trainer.with_envs_from_snapshot(resumed, loaded.env_state)
+        state = trainer.place(resumed)
         note = (f"resumed the whole training state at iteration {int(state.iteration)}"
-                + (f" except {', '.join(omitted)} (fresh)" if omitted else ""))
+                + (f" except {', '.join(omitted)} (fresh)" if omitted else "")
+                + ("" if "env_state" in omitted else "; the envs continue their episodes"))
         if use_weights and extra.get("clip_names") == names and extra.get("clip_weights"):
             weights = np.asarray(extra["clip_weights"], np.float64)
             note += "; clip start weights from its manifest"
@@ -194,8 +212,9 @@ def main():
                     help="minutes between saves of the state (and --exports) to --out (a call cut "
                     "off by its limit still returns the last one); 0: only at the end")
     ap.add_argument("--state-mib", type=float, default=48.0,
-                    help="MiB the state's files may take: the replay, then env states and AMP "
-                    "histories are written only while the total stays within it (the rest always)")
+                    help="MiB the state's files may take: the envs' snapshot, then the AMP "
+                    "replay are written only while the total stays within it (the rest always; "
+                    "64 keeps the snapshot at 8192 envs)")
     ap.add_argument("--exports", default="policy,disc",
                     help="written beside the state at each save: policy (policy.msgpack + .json), "
                     "disc (disc.msgpack), both (default) or none")
@@ -244,7 +263,7 @@ def main():
     cfg = load_config(overrides=DEFAULTS + args.overrides)
     trainer, clips = build(cfg)
     state = trainer.init_placed(jax.random.PRNGKey(cfg.seed))
-    sizes = train_state_nbytes(state)
+    sizes = train_state_nbytes(jax.eval_shape(lambda s: saved_form(trainer, s), state))
     omit = state_omit(sizes, args.state_mib * 2**20)
     print("training state: " + ", ".join(f"{k} {v / 2**20:.2f}" for k, v in sizes.items())
           + f" MiB; written: {sum(v for k, v in sizes.items() if k not in omit) / 2**20:.1f} MiB"
@@ -291,7 +310,7 @@ def main():
 
     def save(state, i):
         t = time.perf_counter()
-        save_train_state(args.out, state, extra(state, weights), omit=omit)
+        save_train_state(args.out, saved_form(trainer, state), extra(state, weights), omit=omit)
         if "policy" in exports:
             export_policy(os.path.join(args.out, "policy.msgpack"), trainer, state, cfg)
         if "disc" in exports:

@@ -24,21 +24,37 @@ def test_final_reserve(pg):
 MiB = 2**20
 # train_state_nbytes of Trainer.init at the GPU config (pretrain_gpu's DEFAULTS, env.num_envs=8192,
 # humanoid.contact_mode=floor, amp defaults; env.impl=jax, measured with jax.eval_shape).
+# The saved form's env_state is the envs' snapshot: 8192 x (76 + 75 + 3 + 2) x 4 bytes.
 GPU_SIZES = {"params": 12980780, "opt_state": 25961576, "disc_params": 3465220,
              "disc_opt_state": 6930456, "obs_stats": 7476, "amp_stats": 1332,
-             "replay": 265600012, "env_state": 1329266688, "amp_hist": 5439488, "rng": 8,
-             "iteration": 4}
+             "replay": 265600012, "env_state": 8192 * 156 * 4, "rng": 8, "iteration": 4}
 
 
 def test_state_omit_keeps_the_core_and_what_fits(pg):
-    assert pg.state_omit(GPU_SIZES, 48 * MiB) == ("replay", "env_state", "amp_hist")
-    assert pg.state_omit(GPU_SIZES, 310 * MiB) == ("env_state", "amp_hist")
-    assert pg.state_omit(GPU_SIZES, 2 * 2**30) == ()
-    assert pg.state_omit(GPU_SIZES, 1 * MiB) == ("replay", "env_state", "amp_hist")  # core: always
-    core = sum(v for k, v in GPU_SIZES.items() if k not in ("replay", "env_state", "amp_hist"))
+    assert pg.state_omit(GPU_SIZES, 48 * MiB) == ("env_state", "replay")
+    assert pg.state_omit(GPU_SIZES, 64 * MiB) == ("replay",)
+    assert pg.state_omit(GPU_SIZES, 310 * MiB) == ()
+    assert pg.state_omit(GPU_SIZES, 1 * MiB) == ("env_state", "replay")  # core: always
+    core = sum(v for k, v in GPU_SIZES.items() if k not in ("replay", "env_state"))
     # 47.1 MiB in three parts: with state.json, metrics.jsonl, evals.jsonl, eval.json and the log,
-    # the 8 files a call returns.
+    # the 8 files a call returns; the snapshot makes a fourth.
     assert -(-core // PART_BYTES) == 3
+    assert -(-(core + GPU_SIZES["env_state"]) // PART_BYTES) == 4
+
+
+def test_the_saved_form_matches_the_sizes_above(pg, motions_dir):
+    """What `saved_form` holds at the GPU config, by shape alone (no compile)."""
+    import jax
+
+    from mjxrestore.config import load_config
+    from mjxrestore.rl import run as R
+    from mjxrestore.rl.checkpoint import train_state_nbytes
+
+    cfg = load_config(overrides=pg.DEFAULTS + ["env.num_envs=8192", "humanoid.contact_mode=floor",
+                                               "env.impl=jax"])
+    trainer, _ = R.build(cfg)
+    shape = jax.eval_shape(lambda: pg.saved_form(trainer, trainer.init(jax.random.PRNGKey(0))))
+    assert train_state_nbytes(shape) == GPU_SIZES
 
 
 def test_resume_whole_state_or_policy_and_discriminator_alone(pg, motions_dir, tmp_path):
@@ -58,16 +74,49 @@ def test_resume_whole_state_or_policy_and_discriminator_alone(pg, motions_dir, t
     cfg = load_config(overrides=tiny_overrides(motions_dir))
     trainer, clips = R.build(cfg)
     s = trainer.init_placed(jax.random.PRNGKey(0))
+    n = s.env_state.steps.shape[0]  # envs part-way through their episodes
     state = trainer.place(s._replace(opt_state=set_learning_rate(s.opt_state, 3e-3),
-                                     iteration=np.int32(5)))
+                                     iteration=np.int32(5), env_state=s.env_state.replace(
+                                         steps=np.arange(3, 3 + n, dtype=np.int32))))
     full = tmp_path / "full"
-    save_train_state(full, state, {"clip_names": ["humanoid3d_walk"], "clip_weights": [1.0],
-                                   "omitted": []})
+    save_train_state(full, pg.saved_form(trainer, state),
+                     {"clip_names": ["humanoid3d_walk"], "clip_weights": [1.0], "omitted": []})
     got, w, note = pg.resume_state(trainer, cfg, clips, trainer.init_placed(jax.random.PRNGKey(1)),
                                    str(full), True)
-    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(state)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for f in state._fields:
+        if f in ("env_state", "amp_hist"):
+            continue
+        for a, b in zip(jax.tree_util.tree_leaves(getattr(got, f)),
+                        jax.tree_util.tree_leaves(getattr(state, f))):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the envs continue: same physics state, clip, time, step count; observations recomputed
+    for name in ("clip_id", "time", "steps", "rng"):
+        np.testing.assert_array_equal(np.asarray(getattr(got.env_state, name)),
+                                      np.asarray(getattr(state.env_state, name)), err_msg=name)
+    for name in ("obs", "amp_obs"):  # recomputed outside the jitted init: float rounding
+        np.testing.assert_allclose(np.asarray(getattr(got.env_state, name)),
+                                   np.asarray(getattr(state.env_state, name)), atol=1e-4,
+                                   err_msg=name)
+    for name in ("qpos", "qvel"):
+        np.testing.assert_array_equal(np.asarray(getattr(got.env_state.data, name)),
+                                      np.asarray(getattr(state.env_state.data, name)))
+    for a, b in zip(jax.tree_util.tree_leaves(got.amp_hist), jax.tree_util.tree_leaves(
+            state.amp_hist)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-5)
     assert w.tolist() == [1.0] and "whole training state at iteration 5" in note
+    assert "the envs continue their episodes" in note
+    after, _ = trainer.compile(got)(got)  # the iteration donates the state: no shared buffers
+    assert int(after.iteration) == 6
+
+    # a state saved without the snapshot (the GPU's at --state-mib 48) starts its envs anew
+    bare = tmp_path / "bare"
+    save_train_state(bare, pg.saved_form(trainer, state), {"omitted": ["env_state"]},
+                     omit=("env_state",))
+    fresh = trainer.init_placed(jax.random.PRNGKey(1))
+    got, _, note = pg.resume_state(trainer, cfg, clips, fresh, str(bare), False)
+    np.testing.assert_array_equal(np.asarray(got.env_state.data.qpos),
+                                  np.asarray(fresh.env_state.data.qpos))
+    assert "except env_state (fresh)" in note and int(got.iteration) == 5
 
     old = tmp_path / "old"
     export_policy(old / "policy.msgpack", trainer, state, cfg)

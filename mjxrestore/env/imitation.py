@@ -14,6 +14,7 @@ forward pass itself.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -331,6 +332,42 @@ def reset_to(params: EnvParams, rng, clip_id, time) -> EnvState:
     clip_id = jnp.asarray(clip_id, jnp.int32)
     time = jnp.asarray(time, jnp.float32)
     return _initial_state(params, rng, clip_id, time, _data_at(params, clip_id, time))
+
+
+class EnvSnapshot(NamedTuple):
+    """What an env needs to go on with its episode after the process restarts, without the
+    physics buffers (1.27 GiB at 8192 envs, 5 MiB as a snapshot): the physics state, its clip,
+    reference time, step count and RNG. `from_snapshot` rebuilds the rest; a resumed training
+    then continues its episodes instead of restarting them all (which biased the first logged
+    episode lengths after every resume)."""
+
+    qpos: jax.Array     # [76]
+    qvel: jax.Array     # [75]
+    clip_id: jax.Array  # [] int32
+    time: jax.Array     # [] s
+    steps: jax.Array    # [] int32
+    rng: jax.Array
+
+
+def snapshot(state: EnvState) -> EnvSnapshot:
+    """The snapshot of an env state (batched or not)."""
+    return EnvSnapshot(state.data.qpos, state.data.qvel, state.clip_id, state.time, state.steps,
+                       state.rng)
+
+
+def from_snapshot(params: EnvParams, snap: EnvSnapshot) -> EnvState:
+    """One env (vmap for a batch) in the physics state, clip, time and step count of `snap`:
+    observations and AMP features recomputed from it; the solver's warm start, the previous
+    action (only the action-rate penalty reads it) and the episode metrics start as after a
+    reset."""
+    d0 = params.data0
+    data = d0.replace(qpos=snap.qpos.astype(d0.qpos.dtype), qvel=snap.qvel.astype(d0.qvel.dtype),
+                      ctrl=snap.qpos[7:].astype(d0.ctrl.dtype),
+                      qacc_warmstart=jnp.zeros_like(d0.qacc_warmstart),
+                      xfrc_applied=jnp.zeros_like(d0.xfrc_applied), time=jnp.zeros_like(d0.time))
+    state = _initial_state(params, snap.rng, jnp.asarray(snap.clip_id, jnp.int32),
+                           jnp.asarray(snap.time, jnp.float32), data)
+    return state.replace(steps=jnp.asarray(snap.steps, jnp.int32))
 
 
 def _initial_state(params: EnvParams, rng, clip_id, time, data) -> EnvState:

@@ -180,6 +180,26 @@ class Trainer:
             env_state=env_state, amp_hist=A.history_init(env_state.amp_obs, K, past),
             rng=r_state, iteration=jnp.zeros((), jnp.int32))
 
+    def env_snapshot(self, state: TrainState) -> E.EnvSnapshot:
+        """The envs' snapshot [num_envs]: what a resumed run needs to continue their episodes."""
+        return E.snapshot(state.env_state)
+
+    def with_envs_from_snapshot(self, state: TrainState, snap: E.EnvSnapshot) -> TrainState:
+        """`state` whose envs continue the episodes of `snap` (`E.from_snapshot`), their AMP
+        histories rebuilt from the reference as at a reset (the K-1 frames before `time`).
+        Under jit, so that leaves equal by construction (obs and final_obs) are distinct
+        buffers, as the iteration's donation needs."""
+        K = self.amp.num_frames
+
+        def build(ep, snap):
+            env_state = jax.vmap(E.from_snapshot, in_axes=(None, 0))(ep, snap)
+            past = A.reference_window(ep.lib, env_state.clip_id, env_state.time, K,
+                                      self.dt)[..., :-1, :]
+            return env_state, A.history_init(env_state.amp_obs, K, past)
+
+        env_state, amp_hist = jax.jit(build)(self.env_params, snap)
+        return state._replace(env_state=env_state, amp_hist=amp_hist)
+
     # --- one iteration --------------------------------------------------------------------------
     def rollout(self, state: TrainState, rng, env_params: E.EnvParams | None = None,
                 obs_clip=None):
