@@ -80,7 +80,8 @@ from mjxrestore.motion.library import bucket_length, build_library
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid_section
+from mjxrestore.rl.export import (Inference, PolicyParams, load_policy_export,
+                                  trained_humanoid_section)
 from mjxrestore.rl.networks import ppo_networks_from_config
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -249,23 +250,20 @@ def pretrained_rollout(bad, start, cfg):
     starts from (pretrained outputs; missing residual outputs at the values adapt pads them with)
     under the row's env settings. Returns (clip, record)."""
     a = cfg.adapt
-    env_cfg, ppo, _ = adaptation_settings(cfg, a, start[1])
+    env_cfg, ppo, _ = adaptation_settings(cfg, a, start.header)
     clip = validate_clip(bad, env_cfg.control_hz, "bench_adapt")
     lib = build_library([clip], fps=env_cfg.control_hz, bucket=a.bucket)
-    env_params = E.make_params(env_cfg, lib, adaptation_humanoid(cfg, a, start[1]))
+    env_params = E.make_params(env_cfg, lib, adaptation_humanoid(cfg, a, start.header))
     st = env_params.static
     nets = ppo_networks_from_config(ppo, st.observation_size, st.action_size)
     # Trainer.init draws the network from the first of four keys of PRNGKey(seed): the same
     # initial residual outputs as adapt's iteration 0.
     fresh = nets.init(jax.random.split(jax.random.PRNGKey(cfg.seed), 4)[0])
-    target = jax.tree_util.tree_map(np.asarray, {
-        "policy": fresh.policy, "value": fresh.value,
-        "obs_stats": N.init((st.observation_size,))._asdict()})
-    fitted = expand_to(start[0], target)
-    stats = N.RunningStats(**fitted["obs_stats"]) if ppo.normalize_obs else None
+    target = jax.tree_util.tree_map(np.asarray, PolicyParams(
+        fresh.policy, fresh.value, N.init((st.observation_size,))))
+    fitted = expand_to(start.params, target)
     t0 = time.perf_counter()
-    res = EV.evaluate(env_params, nets, fitted["policy"], stats,
-                      ppo.obs_clip if ppo.normalize_obs else None,
+    res = EV.evaluate(env_params, Inference.of_config(nets, ppo), fitted,
                       threshold=a.success_threshold)
     qpos = np.asarray(res["rollout"]["qpos"][:, 0])
     force = np.asarray(res["rollout"]["residual_force"][: clip.num_frames - 1, 0])
@@ -678,7 +676,7 @@ def main(argv=None):
     cfg = load_config(*args.config, overrides=args.overrides)
     policy_path = resolve_policy_path(args.policy, cfg)
     start = load_policy_export(policy_path)
-    header = start[1]
+    header = start.header
     paths = select_clips(args.clips)
     if args.max_clips:
         paths = paths[: args.max_clips]
@@ -698,9 +696,9 @@ def main(argv=None):
         "device": str(device.device_kind), "backend": jax.default_backend(),
         "num_devices": jax.device_count(), "jax": jax.__version__, "impl": impl,
         "compilation_cache": cache, "policy": policy_path,
-        "policy_iteration": header.get("iteration"),
-        "policy_action_size": header.get("action_size"),
-        "policy_sizes": header["config"]["ppo"]["policy_sizes"],
+        "policy_iteration": header.iteration,
+        "policy_action_size": header.action_size,
+        "policy_sizes": header.network_settings()["policy_sizes"],
         "humanoid_differs_from_policy": mismatch, "degrade": args.degrade, "seed": args.seed,
         "fps": fps, "clips": paths, "rows": [dataclasses.asdict(ROW_BY_NAME[n]) for n in rows],
         "adapt": dataclasses.asdict(cfg.adapt), "config": to_dict(cfg), "minutes": args.minutes,
@@ -715,7 +713,7 @@ def main(argv=None):
 
     print(f"bench_adapt: {device.device_kind} ({jax.default_backend()}), impl {impl}, "
           f"{len(paths)} clips, rows {','.join(rows)}, policy {policy_path} (iteration "
-          f"{header.get('iteration')}), {cfg.adapt.num_envs} envs, max {cfg.adapt.max_iters} "
+          f"{header.iteration}), {cfg.adapt.num_envs} envs, max {cfg.adapt.max_iters} "
           f"iterations", flush=True)
     if mismatch:
         print(f"  WARNING: the simulated humanoid differs from the policy's on {mismatch} "

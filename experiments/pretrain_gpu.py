@@ -44,11 +44,12 @@ from mjxrestore.metrics.host import to_host
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import sampling
-from mjxrestore.rl.checkpoint import (export_policy, has_train_state, load_policy_export,
-                                     load_train_state, policy_from_train_state, policy_header,
-                                     save_policy, save_train_state, train_state_nbytes,
-                                     train_state_subtree, write_train_state_extra)
+from mjxrestore.rl.checkpoint import (has_train_state, load_train_state, policy_from_train_state,
+                                     save_train_state, train_state_nbytes, train_state_subtree,
+                                     write_train_state_extra)
 from mjxrestore.rl.evaluate import evaluate
+from mjxrestore.rl.export import (Inference, PolicyParams, export_policy, load_policy_export,
+                                  policy_header, save_policy)
 from mjxrestore.rl.run import build
 from mjxrestore.rl.sampling import reweight, weights_from_eval
 from mjxrestore.stopping import GracefulStop
@@ -111,18 +112,18 @@ def resume_state(trainer, cfg, clips, state, directory, use_weights: bool):
             note += "; clip start weights from its manifest"
             return state, weights, note
     else:
-        params, header = load_policy_export(os.path.join(directory, "policy.msgpack"))
+        export = load_policy_export(os.path.join(directory, "policy.msgpack"))
+        params, it = export.params, export.header.iteration
         with open(os.path.join(directory, "disc.msgpack"), "rb") as f:
             disc = serialization.from_bytes(
                 {"params": jax.device_get(state.disc_params),
                  "amp_stats": jax.device_get(state.amp_stats._asdict())}, f.read())
-        new_params = state.params._replace(policy=params["policy"], value=params["value"])
+        new_params = state.params._replace(policy=params.policy, value=params.value)
         state = trainer.place(state._replace(
             params=new_params, opt_state=trainer.optimizer.init(new_params),
-            obs_stats=N.RunningStats(**params["obs_stats"]), disc_params=disc["params"],
-            amp_stats=N.RunningStats(**disc["amp_stats"]),
-            iteration=np.int32(header["iteration"])))
-        note = (f"resumed policy, value and discriminator at iteration {header['iteration']} "
+            obs_stats=params.obs_stats, disc_params=disc["params"],
+            amp_stats=N.RunningStats(**disc["amp_stats"]), iteration=np.int32(it)))
+        note = (f"resumed policy, value and discriminator at iteration {it} "
                 f"from {directory} (no state.json there): the optimisers, learning rate, replay "
                 f"and envs start fresh")
     prev = os.path.join(directory, "eval.json")
@@ -167,12 +168,12 @@ def resume_boundaries(rows, n: int = 3, keys=CURVE_KEYS) -> list[dict]:
 def export_only(directory, out):
     """policy.msgpack (+ .json) and disc.msgpack from a saved training state, without building
     the env or the trainer: what the package ships, from what a GPU call returned."""
-    params, header = policy_from_train_state(directory)
-    save_policy(os.path.join(out, "policy.msgpack"), params, header)
+    export = policy_from_train_state(directory)
+    save_policy(os.path.join(out, "policy.msgpack"), export)
     disc = {"params": train_state_subtree(directory, ".disc_params"),
             "amp_stats": train_state_subtree(directory, ".amp_stats")}
     atomic_write_bytes(os.path.join(out, "disc.msgpack"), serialization.to_bytes(disc))
-    print(f"exported policy.msgpack and disc.msgpack of iteration {header['iteration']} to "
+    print(f"exported policy.msgpack and disc.msgpack of iteration {export.header.iteration} to "
           f"{out}", flush=True)
 
 
@@ -287,7 +288,7 @@ def main():
     def extra(state, weights):
         return {"iteration": int(state.iteration), "omitted": list(omit), "clip_names": names,
                 "clip_weights": None if weights is None else np.asarray(weights).tolist(),
-                "policy_header": policy_header(trainer, cfg, int(state.iteration))}
+                "policy_header": policy_header(trainer, cfg, int(state.iteration)).to_json()}
 
     def save(state, i):
         t = time.perf_counter()
@@ -341,8 +342,8 @@ def main():
               f"{final_reserve(args.eval_reserve, eval_times):.0f} s kept for export and eval "
               f"(last evaluation {eval_times[-1]:.1f} s)", flush=True)
     t_eval = time.perf_counter()
-    res = evaluate(trainer.env_params, trainer.nets, state.params.policy, state.obs_stats,
-                   cfg.ppo.obs_clip)
+    res = evaluate(trainer.env_params, Inference.of_config(trainer.nets, cfg.ppo),
+                   PolicyParams.of_state(state))
     res.pop("rollout")
     res["names"] = [c.name for c in clips]
     res["iteration"] = i

@@ -41,7 +41,7 @@ from mjxrestore.motion.clip_set import SHIPPED_MOTIONS, load_training_clips
 from mjxrestore.motion.kinematics import forward_kinematics, from_qpos
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import evaluate as EV
-from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
+from mjxrestore.rl.export import load_policy_export, trained_humanoid
 
 FEET_NAMES = ("L_Ankle", "L_Foot", "R_Ankle", "R_Foot")
 CONTACT_Z = 0.001  # m: a foot point this low is still on the floor (a heel rolled up is not)
@@ -174,8 +174,7 @@ def main():
     paths = [p if os.path.exists(p) else str(SHIPPED_MOTIONS / p) for p in args.clips.split(",")]
     cfg = load_config(overrides=args.overrides)
     # The humanoid the policy was trained on, with the `humanoid.*` overrides on top.
-    _, header = load_policy_export(args.policy)
-    trained = trained_humanoid(header, cfg.humanoid)
+    trained = trained_humanoid(load_policy_export(args.policy).header, cfg.humanoid)
     keys = {o.split("=", 1)[0].split(".")[1] for o in args.overrides if o.startswith("humanoid.")}
     humanoid = dataclasses.replace(trained, **{k: getattr(cfg.humanoid, k) for k in keys})
     setup = EV.export_eval_setup(args.policy, paths, dataclasses.replace(cfg, humanoid=humanoid),
@@ -184,8 +183,7 @@ def main():
     clips = load_training_clips(dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, clips=paths, mirror=False), env=dataclasses.replace(
         cfg.env, control_hz=1.0 / (setup.env_params.static.control_dt))))
-    res = EV.evaluate(setup.env_params, setup.nets, setup.policy_params, setup.obs_stats,
-                      setup.obs_clip)
+    res = EV.evaluate(setup.env_params, setup.inference, setup.policy_params)
     all_qpos = np.asarray(res["rollout"]["qpos"], np.float64)  # [steps + 1, B, 76]
     lengths = np.asarray(setup.env_params.lib.lengths)
     rows = []

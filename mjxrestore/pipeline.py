@@ -156,7 +156,7 @@ def run_record(policy, config) -> dict:
     if config is not None and not policy:
         policy = config.adapt.policy or None
     if not isinstance(policy, (str, os.PathLike, type(None))):
-        policy = f"<{type(policy).__name__}>"  # a result or (params, header) given in Python
+        policy = f"<{type(policy).__name__}>"  # an AdaptResult or PolicyExport given in Python
     return {"version": __version__,
             "policy": os.fspath(policy) if policy else f"{DEFAULT_POLICY} (shipped default)",
             "config": "config.yaml", "units": SUMMARY_UNITS}
@@ -324,7 +324,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     # the programs the stopped run compiled, which JAX's persistent cache serves, instead of
     # new ones for the clips left (idle slots stand for the clips done).
     start = resolve_policy(policy or cfg.adapt.policy or None)
-    hz = adaptation_settings(cfg, cfg.adapt, start[1] if start else None)[0].control_hz
+    hz = adaptation_settings(cfg, cfg.adapt, start.header if start else None)[0].control_hz
     lengths = [validate_clip(c, hz, "restore-many").num_frames for c in clips]
     if cfg.adapt.window_s > 0:  # long clips go in as windows of this length
         window = window_frames(cfg.adapt.window_s, cfg.adapt.window_overlap_s, hz)[0]

@@ -43,7 +43,7 @@ def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptR
 
     Args:
       clip: the motion to restore (any fps >= 10; resampled to the control rate).
-      policy: a policy export path, an AdaptResult, a (params, header) pair, or None for the
+      policy: a policy export path, an AdaptResult, a PolicyExport, or None for the
         shipped default controller (a fresh policy when the package ships none).
       config: a root `mjxrestore.config.Config` (its `adapt` section and the env/humanoid/ppo
         settings); None = defaults.
@@ -146,7 +146,7 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
         raise ValueError(f"{where}: slots must be an int >= 1 (clips adapted at once), got "
                          f"{slots!r}")
     start = resolve_policy(policy or a.policy or None)
-    header = start[1] if start else None
+    header = start.header if start else None
     env_cfg, ppo, amp = adaptation_settings(cfg, a, header)
     records = [ClipRecord(validate_clip(c, env_cfg.control_hz, where), c) for c in clips]
     num = len(records)
@@ -161,7 +161,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
     t0 = time.perf_counter()
     stacked = stack_libraries([libs[q] for q in queue.clip])
     programs, states = SlotPrograms.start(Spec(trainer, L - 1, a.success_threshold), env_params,
-                                          stacked, S, cfg.seed, start[0] if start else None)
+                                          stacked, S, cfg.seed,
+                                          start.params if start else None)
     warmup = min(a.critic_warmup, a.max_iters)
     m_eval, qpos = programs.evaluate(states, stacked)  # compiles the evaluation (and runs it once)
     compile_s = time.perf_counter() - t0

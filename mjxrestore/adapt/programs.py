@@ -20,7 +20,7 @@ from mjxrestore.adapt.settings import expand_to
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.rl import evaluate as EV
-from mjxrestore.rl import normalization as N
+from mjxrestore.rl.export import Inference, PolicyParams
 from mjxrestore.rl.trainer import Trainer, with_shared_buffers
 
 
@@ -123,13 +123,11 @@ def evaluation(base: Trainer, steps: int, threshold: float):
     """(env_params, lib, state, key) -> (imitation metrics, qpos [steps + 1, 76]): the
     deterministic rollout of one clip's controller from frame 0 over the padded length; failure
     = mean joint error above `threshold` metres."""
-    normalize = base.ppo.normalize_obs
+    inference = Inference.of_config(base.nets, base.ppo)
 
     def run(ep, lib, state, key):
-        stats = state.obs_stats if normalize else None
-        out = EV.rollout(ep.replace(lib=lib), base.nets, state.params.policy, stats,
-                         jnp.zeros((1,), jnp.int32), steps, key,
-                         base.ppo.obs_clip if normalize else None)
+        out = EV.rollout(ep.replace(lib=lib), inference, PolicyParams.of_state(state),
+                         jnp.zeros((1,), jnp.int32), steps, key)
         m, mask = EV.tracking_metrics(out, lib, steps, threshold)
         m = {k: v[0] for k, v in m.items()}
         # The residual root force the rollout used (N) over the clip's steps: what held the body
@@ -166,12 +164,12 @@ class SlotPrograms:
     keys: Any
     eval_keys: Any
     device: Any
-    pretrained: dict | None
+    pretrained: PolicyParams | None
 
     @classmethod
     def start(cls, spec: Spec, env_params, libs, num_slots: int, seed: int, policy):
         """(programs, first states [S, ...]) for `num_slots` slots of the stacked `libs`, from
-        `policy` (a params dict of the policy export, or None for a fresh policy).
+        `policy` (the PolicyParams of the policy export, or None for a fresh policy).
 
         Every clip gets the same seed: clips are independent problems, and so a clip's result
         does not depend on the batch it is adapted in (adapt_many([a, b])[0] starts as adapt(a)
@@ -181,9 +179,8 @@ class SlotPrograms:
         states = init_states(spec, env_params, libs, keys)
         pretrained = None
         if policy is not None:
-            one = jax.tree_util.tree_map(lambda x: np.asarray(x[0]), {
-                "policy": states.params.policy, "value": states.params.value,
-                "obs_stats": states.obs_stats._asdict()})
+            one = jax.tree_util.tree_map(lambda x: np.asarray(x[0]),
+                                         PolicyParams.of_state(states))
             # Host arrays: `restart_adam` donates its input, and these seed every later slot too.
             pretrained = jax.tree_util.tree_map(
                 lambda x: np.broadcast_to(x, (num_slots,) + np.shape(x)), expand_to(policy, one))
@@ -197,8 +194,8 @@ class SlotPrograms:
             return fresh
         p = self.pretrained
         return restart_adam(self.spec, fresh._replace(
-            params=fresh.params._replace(policy=p["policy"], value=p["value"]),
-            obs_stats=N.RunningStats(**p["obs_stats"])), jnp.ones((self.num_slots,), bool))
+            params=fresh.params._replace(policy=p.policy, value=p.value),
+            obs_stats=p.obs_stats), jnp.ones((self.num_slots,), bool))
 
     def admit(self, states, libs, new: Sequence[int]):
         """`states` with the slots `new` started afresh on their (new) clips of `libs`."""
@@ -223,14 +220,13 @@ class SlotPrograms:
         return restart_adam(self.spec, states, jnp.asarray(mask))
 
 
-def host_policies(states, clips: Sequence[int]) -> list[dict]:
-    """Host copies of the controllers ({policy, value, obs_stats}) of `clips` of a batch of
+def host_policies(states, clips: Sequence[int]) -> list[PolicyParams]:
+    """Host copies of the controllers (PolicyParams) of `clips` of a batch of
     states: only those are gathered and transferred (a batch's parameters can be large), and
     copied, since the next step donates and reuses the states' buffers."""
     idx = jnp.asarray(clips, jnp.int32)
-    host = jax.device_get(jax.tree_util.tree_map(lambda x: x[idx], {
-        "policy": states.params.policy, "value": states.params.value,
-        "obs_stats": states.obs_stats._asdict()}))
+    host = jax.device_get(jax.tree_util.tree_map(lambda x: x[idx],
+                                                 PolicyParams.of_state(states)))
     return [jax.tree_util.tree_map(lambda x, i=i: np.array(x[i]), host) for i in range(len(clips))]
 
 

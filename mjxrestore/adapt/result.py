@@ -17,7 +17,7 @@ from mjxrestore.adapt.windows import stitch
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.kinematics import from_qpos
 from mjxrestore.motion.processing import np_slerp, resample
-from mjxrestore.rl.checkpoint import save_policy
+from mjxrestore.rl.export import PolicyExport, save_policy
 
 
 @dataclasses.dataclass
@@ -33,11 +33,11 @@ class AdaptResult:
     batch_wall_time_s: that of the whole `adapt_many` call (= wall_time_s for `adapt`);
     history: per-iteration statistics (reward terms, episode length, residual force, ...);
     evaluations: (iteration, success, tracked fraction, mpjpe_g) of each evaluation; policy: the
-    adapted parameters ({policy, value, obs_stats}), savable with `save_policy`. Without
+    adapted controller with its header (a PolicyExport), savable with `save_policy`. Without
     success, clip, policy and tracked_fraction are those of the best evaluation (success, then
     tracked share, then MPJPE_g), at `best_iteration`.
     windows: with `adapt.window_s`, the AdaptResult of each window of a long clip (see
-    `adapt_many`); the clip's own policy, history and evaluations are then empty.
+    `adapt_many`); the clip's own policy is then None, its history and evaluations empty.
     slot_span_s: (entered, left): when the clip entered and left its slot, in seconds after the
     call's first evaluation (compilation included); a windowed clip's span from its first
     window's entry to its last window's exit.
@@ -54,8 +54,7 @@ class AdaptResult:
     tracked_fraction: float
     history: list
     evaluations: list
-    policy: dict
-    header: dict
+    policy: PolicyExport | None
     simulated: Clip | None = None
     best_iteration: int | None = None
     batch_wall_time_s: float | None = None
@@ -67,7 +66,7 @@ class AdaptResult:
         if self.windows:
             raise ValueError(f"a clip adapted as {len(self.windows)} windows has one policy per "
                              f"window: save result.windows[i].save_policy(path)")
-        return save_policy(path, self.policy, self.header)
+        return save_policy(path, self.policy)
 
 
 def restored_clip(qpos, length: int, source: Clip, success: bool, fps: float,
@@ -137,7 +136,7 @@ def stitched(source: Clip, ranges, parts: list[AdaptResult]) -> AdaptResult:
         clip=clip, success=success, iterations=max(p.iterations for p in parts),
         wall_time_s=float(left - entered - compiling),
         compile_time_s=parts[0].compile_time_s, tracked_fraction=tracked, history=[],
-        evaluations=[], policy={}, header={}, simulated=sim, best_iteration=None,
+        evaluations=[], policy=None, simulated=sim, best_iteration=None,
         batch_wall_time_s=parts[0].batch_wall_time_s, windows=parts,
         slot_span_s=(entered, left),
         residual_force_n=None if any(p.residual_force_n is None for p in parts) else

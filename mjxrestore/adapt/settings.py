@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Any
-
 import jax
 import numpy as np
 
@@ -19,7 +17,8 @@ from mjxrestore.adapt.config import AdaptConfig
 from mjxrestore.adapt.result import AdaptResult
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.processing import resample
-from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
+from mjxrestore.rl.export import (PolicyExport, PolicyHeader, load_policy_export, policy_header,
+                                  trained_humanoid)
 from mjxrestore.rl.trainer import Trainer
 
 DEFAULT_POLICY = pathlib.Path(__file__).resolve().parent.parent / "data" / "policies" / \
@@ -46,7 +45,7 @@ def validate_clip(clip: Clip, control_hz: float, where: str = "adapt") -> Clip:
     return clip
 
 
-def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
+def adaptation_settings(cfg, a: AdaptConfig, header: PolicyHeader | None):
     """(env, ppo, amp) configs of adaptation: the ablation switches of `a` on top of `cfg`, the
     network of the pretrained policy (from its header) when there is one, AMP off."""
     env = dataclasses.replace(
@@ -61,33 +60,33 @@ def adaptation_settings(cfg, a: AdaptConfig, header: dict | None):
                               learning_rate=a.learning_rate, kl_stop=a.kl_stop,
                               lr_schedule=a.lr_schedule)
     if header is not None:
-        p = header["config"]["ppo"]
-        ppo = dataclasses.replace(ppo, policy_sizes=list(p["policy_sizes"]),
-                                  value_sizes=list(p["value_sizes"]), activation=p["activation"],
-                                  log_std_init=p["log_std_init"],
-                                  normalize_obs=p["normalize_obs"], obs_clip=p["obs_clip"])
-        e = header["config"]["env"]
-        env = dataclasses.replace(env, action_mode=e["action_mode"],
-                                  action_scale=e["action_scale"],
-                                  future_frames=e["future_frames"], control_hz=e["control_hz"])
+        ppo = dataclasses.replace(ppo, **header.network_settings(),
+                                  **header.observation_settings())
+        env = dataclasses.replace(env, **header.env_settings())
     amp = dataclasses.replace(cfg.amp, enabled=False)
     return env, ppo, amp
 
 
-def adaptation_humanoid(cfg, a: AdaptConfig, header: dict | None):
+def adaptation_humanoid(cfg, a: AdaptConfig, header: PolicyHeader | None):
     """The humanoid to adapt on: the one the policy was pre-trained on (its header's `humanoid`
     section: contact mode, gains, limits), so that the controller meets the dynamics it learned;
     `cfg.humanoid` when there is no policy or `adapt.humanoid_from_policy` is off."""
     return trained_humanoid(header, cfg.humanoid) if a.humanoid_from_policy else cfg.humanoid
 
 
-def resolve_policy(policy) -> tuple[Any, dict] | None:
-    """(params dict, header) of a policy given as a path, an AdaptResult, a (params, header)
-    pair, or None / "" for the shipped default (None when no default is shipped)."""
+def resolve_policy(policy) -> PolicyExport | None:
+    """The export of a policy given as a path, an AdaptResult, a PolicyExport, or None / "" for
+    the shipped default (None when no default is shipped)."""
     if isinstance(policy, AdaptResult):
-        return policy.policy, policy.header
-    if isinstance(policy, tuple):
+        if policy.policy is None:
+            raise ValueError(f"a clip adapted as {len(policy.windows or [])} windows has one "
+                             f"policy per window: start from result.windows[i]")
+        return policy.policy
+    if isinstance(policy, PolicyExport):
         return policy
+    if isinstance(policy, tuple):
+        raise TypeError("a policy is a path, an AdaptResult or a PolicyExport, not a tuple "
+                        "(PolicyExport(params, header) holds what a (params, header) pair did)")
     path = policy or (str(DEFAULT_POLICY) if DEFAULT_POLICY.exists() else None)
     if path is None:
         return None
@@ -120,11 +119,9 @@ def expand_to(loaded, target):
     return jax.tree_util.tree_map_with_path(fit, loaded, target)
 
 
-def adapted_header(trainer: Trainer, cfg, iterations: int) -> dict:
+def adapted_header(trainer: Trainer, cfg, iterations: int) -> PolicyHeader:
     """The header the adapted policy is saved with: `cfg` with the env's action mode and the PPO
     settings it was adapted with, after `iterations` iterations."""
-    from mjxrestore.rl.checkpoint import policy_header
-
     env_cfg = dataclasses.replace(cfg.env, action_mode=trainer.env_params.static.action_mode)
     return policy_header(trainer, dataclasses.replace(cfg, env=env_cfg,
                                                       ppo=trainer.ppo), iterations)

@@ -17,6 +17,7 @@ import numpy as np
 
 from mjxrestore.adapt.result import AdaptResult, at_fps, restored_clip
 from mjxrestore.motion.clip import Clip
+from mjxrestore.rl.export import PolicyExport, PolicyHeader, PolicyParams
 
 EVALUATION_ROW = ("iteration", "success", "tracked", "mpjpe_g", "residual_force_mean_n",
                   "residual_force_max_n")  # what AdaptResult.evaluations keeps of each
@@ -59,7 +60,7 @@ class Clock:
 class ClipRecord:
     """One clip's adaptation so far. `clip` at the control rate, `source` as given (the result
     comes back at its fps); `best` the best evaluation (`better`) with its rollout's `qpos`,
-    `best_params` that controller ({policy, value, obs_stats} on the host), `best_iteration`
+    `best_params` that controller (PolicyParams on the host), `best_iteration`
     its iteration; `entered`, `left`: when the clip entered and left its slot."""
 
     clip: Clip
@@ -68,7 +69,7 @@ class ClipRecord:
     history: list = dataclasses.field(default_factory=list)
     evaluations: list = dataclasses.field(default_factory=list)
     best: dict = dataclasses.field(default_factory=dict)
-    best_params: dict = dataclasses.field(default_factory=dict)
+    best_params: PolicyParams | None = None
     best_iteration: int = 0
     entered: float = 0.0
     left: float = np.nan
@@ -78,7 +79,7 @@ class ClipRecord:
         """The clip is tracked to its end (by its best evaluation)."""
         return bool(self.best.get("success", False))
 
-    def start(self, ev: dict, qpos, params: dict, now: float):
+    def start(self, ev: dict, qpos, params: PolicyParams, now: float):
         """Iteration 0 in a slot entered at `now`: the starting controller's evaluation `ev`
         (its rollout `qpos`) and parameters."""
         self.entered = now
@@ -106,7 +107,7 @@ class ClipRecord:
         compiling = self.entered <= clock.first_step < self.left
         return float(spent - (clock.step_compile() if compiling else 0.0))
 
-    def result(self, header: dict, clock: Clock, until: float) -> AdaptResult:
+    def result(self, header: PolicyHeader, clock: Clock, until: float) -> AdaptResult:
         """The clip's AdaptResult, at its source's fps: the best evaluation's rollout and
         controller; the call's compile and wall times are those of `clock` up to `until`."""
         clip, src, b = self.clip, self.source, self.best
@@ -120,8 +121,9 @@ class ClipRecord:
             clip=out, success=b["success"], iterations=self.iterations,
             wall_time_s=self.own_time(clock), batch_wall_time_s=until - clock.origin - step_compile,
             compile_time_s=clock.compile_s + step_compile, tracked_fraction=b["tracked"],
-            history=self.history, evaluations=self.evaluations, policy=self.best_params,
-            header=header, simulated=sim, best_iteration=self.best_iteration,
+            history=self.history, evaluations=self.evaluations,
+            policy=PolicyExport(self.best_params, header), simulated=sim,
+            best_iteration=self.best_iteration,
             slot_span_s=(float(self.entered - clock.origin), float(self.left - clock.origin)),
             residual_force_n=(b["residual_force_mean_n"], b["residual_force_max_n"]))
 
@@ -164,8 +166,8 @@ class SlotQueue:
             self.clip[c], self.entered_at[c] = self.waiting.pop(0), iteration
         return new
 
-    def admit(self, slots: Sequence[int], evs: Sequence[dict], qpos, params: Sequence[dict],
-              now: float, max_iters: int) -> list[int]:
+    def admit(self, slots: Sequence[int], evs: Sequence[dict], qpos,
+              params: Sequence[PolicyParams], now: float, max_iters: int) -> list[int]:
         """Iteration 0 of the clips just put in `slots` at `now`: per slot its evaluation `evs`,
         rollout `qpos`, and (per slot of `slots`) `params`. The slots whose clip leaves at once
         (tracked from the start, or max_iters 0), for `finish`."""

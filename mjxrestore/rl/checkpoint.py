@@ -1,12 +1,11 @@
-"""Checkpoints of the full training state with Orbax, and small policy-only exports.
+"""Checkpoints of the full training state with Orbax, and training states in files of bounded size.
 
 Orbax writes each step into a temporary folder and renames it when complete, so a run killed
 mid-save leaves the previous checkpoint as the latest complete one; `latest_step` only ever sees
 finished ones. The resolved config is stored beside the checkpoints (`config.yaml`) by the trainer.
 
-Policy exports (`export_policy` / `save_policy` / `load_policy`) are one msgpack file of the policy
-parameters and observation normaliser, plus a JSON header (`policy_header`) with the network
-description, small enough to ship inside the package.
+Policy exports (the controller alone, small enough to ship) are `rl.export`'s; a saved training
+state gives one through `policy_from_train_state`.
 
 Training states in files of bounded size (`save_train_state` / `load_train_state`), for a state that
 travels between machines whose calls return at most a few files of at most 16 MiB each: the leaves'
@@ -19,23 +18,19 @@ mid-save leaves the previous complete state. Lossless: the bytes are the arrays'
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
 import pathlib
 import re
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
-from flax import serialization
 
 from mjxrestore.outputs import atomic_write_text
-
-if TYPE_CHECKING:
-    from mjxrestore.rl.trainer import Trainer, TrainState
+from mjxrestore.rl.export import PolicyExport, PolicyHeader, PolicyParams
 
 
 class Checkpointer:
@@ -305,120 +300,16 @@ def train_state_subtree(directory, prefix: str) -> dict:
     return tree
 
 
-def policy_from_train_state(directory) -> tuple[dict, dict]:
-    """(params {policy, value, obs_stats}, header) of a TrainState saved by `save_train_state`
-    with the policy header in its extra (`policy_header`): what `save_policy` writes."""
+def policy_from_train_state(directory) -> PolicyExport:
+    """The export of a TrainState saved by `save_train_state` with the policy header in its extra
+    (`policy_header`, as `PolicyHeader.to_json` writes it): what `save_policy` writes."""
+    where = pathlib.Path(directory) / TRAIN_STATE_MANIFEST
     header = read_train_state_extra(directory).get("policy_header")
     if header is None:
-        raise ValueError(f"{pathlib.Path(directory) / TRAIN_STATE_MANIFEST}: no policy_header in "
-                         f"its extra (written by pretrain_gpu.py); cannot export a policy")
-    params = {"policy": train_state_subtree(directory, ".params.policy"),
-              "value": train_state_subtree(directory, ".params.value"),
-              "obs_stats": train_state_subtree(directory, ".obs_stats")}
-    return params, header
-
-
-def policy_header(trainer: Trainer, cfg, iteration: int) -> dict:
-    """The JSON header of a policy export: its format, the iteration, the sizes and the resolved
-    root config the policy was trained (or adapted) with."""
-    from mjxrestore.config import to_dict  # local: the config imports the adapt package
-
-    st = trainer.env_params.static
-    return {"format": "mjxrestore.policy", "version": 1, "iteration": int(iteration),
-            "observation_size": st.observation_size, "action_size": st.action_size,
-            "config": to_dict(cfg)}
-
-
-def export_policy(path, trainer: Trainer, state: TrainState, cfg) -> str:
-    """The policy and its observation normaliser (what inference needs), a few MiB."""
-    params = {"policy": state.params.policy, "value": state.params.value,
-              "obs_stats": state.obs_stats._asdict()}
-    return save_policy(path, params, policy_header(trainer, cfg, int(state.iteration)))
-
-
-def save_policy(path: str | os.PathLike, params: Any, header: dict) -> str:
-    """Write policy parameters (any pytree of arrays) and a JSON-able header atomically."""
-    path = os.fspath(path)
-    blob = serialization.to_bytes(jax.device_get(params))
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    tmp = path + ".tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(blob)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    atomic_write_text(path + ".json", json.dumps(header, indent=2, sort_keys=True))
-    return path
-
-
-def load_policy(path: str | os.PathLike, like: Any) -> tuple[Any, dict]:
-    """Read a policy export into the structure of `like`; returns (params, header)."""
-    path = os.fspath(path)
-    if not os.path.exists(path) or not os.path.exists(path + ".json"):
-        raise FileNotFoundError(f"{path}: policy export not found (expected {path} and "
-                                f"{path}.json)")
-    with open(path + ".json") as f:
-        header = json.load(f)
-    with open(path, "rb") as f:
-        params = serialization.from_bytes(jax.device_get(like), f.read())
-    return params, header
-
-
-def policy_like(header: dict):
-    """Zero parameters with the structure of a policy export described by `header`
-    ({policy, value, obs_stats})."""
-    from mjxrestore.rl import normalization as N
-    from mjxrestore.rl.networks import make_ppo_networks
-
-    p = header["config"]["ppo"]
-    nets = make_ppo_networks(header["observation_size"], header["action_size"],
-                             p["policy_sizes"], p["value_sizes"], p["activation"],
-                             p["log_std_init"], p["learn_log_std"])
-    params = jax.eval_shape(nets.init, jax.random.PRNGKey(0))
-    zeros = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), params)
-    obs = N.init((header["observation_size"],))
-    return {"policy": zeros.policy, "value": zeros.value,
-            "obs_stats": jax.tree_util.tree_map(np.asarray, obs._asdict())}
-
-
-def load_policy_export(path: str | os.PathLike) -> tuple[Any, dict]:
-    """(params {policy, value, obs_stats}, header) of a file written by `save_policy` from a
-    training run or an adaptation."""
-    path = os.fspath(path)
-    if not os.path.exists(path + ".json"):
-        raise FileNotFoundError(f"{path}: policy export not found (expected {path} and "
-                                f"{path}.json)")
-    with open(path + ".json") as f:
-        header = json.load(f)
-    if header.get("format") != "mjxrestore.policy":
-        raise ValueError(f"{path}.json: not an mjxrestore policy header (format "
-                         f"{header.get('format')!r})")
-    return load_policy(path, policy_like(header))
-
-
-# Humanoid settings that policy headers record only since they became options (2026-12-24): a
-# header without them was trained with these values (MuJoCo's defaults, which the model used
-# before), so that a later change of the defaults never changes an older controller's physics.
-UNRECORDED_HUMANOID = {"solref": [0.02, 1.0], "solimp": [0.9, 0.95, 0.001], "cone": "pyramidal",
-                       "impratio": 1.0}
-
-
-def trained_humanoid_section(header: dict | None) -> dict:
-    """The header's `humanoid` section with the settings it predates filled in
-    (`UNRECORDED_HUMANOID`); empty when the header has no such section."""
-    saved = (header or {}).get("config", {}).get("humanoid")
-    return {**UNRECORDED_HUMANOID, **saved} if saved else {}
-
-
-def trained_humanoid(header: dict | None, base):
-    """`base` (a HumanoidConfig) with the fields of the humanoid a policy export was trained on
-    (its header's `humanoid` section: contact mode, gains, limits, contact softness), so that the
-    policy meets the dynamics it learned; `base` itself when the header has no such section."""
-    saved = trained_humanoid_section(header)
-    if not saved:
-        return base
-    names = {f.name for f in dataclasses.fields(base)}
-    return dataclasses.replace(base, **{k: v for k, v in saved.items() if k in names})
+        raise ValueError(f"{where}: no policy_header in its extra (written by pretrain_gpu.py); "
+                         f"cannot export a policy")
+    params = PolicyParams.from_payload({
+        "policy": train_state_subtree(directory, ".params.policy"),
+        "value": train_state_subtree(directory, ".params.value"),
+        "obs_stats": train_state_subtree(directory, ".obs_stats")})
+    return PolicyExport(params, PolicyHeader.from_json(header, f"{where}: policy_header"))

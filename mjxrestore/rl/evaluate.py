@@ -19,7 +19,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.env.observation import body_state
 from mjxrestore.metrics.imitation import imitation_metrics
 from mjxrestore.motion.clip_set import load_training_clips
-from mjxrestore.rl import normalization as N
+from mjxrestore.rl.export import Inference, PolicyParams, load_policy_export, trained_humanoid
 
 
 def eval_env(env_params: E.EnvParams) -> E.EnvParams:
@@ -28,18 +28,11 @@ def eval_env(env_params: E.EnvParams) -> E.EnvParams:
                                                          start_zero=True))
 
 
-def mean_action(nets, policy_params, obs_stats, obs, obs_clip=None):
-    """Deterministic action (the Gaussian's mean) [B, A] at raw observations [B, O];
-    `obs_stats=None` skips observation normalisation."""
-    x = obs if obs_stats is None else N.normalize(obs_stats, obs, clip=obs_clip)
-    return nets.policy_apply(policy_params, x)[0]
-
-
-@functools.partial(jax.jit, static_argnums=(1, 5, 7))
-def rollout(env_params: E.EnvParams, nets, policy_params, obs_stats, clip_ids, num_steps: int,
-            rng, obs_clip=None):
-    """Roll out the mean policy from frame 0 of each clip in `clip_ids` [B] for `num_steps`
-    control steps.
+@functools.partial(jax.jit, static_argnums=(1, 4))
+def rollout(env_params: E.EnvParams, inference: Inference, policy_params: PolicyParams,
+            clip_ids, num_steps: int, rng):
+    """Roll out the mean policy (`inference.policy(policy_params)`) from frame 0 of each clip in
+    `clip_ids` [B] for `num_steps` control steps.
 
     Returns dict: qpos [num_steps + 1, B, 76] (frame 0 included), joint_pos [num_steps + 1, B, 24,
     3], terminated [num_steps, B] (the env's own termination flags), residual_force [num_steps, B].
@@ -49,9 +42,10 @@ def rollout(env_params: E.EnvParams, nets, policy_params, obs_stats, clip_ids, n
     keys = jax.random.split(rng, clip_ids.shape[0])
     state = jax.vmap(E.reset_to, in_axes=(None, 0, 0, None))(params, keys, clip_ids, 0.0)
     vstep = jax.vmap(E.step, in_axes=(None, 0, 0))
+    act = inference.policy(policy_params)
 
     def body(s, _):
-        s = vstep(params, s, mean_action(nets, policy_params, obs_stats, s.obs, obs_clip))
+        s = vstep(params, s, act(s.obs))
         return s, (s.data.qpos, s.terminated, s.metrics["residual_force"])
 
     _, (qpos, term, force) = jax.lax.scan(body, state, None, length=num_steps)
@@ -73,9 +67,11 @@ def tracking_metrics(out: dict, lib, steps: int, threshold: float = 0.5):
     return m, mask
 
 
-def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=None, rng=None,
-             threshold: float = 0.5) -> dict:
-    """Evaluate the mean policy on every clip of the env's library from frame 0 to its end.
+def evaluate(env_params: E.EnvParams, inference: Inference, policy_params: PolicyParams,
+             rng=None, threshold: float = 0.5) -> dict:
+    """Evaluate the mean policy on every clip of the env's library from frame 0 to its end
+    (`Inference.of_config(trainer.nets, ppo)` and `PolicyParams.of_state(state)` for a training
+    state, `Inference.of_header(export.header)` and `export.params` for an export).
 
     Returns per-clip lists (host floats): success, mpjpe_g, mpjpe, pa_mpjpe (mm), fail_frame,
     env_terminated (the env's own strict or relative condition fired), plus `success_rate` and
@@ -83,8 +79,8 @@ def evaluate(env_params: E.EnvParams, nets, policy_params, obs_stats, obs_clip=N
     lib = env_params.lib
     steps = int(lib.padded_length) - 1  # the padded length: new clips of the bucket reuse it
     ids = jnp.arange(lib.num_clips)
-    out = rollout(env_params, nets, policy_params, obs_stats, ids, steps,
-                  rng if rng is not None else jax.random.PRNGKey(0), obs_clip)
+    out = rollout(env_params, inference, policy_params, ids, steps,
+                  rng if rng is not None else jax.random.PRNGKey(0))
     m, mask = tracking_metrics(out, lib, steps, threshold)
     term_mask = mask[:, 1:]
     env_term = jnp.any((jnp.swapaxes(out["terminated"], 0, 1) > 0) & (term_mask > 0), axis=1)
@@ -101,49 +97,36 @@ class ExportEval(NamedTuple):
     """Everything `evaluate` needs for a policy export, built on the host by `export_eval_setup`."""
 
     env_params: E.EnvParams
-    nets: Any
-    policy_params: Any
-    obs_stats: N.RunningStats | None
-    obs_clip: float | None
+    inference: Inference
+    policy_params: PolicyParams
     humanoid: Any  # the HumanoidConfig simulated
     names: list[str]
 
 
 def export_eval_setup(path, clip_paths=None, cfg=None, humanoid_from_policy: bool = True
                       ) -> ExportEval:
-    """The env, networks and parameters to evaluate a policy export on clips (files; default: the
-    shipped ones, unmirrored). The env takes the export's action and observation settings and
+    """The env, inference and parameters to evaluate a policy export on clips (files; default:
+    the shipped ones, unmirrored). The env takes the export's action and observation settings and
     control rate from its header, and, with `humanoid_from_policy`, the humanoid it was trained
     on (contact mode, gains, limits), so the figures match the training run's evaluation;
     otherwise `cfg.humanoid`."""
     from mjxrestore.config import load_config
     from mjxrestore.motion.library import build_library
-    from mjxrestore.rl.checkpoint import load_policy_export, trained_humanoid
-    from mjxrestore.rl.networks import make_ppo_networks
 
-    params, header = load_policy_export(path)
+    export = load_policy_export(path)
+    header = export.header
     cfg = cfg or load_config()
-    saved = header["config"]
-    env_cfg = dataclasses.replace(cfg.env, action_mode=saved["env"]["action_mode"],
-                                  action_scale=saved["env"]["action_scale"],
-                                  future_frames=saved["env"]["future_frames"],
-                                  control_hz=saved["env"].get("control_hz", cfg.env.control_hz))
-    if header["action_size"] > 69:  # trained with residual forces
+    env_cfg = dataclasses.replace(cfg.env, **header.env_settings())
+    if header.action_size > 69:  # trained with residual forces
         env_cfg = dataclasses.replace(env_cfg, residual=dataclasses.replace(
-            env_cfg.residual, enabled=True, body_forces=header["action_size"] > 75))
+            env_cfg.residual, enabled=True, body_forces=header.action_size > 75))
     humanoid = trained_humanoid(header, cfg.humanoid) if humanoid_from_policy else cfg.humanoid
     cfg = dataclasses.replace(cfg, env=env_cfg, train=dataclasses.replace(
         cfg.train, clips=list(clip_paths or []), mirror=False))
     clips = load_training_clips(cfg)
     lib = build_library(clips, fps=env_cfg.control_hz)
     env_params = E.make_params(dataclasses.replace(env_cfg, num_envs=len(clips)), lib, humanoid)
-    p = saved["ppo"]
-    nets = make_ppo_networks(header["observation_size"], header["action_size"],
-                             p["policy_sizes"], p["value_sizes"], p["activation"],
-                             p["log_std_init"], p["learn_log_std"])
-    stats = N.RunningStats(**params["obs_stats"]) if p["normalize_obs"] else None
-    return ExportEval(env_params, nets, params["policy"], stats,
-                      p["obs_clip"] if p["normalize_obs"] else None, humanoid,
+    return ExportEval(env_params, Inference.of_header(header), export.params, humanoid,
                       [c.name for c in clips])
 
 
@@ -152,8 +135,7 @@ def evaluate_export(path, clip_paths=None, cfg=None, threshold: float = 0.5,
     """`evaluate` of a policy export on clips (see `export_eval_setup`); adds `names` and
     `contact_mode` (of the humanoid simulated)."""
     s = export_eval_setup(path, clip_paths, cfg, humanoid_from_policy)
-    res = evaluate(s.env_params, s.nets, s.policy_params, s.obs_stats, s.obs_clip,
-                   threshold=threshold)
+    res = evaluate(s.env_params, s.inference, s.policy_params, threshold=threshold)
     res["names"] = s.names
     res["contact_mode"] = s.humanoid.contact_mode
     return res

@@ -29,7 +29,8 @@ from mjxrestore.motion.clip_set import load_training_clips
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import sampling
 from mjxrestore.rl import sweep as SW
-from mjxrestore.rl.checkpoint import Checkpointer, export_policy, policy_header, save_policy
+from mjxrestore.rl.checkpoint import Checkpointer
+from mjxrestore.rl.export import PolicyExport, export_policy, policy_header, save_policy
 from mjxrestore.rl.trainer import Trainer, make_mesh
 from mjxrestore.stopping import GracefulStop, note_early_stop
 
@@ -316,16 +317,16 @@ def _export_members(trainer, members, states, point_cfgs, labels, it, sweep,
         for b in idx:
             m = members[b]
             score = {k: v for k, v in scores[b].items() if k != "key"}
-            header = {**policy_header(trainer, m.cfg, it), "seed": m.seed, "selection": score}
+            header = policy_header(trainer, m.cfg, it).with_extra(seed=m.seed, selection=score)
             if several:
-                save_policy(m.folder / f"policy_seed{m.seed}.msgpack", SW.member_policy(states, b),
-                            header)
+                save_policy(m.folder / f"policy_seed{m.seed}.msgpack",
+                            PolicyExport(SW.member_policy(states, b), header))
             table.append({"seed": m.seed, **score})
         m = members[best]
-        header = {**policy_header(trainer, m.cfg, it), "seed": m.seed,
-                  "selection": {"by": how, "seed": m.seed, "members": table}}
-        paths.append(save_policy(m.folder / "policy.msgpack", SW.member_policy(states, best),
-                                 header))
+        header = policy_header(trainer, m.cfg, it).with_extra(
+            seed=m.seed, selection={"by": how, "seed": m.seed, "members": table})
+        paths.append(save_policy(m.folder / "policy.msgpack",
+                                 PolicyExport(SW.member_policy(states, best), header)))
         atomic_write_text(str(m.folder / "selection.json"),
                           json.dumps({"by": how, "best_seed": m.seed, "members": table},
                                      indent=1))

@@ -23,6 +23,7 @@ from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.motion.support import elevated_spans
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl.config import WEIGHTINGS
+from mjxrestore.rl.export import Inference, PolicyParams
 
 if TYPE_CHECKING:
     from mjxrestore.rl.trainer import Trainer, TrainState
@@ -83,10 +84,8 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
     trainer's env params with clip start weights that give `train.hard_clip_share` of the starts
     to the clips it lost (`clip_weights`); the evaluation and the weights are appended to
     `evals_path` (a success-rate curve of the run)."""
-    normalize = cfg.ppo.normalize_obs
-    res = EV.evaluate(trainer.env_params, trainer.nets, state.params.policy,
-                      state.obs_stats if normalize else None,
-                      cfg.ppo.obs_clip if normalize else None)
+    res = EV.evaluate(trainer.env_params, Inference.of_config(trainer.nets, cfg.ppo),
+                      PolicyParams.of_state(state))
     res.pop("rollout")
     weights = weights_from_eval(trainer, cfg, res["fail_frame"], clips)
     if evals_path is not None:

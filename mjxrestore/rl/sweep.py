@@ -18,8 +18,8 @@ import numpy as np
 
 from mjxrestore.env import imitation as E
 from mjxrestore.rl import evaluate as EV
-from mjxrestore.rl import normalization as N
 from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
+from mjxrestore.rl.export import Inference, PolicyParams
 from mjxrestore.rl.trainer import MemberHP
 
 if TYPE_CHECKING:
@@ -123,10 +123,9 @@ def layout(members: Sequence[Member], labels) -> dict:
             "members": [{"point": m.point, "seed": m.seed} for m in members]}
 
 
-def member_policy(states: TrainState, b: int) -> dict:
-    return jax.tree_util.tree_map(lambda x: np.asarray(x[b]), {
-        "policy": states.params.policy, "value": states.params.value,
-        "obs_stats": states.obs_stats._asdict()})
+def member_policy(states: TrainState, b: int) -> PolicyParams:
+    """Member b's controller, on the host."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x[b]), PolicyParams.of_state(states))
 
 
 def logged_task_rewards(members: Sequence[Member]) -> list[list[float]]:
@@ -157,12 +156,9 @@ def scores(trainer: Trainer, members, states, how: str) -> list[dict]:
             r = float(np.mean(history[b][-3:])) if history[b] else -math.inf
             out.append({"reward_task": r, "key": (r,)})
             continue
-        p = member_policy(states, b)
         ep = trainer.env_params.replace(hp=E.env_hparams(m.cfg.env))
-        normalize = m.cfg.ppo.normalize_obs
-        res = EV.evaluate(ep, trainer.nets, p["policy"],
-                          N.RunningStats(**p["obs_stats"]) if normalize else None,
-                          m.cfg.ppo.obs_clip if normalize else None)
+        res = EV.evaluate(ep, Inference.of_config(trainer.nets, m.cfg.ppo),
+                          member_policy(states, b))
         out.append({"success_rate": res["success_rate"], "mean_mpjpe_g": res["mean_mpjpe_g"],
                     "key": (res["success_rate"], -res["mean_mpjpe_g"])})
     return out

@@ -151,7 +151,9 @@ class Trainer:
         return self.env_params.static.control_dt
 
     def _normalize_obs(self, stats, obs, clip=None):
-        """`clip` (traced) replaces the config's constant `ppo.obs_clip` when given."""
+        """`clip` (traced) replaces the config's constant `ppo.obs_clip` when given. Training's
+        own normalisation, on the TrainState with a sweep's traced clip; acting with an export
+        or an evaluation goes through `rl.export.Inference`, which normalises the same way."""
         if not self.ppo.normalize_obs:
             return obs
         return N.normalize(stats, obs, clip=self.ppo.obs_clip if clip is None else clip)
