@@ -2,6 +2,8 @@
 controller it starts from, returns a valid clip of the input's length and fps, logs the residual
 force and its penalty, and rejects bad input before compiling anything."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -38,6 +40,7 @@ def offset_controller(cfg):
     from mjxrestore.config import to_dict
     from mjxrestore.env.observation import obs_size
     from mjxrestore.rl import normalization as N
+    from mjxrestore.rl.export import PolicyExport, PolicyHeader, PolicyParams
     from mjxrestore.rl.networks import ppo_networks_from_config
 
     _, ppo, _ = adaptation_settings(cfg, cfg.adapt, None)
@@ -45,11 +48,10 @@ def offset_controller(cfg):
     params = nets.init(jax.random.PRNGKey(5))
     policy = jax.tree_util.tree_map(np.asarray, params.policy)
     policy["params"]["mean"]["out"]["bias"] = policy["params"]["mean"]["out"]["bias"] + 1.0
-    header = {"format": "mjxrestore.policy", "version": 1, "iteration": 0,
-              "observation_size": obs_size(1), "action_size": 69, "config": to_dict(cfg)}
-    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(1),))._asdict())
-    return {"policy": policy, "value": jax.tree_util.tree_map(np.asarray, params.value),
-            "obs_stats": stats}, header
+    header = PolicyHeader(0, obs_size(1), 69, to_dict(cfg))
+    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(1),)))
+    value = jax.tree_util.tree_map(np.asarray, params.value)
+    return PolicyExport(PolicyParams(policy, value, stats), header)
 
 
 # Training runs in one program, the two-clip one (`adapt_many` of two clips padded to one bucket):
@@ -175,8 +177,8 @@ def test_adapt_many_restores_each_clip(degraded_walk):
                                                             rel=1e-4)
     # Each clip trained its own parameters (a clip frozen at success keeps its own).
     if results[0].best_iteration and results[1].best_iteration:
-        a = results[0].policy["policy"]["params"]["mean"]["out"]["bias"]
-        b = results[1].policy["policy"]["params"]["mean"]["out"]["bias"]
+        a = results[0].policy.params.policy["params"]["mean"]["out"]["bias"]
+        b = results[1].policy.params.policy["params"]["mean"]["out"]["bias"]
         assert np.abs(a - b).max() > 0.0
 
 
@@ -226,11 +228,11 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     import json
 
     from mjxrestore.cli import main
-    from mjxrestore.rl.checkpoint import save_policy
+    from mjxrestore.rl.export import save_policy
 
     overrides = OVERRIDES + ["adapt.max_iters=0"]  # training is tested above (see two_clips)
-    params, header = offset_controller(load_config(overrides=overrides))
-    policy = save_policy(tmp_path / "policy.msgpack", params, header)
+    policy = save_policy(tmp_path / "policy.msgpack",
+                         offset_controller(load_config(overrides=overrides)))
     clip_file = tmp_path / "walk.npz"
     degraded_walk.save(clip_file)
     out = tmp_path / "out"
@@ -301,11 +303,11 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     import json
 
     from mjxrestore.cli import main
-    from mjxrestore.rl.checkpoint import save_policy
+    from mjxrestore.rl.export import save_policy
 
     overrides = OVERRIDES + ["adapt.max_iters=1"]
-    params, header = offset_controller(load_config(overrides=overrides))
-    policy = save_policy(tmp_path / "policy.msgpack", params, header)
+    policy = save_policy(tmp_path / "policy.msgpack",
+                         offset_controller(load_config(overrides=overrides)))
     (tmp_path / "data").mkdir()
     (tmp_path / "more").mkdir()
     degraded_walk.slice(0, 16).save(tmp_path / "data" / "walk_a.npz")
@@ -414,10 +416,11 @@ def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path)
     assert res.wall_time_s <= res.slot_span_s[1] - res.slot_span_s[0] + 1e-9
     with pytest.raises(ValueError, match="one policy per window"):
         res.save_policy(tmp_path / "p.msgpack")
-    from mjxrestore.rl.checkpoint import load_policy_export
+    from mjxrestore.rl.export import load_policy_export
 
     saved = res.windows[1].save_policy(tmp_path / "p.window1.msgpack")  # what `adapt` CLI does
-    assert load_policy_export(saved)[1]["iteration"] == res.windows[1].iterations
+    assert load_policy_export(saved).header.iteration == res.windows[1].iterations
+    assert res.policy is None
     res.clip.save(tmp_path / "walk_restored.npz")
     back = load_clip(tmp_path / "walk_restored.npz")
     assert back.num_frames == 24 and back.fps == degraded_walk.fps
@@ -550,12 +553,13 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
     start = offset_controller(cfg)
     floor = load_config(overrides=OVERRIDES + ["adapt.max_iters=0", "humanoid.contact_mode=floor"])
-    assert adaptation_humanoid(floor, floor.adapt, start[1]).contact_mode == "feet"
+    assert adaptation_humanoid(floor, floor.adapt, start.header).contact_mode == "feet"
     fast = resample(degraded_walk, 60.0)
     res = adapt(fast, policy=start, config=floor, progress=False)
     assert res.iterations == 0 and len(res.evaluations) == 1 and res.history == []
-    np.testing.assert_array_equal(res.policy["policy"]["params"]["mean"]["out"]["bias"][:69],
-                                  start[0]["policy"]["params"]["mean"]["out"]["bias"])
+    np.testing.assert_array_equal(
+        res.policy.params.policy["params"]["mean"]["out"]["bias"][:69],
+        start.params.policy["params"]["mean"]["out"]["bias"])
     assert not res.success
     for out in (res.clip, res.simulated):
         assert out.fps == 60.0 and out.num_frames == fast.num_frames
@@ -631,20 +635,20 @@ def test_a_residual_force_that_holds_the_body_up_is_reported(degraded_walk):
     The policy has the adaptation network's shapes, so the evaluation program is the one the
     restore test compiled."""
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
-    params, header = offset_controller(cfg)
-    out = params["policy"]["params"]["mean"]["out"]
+    start = offset_controller(cfg)
+    out = start.params.policy["params"]["mean"]["out"]
     kernel = np.zeros(out["kernel"].shape[:-1] + (75,), np.float32)
     kernel[:, :69] = out["kernel"]
     bias = np.zeros(75, np.float32)
     bias[:69] = out["bias"] - 1.0  # PD targets back on the reference (offset_controller adds 1)
     bias[69 + 2] = 1.0  # root force z: +1 x 1000 N, upwards in the heading frame
     out["kernel"], out["bias"] = kernel, bias
-    policy = params["policy"]["params"]
+    policy = start.params.policy["params"]
     for k, v in policy.items():
         if k == "log_std":
             policy[k] = np.concatenate([v, np.full(6, v[0], v.dtype)])
-    header = dict(header, action_size=75)
-    res = adapt(degraded_walk, policy=(params, header), config=cfg, progress=False)
+    start = dataclasses.replace(start, header=dataclasses.replace(start.header, action_size=75))
+    res = adapt(degraded_walk, policy=start, config=cfg, progress=False)
     mean, peak = res.residual_force_n
     assert mean == pytest.approx(1000.0, rel=1e-3) and peak == pytest.approx(1000.0, rel=1e-3)
     from mjxrestore.metrics.physical import clip_physical_metrics

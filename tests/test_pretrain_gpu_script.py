@@ -51,7 +51,8 @@ def test_resume_whole_state_or_policy_and_discriminator_alone(pg, motions_dir, t
 
     from mjxrestore.config import load_config
     from mjxrestore.rl import run as R
-    from mjxrestore.rl.checkpoint import export_policy, save_train_state
+    from mjxrestore.rl.checkpoint import save_train_state
+    from mjxrestore.rl.export import export_policy
     from mjxrestore.rl.optim import get_learning_rate, set_learning_rate
     from tiny_training import tiny_overrides
 

@@ -1,6 +1,7 @@
 """Evaluating a policy export (`mjxrestore eval-policy`): the humanoid and control rate the policy
 was trained with, and the command's table, JSON and errors on a controller that cannot track."""
 
+import dataclasses
 import json
 
 import jax
@@ -11,8 +12,9 @@ from mjxrestore.cli import main
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.env.observation import obs_size
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.checkpoint import save_policy, trained_humanoid
 from mjxrestore.rl.evaluate import export_eval_setup
+from mjxrestore.rl.export import (PolicyExport, PolicyHeader, PolicyParams, load_policy_export,
+                                  save_policy, trained_humanoid)
 from mjxrestore.rl.networks import ppo_networks_from_config
 
 TINY = ["ppo.policy_sizes=[32,32]", "ppo.value_sizes=[32,32]"]
@@ -28,12 +30,10 @@ def offset_export(path, *overrides, offset=1.0):
     out = policy["params"]["mean"]["out"]
     out["kernel"] = np.zeros_like(out["kernel"])
     out["bias"] = np.full_like(out["bias"], offset)
-    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(cfg.env.future_frames),))._asdict())
-    header = {"format": "mjxrestore.policy", "version": 1, "iteration": 0,
-              "observation_size": obs_size(cfg.env.future_frames), "action_size": 69,
-              "config": to_dict(cfg)}
-    return save_policy(path, {"policy": policy, "value": jax.tree_util.tree_map(
-        np.asarray, params.value), "obs_stats": stats}, header)
+    stats = jax.tree_util.tree_map(np.asarray, N.init((obs_size(cfg.env.future_frames),)))
+    header = PolicyHeader(0, obs_size(cfg.env.future_frames), 69, to_dict(cfg))
+    value = jax.tree_util.tree_map(np.asarray, params.value)
+    return save_policy(path, PolicyExport(PolicyParams(policy, value, stats), header))
 
 
 def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_path, motions_dir):
@@ -60,14 +60,14 @@ def test_a_header_older_than_the_contact_options_keeps_the_contacts_it_was_train
     while a header that records them gets its own."""
     base = load_config(overrides=["humanoid.solref=[0.01,1.5]", "humanoid.impratio=5",
                                   "humanoid.cone=elliptic"]).humanoid
-    old = json.loads((DEFAULT_POLICY.parent / (DEFAULT_POLICY.name + ".json")).read_text())
-    assert "solref" not in old["config"]["humanoid"]
+    old = load_policy_export(DEFAULT_POLICY).header
+    assert "solref" not in old.config["humanoid"]
     h = trained_humanoid(old, base)
     assert (list(h.solref), list(h.solimp), h.cone, h.impratio) == (
         [0.02, 1.0], [0.9, 0.95, 0.001], "pyramidal", 1.0)
-    assert h.kp == old["config"]["humanoid"]["kp"]
-    new = {"config": {"humanoid": {**old["config"]["humanoid"], "solref": [0.015, 1.0],
-                                   "impratio": 3.0}}}
+    assert h.kp == old.config["humanoid"]["kp"]
+    new = dataclasses.replace(old, config={**old.config, "humanoid": {
+        **old.config["humanoid"], "solref": [0.015, 1.0], "impratio": 3.0}})
     h = trained_humanoid(new, base)
     assert (list(h.solref), h.impratio, h.cone) == ([0.015, 1.0], 3.0, "pyramidal")
 

@@ -17,9 +17,9 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.rl.checkpoint import (Checkpointer, load_policy, load_train_state,
-                                     policy_from_train_state, policy_like, save_policy,
+from mjxrestore.rl.checkpoint import (Checkpointer, load_train_state, policy_from_train_state,
                                      save_train_state)
+from mjxrestore.rl.export import PolicyHeader, load_policy_export, save_policy
 from mjxrestore.rl.optim import get_learning_rate, set_learning_rate
 from mjxrestore.rl.trainer import Trainer
 from tiny_training import NUM_ENVS, UNROLL
@@ -129,18 +129,21 @@ def test_a_run_stopped_saved_and_resumed_equals_one_that_did_not_stop(trainer, c
                                       err_msg=jax.tree_util.keystr(path))
 
     # The policy export from the files equals the state's, through the shipped format.
-    save_train_state(tmp_path, resumed, {"policy_header": {"iteration": N + M}})
-    params, header = policy_from_train_state(tmp_path)
-    like = policy_like({"config": {"ppo": dataclasses.asdict(trainer.ppo)},
-                        "observation_size": trainer.env_params.static.observation_size,
-                        "action_size": trainer.env_params.static.action_size})
+    st = trainer.env_params.static
+    header = PolicyHeader(N + M, st.observation_size, st.action_size,
+                          {"ppo": dataclasses.asdict(trainer.ppo)})
+    save_train_state(tmp_path, resumed, {"policy_header": header.to_json()})
+    export = policy_from_train_state(tmp_path)
+    as_json = json.loads(json.dumps(header.to_json()))
+    assert export.header.to_json() == as_json
     path = tmp_path / "policy.msgpack"
-    save_policy(path, params, header)
-    back, _ = load_policy(path, like)
-    for a, b in zip(jax.tree_util.tree_leaves(back["policy"]),
+    save_policy(path, export)
+    back = load_policy_export(path)
+    assert back.header == export.header
+    for a, b in zip(jax.tree_util.tree_leaves(back.params.policy),
                     jax.tree_util.tree_leaves(resumed.params.policy)):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(back["obs_stats"]["mean"], resumed.obs_stats.mean)
+    np.testing.assert_array_equal(back.params.obs_stats.mean, resumed.obs_stats.mean)
 
 
 def test_a_state_saved_without_envs_and_replay_resumes_with_fresh_ones(trainer, compiled,

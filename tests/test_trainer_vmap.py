@@ -17,7 +17,7 @@ from mjxrestore.config import load_config
 from mjxrestore.env import imitation as E
 from mjxrestore.rl import run as R
 from mjxrestore.rl import sweep as SW
-from mjxrestore.rl.checkpoint import load_policy_export
+from mjxrestore.rl.export import PolicyParams, load_policy_export
 from mjxrestore.rl.optim import get_learning_rate
 from mjxrestore.rl.trainer import CompiledIteration
 from tiny_training import EPOCHS, LR, MINIBATCHES, tiny_overrides
@@ -54,8 +54,7 @@ def run_single(trainer, compiled, seed, iters, env_trainer=None):
 
 
 def exported(state):
-    return {"policy": state.params.policy, "value": state.params.value,
-            "obs_stats": state.obs_stats._asdict()}
+    return PolicyParams.of_state(state)
 
 
 # The policy mean after the second iteration's update: on this tiny config that update runs at
@@ -73,8 +72,8 @@ def assert_same_params(actual, expected):
     gradients are rounding noise (~1e-8) that Adam's g / (|g| + eps) turns into steps of up to
     +-lr, so any change of rounding (here, batching) moves them by up to lr per update. Those
     rows are only held to that bound, and the policy mean to POLICY_ATOL (see there)."""
-    stats = expected["obs_stats"]
-    var = np.asarray(stats["m2"]) / max(float(stats["count"]), 1.0)
+    stats = expected.obs_stats
+    var = np.asarray(stats.m2) / max(float(stats.count), 1.0)
     quiet = var < 1e-10
     assert quiet.sum() <= 4  # the few structural zeros, not a masked failure
     bound = 2 * LR * UPDATES
@@ -86,7 +85,7 @@ def assert_same_params(actual, expected):
         if x.ndim == 2 and x.shape[0] == quiet.size:
             assert np.abs(x[quiet] - y[quiet]).max() <= bound, name
             x, y = x[~quiet], y[~quiet]
-        atol = POLICY_ATOL if name.startswith("['policy']['params']['mean']") else 2e-6
+        atol = POLICY_ATOL if name.startswith(".policy['params']['mean']") else 2e-6
         np.testing.assert_allclose(x, y, rtol=2e-4, atol=atol, err_msg=name)
 
 
@@ -118,10 +117,11 @@ def test_two_seeds_in_one_program_equal_two_single_runs(single, motions_dir, tmp
         jax.tree_util.tree_leaves(refs[3].params), jax.tree_util.tree_leaves(refs[4].params))]
     assert max(moved) > 10 * POLICY_ATOL  # the two seeds really are different trainings
     for s in (3, 4):
-        params, header = load_policy_export(run_dir / f"policy_seed{s}.msgpack")
-        assert header["seed"] == s and header["config"]["seed"] == s
-        assert header["iteration"] == ITERS
-        assert_same_params(params, exported(refs[s]))
+        export = load_policy_export(run_dir / f"policy_seed{s}.msgpack")
+        header = export.header
+        assert header.extra["seed"] == s and header.config["seed"] == s
+        assert header.iteration == ITERS
+        assert_same_params(export.params, exported(refs[s]))
 
     log = rows(run_dir / "metrics.jsonl")
     assert [(r["iteration"], r["seed"]) for r in log] == [(1, 3), (1, 4), (2, 3), (2, 4)]
@@ -130,9 +130,9 @@ def test_two_seeds_in_one_program_equal_two_single_runs(single, motions_dir, tmp
     sel = json.loads((run_dir / "selection.json").read_text())
     task = {s: np.mean([r["reward/task"] for r in log if r["seed"] == s]) for s in (3, 4)}
     assert sel["best_seed"] == max(task, key=task.get)
-    best, header = load_policy_export(path)
-    assert header["seed"] == sel["best_seed"]
-    assert_same_params(best, exported(refs[sel["best_seed"]]))
+    best = load_policy_export(path)
+    assert best.header.extra["seed"] == sel["best_seed"]
+    assert_same_params(best.params, exported(refs[sel["best_seed"]]))
 
     # Resume: a different layout is refused before compiling; the same one restores the
     # stacked checkpoint (here finished: nothing left to train, the export is the same).
@@ -140,12 +140,12 @@ def test_two_seeds_in_one_program_equal_two_single_runs(single, motions_dir, tmp
                                           "train.resume=true"))
     with pytest.raises(ValueError, match="train.resume=true, but its checkpoints hold"):
         R.pretrain(bad, progress=False)
-    before = load_policy_export(run_dir / "policy_seed4.msgpack")[0]
+    before = load_policy_export(run_dir / "policy_seed4.msgpack").params
     (run_dir / "policy_seed4.msgpack").unlink()
     again = load_config(overrides=overrides(motions_dir, run_dir, "seed=3",
                                             "train.vmap_seeds=2", "train.resume=true"))
     R.pretrain(again, progress=False)
-    after = load_policy_export(run_dir / "policy_seed4.msgpack")[0]
+    after = load_policy_export(run_dir / "policy_seed4.msgpack").params
     for x, y in zip(jax.tree_util.tree_leaves(after), jax.tree_util.tree_leaves(before)):
         np.testing.assert_array_equal(x, y)
     assert len(rows(run_dir / "metrics.jsonl")) == 4
@@ -170,9 +170,9 @@ def test_learning_rate_sweep_in_one_program_equals_separate_runs(single, motions
         jax.tree_util.tree_leaves(refs[0][0].params), jax.tree_util.tree_leaves(refs[1][0].params))]
     assert max(diff) > 1e-3  # the learning rate matters (and is checked in the logged ppo/lr)
     for p, (path, (ref, history)) in enumerate(zip(paths, refs)):
-        params, header = load_policy_export(path)
-        assert header["config"]["ppo"]["learning_rate"] == [1e-3, 3e-3][p]
-        assert_same_params(params, exported(ref))
+        export = load_policy_export(path)
+        assert export.header.ppo["learning_rate"] == [1e-3, 3e-3][p]
+        assert_same_params(export.params, exported(ref))
         log = rows(run_dir / f"run{p:03d}" / "metrics.jsonl")
         assert [(r["iteration"], r["point"], r["seed"]) for r in log] == [(1, p, 0), (2, p, 0)]
         assert_same_metrics(log, history)

@@ -95,7 +95,7 @@ def test_vmapped_seeds_pretrain_on_warp(motions_dir, tmp_path):
     """train.vmap_seeds=2 on warp (stacked states, members vmapped): one iteration runs and the
     two seeds export different, finite controllers."""
     from mjxrestore.rl import run as R
-    from mjxrestore.rl.checkpoint import load_policy_export
+    from mjxrestore.rl.export import load_policy_export
     from tiny_training import tiny_overrides
 
     cfg = load_config(overrides=tiny_overrides(
@@ -103,9 +103,9 @@ def test_vmapped_seeds_pretrain_on_warp(motions_dir, tmp_path):
         "train.vmap_seeds=2", "train.iterations=1", "train.log_every=1",
         "train.vmap_select=reward", "train.checkpoint_every=1", f"train.run_dir={tmp_path}"))
     R.pretrain(cfg, progress=False)
-    a, _ = load_policy_export(tmp_path / f"policy_seed{cfg.seed}.msgpack")
-    b, _ = load_policy_export(tmp_path / f"policy_seed{cfg.seed + 1}.msgpack")
-    leaves_a = jax.tree_util.tree_leaves(a["policy"])
-    leaves_b = jax.tree_util.tree_leaves(b["policy"])
+    a = load_policy_export(tmp_path / f"policy_seed{cfg.seed}.msgpack").params
+    b = load_policy_export(tmp_path / f"policy_seed{cfg.seed + 1}.msgpack").params
+    leaves_a = jax.tree_util.tree_leaves(a.policy)
+    leaves_b = jax.tree_util.tree_leaves(b.policy)
     assert all(np.all(np.isfinite(x)) for x in leaves_a + leaves_b)
     assert max(float(np.abs(x - y).max()) for x, y in zip(leaves_a, leaves_b)) > 0.0
