@@ -468,7 +468,7 @@ def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, m
         programs.append((pad_to, min_slots))
         out = [AdaptResult(clip=c, success=True, iterations=0, wall_time_s=0.5,
                            compile_time_s=2.0, tracked_fraction=1.0, history=[],
-                           evaluations=[], policy={}, header={}, simulated=c,
+                           evaluations=[], policy=None, simulated=c,
                            best_iteration=0, batch_wall_time_s=1.5) for c in clips]
         for j, r in enumerate(out):
             on_result(j, r)

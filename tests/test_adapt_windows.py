@@ -105,7 +105,7 @@ def test_a_clips_result_from_its_windows_cuts_its_simulation_after_a_fall_and_sp
     own = [8.0, 10.0, 9.0]
     parts = [AdaptResult(clip=c, success=k > 0, iterations=3 * (k + 1), wall_time_s=own[k],
                          compile_time_s=5.0, tracked_fraction=[0.5, 1.0, 1.0][k], history=[],
-                         evaluations=[], policy={}, header={}, simulated=s, best_iteration=0,
+                         evaluations=[], policy=None, simulated=s, best_iteration=0,
                          batch_wall_time_s=21.0, slot_span_s=spans[k],
                          residual_force_n=[(10.0, 20.0), (30.0, 50.0), (20.0, 40.0)][k])
              for k, (c, s) in enumerate(zip(clips, sims))]
