@@ -621,7 +621,7 @@ def main(argv=None):
     ap.add_argument("--clips", action="append", default=None,
                     help="comma-separated globs (cwd or mjxrestore/data/motions); default: every "
                     "shipped clip")
-    ap.add_argument("--degrade", default="default", help="degradation preset: mild|default|hard")
+    ap.add_argument("--degrade", default="default", help="degradation preset: clean|mild|default|hard (clean: the clips unchanged)")
     ap.add_argument("--seed", type=int, default=0,
                     help="degradation seed (as `mjxrestore benchmark`)")
     ap.add_argument("--max-clips", type=int, default=0, help="0: all selected")

@@ -643,8 +643,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "(table.md, table.csv, summary.json, clips/<name>.json)")
     p.add_argument("--clips", nargs="+", default=None,
                    help="motion files (default: every clip shipped in mjxrestore/data/motions)")
-    p.add_argument("--degrade", default="default", choices=["mild", "default", "hard"],
-                   help="degradation preset")
+    p.add_argument("--degrade", default="default", choices=["clean", "mild", "default", "hard"],
+                   help="degradation preset (clean: the clips as they are, to see what the "
+                   "simulation does to clean mocap)")
     p.add_argument("--stages", default="none",
                    help="comma-separated stages; 'none' is the degraded input, 'a+b' chains "
                    "(e.g. none,ptm,mcm+ptm)")

@@ -211,6 +211,20 @@ def test_keypoint_side_swaps_exchange_left_and_right_of_whole_frames(still):
         DegradeConfig(kp_side_swap=1.5)
 
 
+def test_the_clean_preset_is_the_identity(walk):
+    """`--degrade clean`: the benchmark's rows are then what restoration does to clean mocap."""
+    from mjxrestore.cli import build_parser
+    from mjxrestore.degrade.config import PRESETS
+
+    bad, info = degrade(walk, preset("clean"), jax.random.key(5))
+    np.testing.assert_array_equal(np.asarray(bad.root_pos), np.asarray(walk.root_pos))
+    np.testing.assert_allclose(np.asarray(bad.local_rot), np.asarray(walk.local_rot), atol=1e-6)
+    assert not np.asarray(info["flawed"]).any()
+    choices = next(a.choices for a in build_parser()._subparsers._group_actions[0].choices[
+        "benchmark"]._actions if a.dest == "degrade")
+    assert list(choices) == list(PRESETS)
+
+
 def test_presets_are_ordered_on_the_metrics(walk):
     pos, rot = fk(walk)
     rows = {}

@@ -175,7 +175,7 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
 
     Args:
       clips: motion files (default: `shipped_clips()`).
-      degrade: degradation preset name (mild, default, hard).
+      degrade: degradation preset name (clean, mild, default, hard).
       stages: stage names (`bench.stages.STAGES`, "a+b" chains); "none" is the input row.
       out: output folder: table.md, table.csv, summary.json, clips/<name>.json
         (and with `save_clips` clips/<name>/{clean,input,<stage>}.npz + signals.npz).

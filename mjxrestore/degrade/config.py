@@ -1,7 +1,7 @@
 """`DegradeConfig`: the strength of every video-capture flaw, plain Python scalars (OmegaConf).
 
 Amplitudes are multiplied by `strength` (0 gives the clean clip back, including clean keypoints);
-time scales are in frames (jitter) or seconds (slow drifts). Presets: mild, default, hard.
+time scales are in frames (jitter) or seconds (slow drifts). Presets: clean, mild, default, hard.
 """
 
 from __future__ import annotations
@@ -92,11 +92,14 @@ STATIC_FIELDS = ("jitter_frames", "drift_seconds", "camera_follow_seconds", "ima
                  "image_height")
 
 
-_PRESET_SCALE = {"mild": 0.4, "default": 1.0, "hard": 2.0}
+_PRESET_SCALE = {"clean": 0.0, "mild": 0.4, "default": 1.0, "hard": 2.0}
+PRESETS = tuple(_PRESET_SCALE)
 
 
 def preset(name: str) -> DegradeConfig:
-    """The named preset `mild`, `default` or `hard`: default amplitudes scaled by 0.4, 1, 2."""
+    """The named preset `mild`, `default` or `hard`: default amplitudes scaled by 0.4, 1, 2;
+    `clean` (0) gives the clip back unchanged with clean video signals, so that the benchmark
+    measures what the simulation itself does to clean mocap."""
     if name not in _PRESET_SCALE:
         raise ValueError(f"degrade preset: expected one of {sorted(_PRESET_SCALE)}, got {name!r}")
     return DegradeConfig(strength=_PRESET_SCALE[name])
