@@ -180,6 +180,20 @@ def test_stage_registry(monkeypatch):
         stages.register_stage("a+b", lambda c, i: c)
 
 
+def test_table5_stages_correct_from_one_signal_each(monkeypatch):
+    """mcm_masks / mcm_keypoints hand correction the masks alone / the keypoints alone; mcm
+    both (the paper's Table 5 detection rows beside the full MCM)."""
+    import mjxrestore.correct as C
+
+    seen = []
+    monkeypatch.setattr(C, "correct", lambda clip, masks=None, keypoints=None, config=None:
+                        seen.append((masks, keypoints)) or clip)
+    info = {"masks": "M", "keypoints": "K"}
+    for name in ("mcm", "mcm_masks", "mcm_keypoints"):
+        stages._load(name)(None, info)
+    assert seen == [("M", "K"), ("M", None), (None, "K")]
+
+
 def test_bad_benchmark_requests_fail_before_any_work(tmp_path, motions_dir):
     clip = str(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
     # A registered stage whose module cannot be loaded fails before any clip is touched.

@@ -32,6 +32,8 @@ def identity(clip: Clip, info: Mapping) -> Clip:
 STAGES: dict[str, StageFn | str] = {
     "none": identity,
     "mcm": "mjxrestore.correct:benchmark_stage",
+    "mcm_masks": "mjxrestore.correct:benchmark_stage_masks",  # Table 5: mask-based detection
+    "mcm_keypoints": "mjxrestore.correct:benchmark_stage_keypoints",  # keypoint-based
     "ptm": "mjxrestore.adapt:benchmark_stage",
 }
 

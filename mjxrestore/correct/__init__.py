@@ -255,12 +255,27 @@ __all__ = ["Camera", "CorrectConfig", "Detection", "InbetweenConfig", "Inbetween
            "segments_from_flags", "benchmark_stage"]
 
 
-def benchmark_stage(clip, info):
+def benchmark_stage(clip, info, signals: str = "masks+keypoints"):
     """The `mcm` stage of `mjxrestore benchmark`: correction from the benchmark's video signals
-    (settings and model from info["config"].correct when the benchmark has a config)."""
+    (settings and model from info["config"].correct when the benchmark has a config).
+    `signals` names the ones it sees: the `mcm_masks` and `mcm_keypoints` stages are the
+    paper's Table 5 rows of mask-based and keypoint-based detection (each detects and fits
+    with that signal alone)."""
     cfg = info.get("config")
-    return correct(clip, masks=info["masks"], keypoints=info["keypoints"],
+    use = set(signals.split("+"))
+    return correct(clip, masks=info["masks"] if "masks" in use else None,
+                   keypoints=info["keypoints"] if "keypoints" in use else None,
                    config=cfg.correct if cfg is not None else None)
+
+
+def benchmark_stage_masks(clip, info):
+    """The `mcm_masks` stage: correction that sees the masks alone."""
+    return benchmark_stage(clip, info, "masks")
+
+
+def benchmark_stage_keypoints(clip, info):
+    """The `mcm_keypoints` stage: correction that sees the 2D keypoints alone."""
+    return benchmark_stage(clip, info, "keypoints")
 
 
 # `mjxrestore.correct(clip, ...)` calls `correct` (the package stays importable as such).
