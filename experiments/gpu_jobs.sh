@@ -209,7 +209,8 @@ job_correct_bench() {
 # bench_adapt.json (+ .md), bench_adapt.log: adapts from /root/pt/policy.msgpack (exported from
 # the training state there; seeded from a carried .pt/ on a fresh machine), else from a carried .pa/policy.msgpack (the policy export
 # alone, 13 MB: with the lean tree it fits beside bundle parts .d3+.d4 in one call; .pt does not).
-# The last ADAPT_MANY_MINUTES (1.3) of the budget go to adapt_many's clips per hour. The first
+# The last ADAPT_MANY_MINUTES (1.3; 0: none, --no-many) of the budget go to adapt_many's clips
+# per hour. The first
 # 5 s of each clip (150 frames: the adaptation issue's clip length), everyday clips first, all
 # padded to one length (adapt.bucket=192, the bucket of 150 frames), so each row compiles once.
 # It passes env.impl=warp (MuJoCo Warp); pass env.impl=jax after the other arguments for MJX-JAX.
@@ -229,9 +230,11 @@ job_adapt_bench() {
   fi
   [ -f "$policy" ] || policy=.pa/policy.msgpack
   [ -f "$policy" ] || { echo "job_adapt_bench: no policy (carry .pt or .pa)"; return 1; }
+  local many=(--many-minutes "${ADAPT_MANY_MINUTES:-1.3}" --many-slots "${ADAPT_MANY_SLOTS:-0}")
+  [ "${ADAPT_MANY_MINUTES:-1.3}" = 0 ] && many=(--no-many)  # 0: no adapt_many part at all
   timeout "$limit" python experiments/bench_adapt.py --policy "$policy" \
     --clips "$ADAPT_CLIPS" --max-frames 150 --rows "${ADAPT_ROWS:-none,+tta,+rr}" --minutes "$minutes" \
-    --many-minutes "${ADAPT_MANY_MINUTES:-1.3}" --many-slots "${ADAPT_MANY_SLOTS:-0}" \
+    "${many[@]}" \
     --out "$OUT" env.impl=warp adapt.num_envs=1024 adapt.max_iters=100 adapt.bucket=192 "$@" 2>&1 \
     | _log > "$OUT/bench_adapt.log"
   tail -30 "$OUT/bench_adapt.log"
