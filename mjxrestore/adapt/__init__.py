@@ -2,7 +2,8 @@
 
 from mjxrestore._callable import make_callable
 from mjxrestore.adapt.config import AdaptConfig
-from mjxrestore.adapt.core import adapt, adapt_many, length_groups
+from mjxrestore.adapt.core import adapt, adapt_many
+from mjxrestore.adapt.plan import length_groups
 from mjxrestore.adapt.result import AdaptResult
 
 

@@ -271,23 +271,6 @@ def _admit(queue: SlotQueue, new: list[int], m_eval, qpos, states, now: float,
     return queue.admit(new, evs, qpos, host_policies(states, new), now, max_iters)
 
 
-def length_groups(lengths: Sequence[int], bucket: int) -> list[list[int]]:
-    """Indices of clips grouped by length class, shortest class first: a clip's class is the
-    smallest bucket * 2**k frames that holds it. `adapt_many` pads every clip of a call to its
-    longest, and each evaluation rolls out that padded length, so a dataset of 2-s clips and a
-    few 40-s ones should not run as one call; one call per class costs one compiled program per
-    class (at most log2(longest / bucket) + 1) and pads each clip less than 2x."""
-    if bucket < 1:
-        raise ValueError(f"length_groups: bucket must be >= 1, got {bucket}")
-    classes: dict[int, list[int]] = {}
-    for i, n in enumerate(lengths):
-        k = 0
-        while bucket << k < n:
-            k += 1
-        classes.setdefault(k, []).append(i)
-    return [classes[k] for k in sorted(classes)]
-
-
 def _progress_line(it: int, max_iters: int | None, latest: list[dict], success, reward,
                    waiting: int = 0) -> str:
     """One evaluation's progress: for one clip its tracked share, MPJPE_g and reward; for many,
