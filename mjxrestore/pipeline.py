@@ -256,7 +256,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     Returns:
       one Restored per clip adapted in this call (skipped clips have none).
     """
-    from mjxrestore.adapt import adapt_many, length_groups
+    from mjxrestore.adapt import adapt_many
+    from mjxrestore.adapt.plan import plan_batches
     from mjxrestore.adapt.settings import adaptation_settings, resolve_policy, validate_clip
     from mjxrestore.adapt.windows import window_frames
     from mjxrestore.config import load_config
@@ -264,7 +265,6 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     from mjxrestore.metrics.physical import as_smpl_model
     from mjxrestore.motion.clip import ClipError
     from mjxrestore.motion.io import load_clip
-    from mjxrestore.motion.library import bucket_length
 
     cfg = config or load_config()
     model = None if smpl_model is None else as_smpl_model(smpl_model)
@@ -319,38 +319,36 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
         rows[name] = {"name": name, **summary}
 
     # Every clip at the control rate, checked (named errors) before the first group compiles.
-    # The groups, their padded lengths and slot counts are those of all the clips, the ones
-    # restored before included: a run that goes on after a stop (skip_existing) then compiles
-    # the programs the stopped run compiled, which JAX's persistent cache serves, instead of
-    # new ones for the clips left (idle slots stand for the clips done).
+    # The plan (`plan_batches`: groups, their padded lengths and slot counts) is that of all the
+    # clips, the ones restored before included: a run that goes on after a stop (skip_existing)
+    # then compiles the programs the stopped run compiled, which JAX's persistent cache serves,
+    # instead of new ones for the clips left (idle slots stand for the clips done; with windows
+    # the slots hold windows and `adapt_many` leaves min_slots out).
     start = resolve_policy(policy or cfg.adapt.policy or None)
     hz = adaptation_settings(cfg, cfg.adapt, start.header if start else None)[0].control_hz
     lengths = [validate_clip(c, hz, "restore-many").num_frames for c in clips]
     if cfg.adapt.window_s > 0:  # long clips go in as windows of this length
         window = window_frames(cfg.adapt.window_s, cfg.adapt.window_overlap_s, hz)[0]
         lengths = [min(n, window) for n in lengths]
-    everyone = list(range(len(clips)))
-    groups = length_groups(lengths, cfg.adapt.bucket) if group_lengths else [everyone]
-    groups = [g for g in groups if g]
-    padded = [bucket_length(max(lengths[i] for i in g), cfg.adapt.bucket) for g in groups]
-    widths = [min(slots or len(g), len(g)) for g in groups]
     left = set(todo)
-    plan = [([i for i in g if i in left], n, w) for g, n, w in zip(groups, padded, widths)]
-    plan = [p for p in plan if p[0]]
+    plan = [(b, [i for i in b.indices if i in left])
+            for b in plan_batches(lengths, cfg.adapt.bucket, slots, group_lengths, "restore-many")]
+    plan = [(b, g) for b, g in plan if g]  # each program with the clips it has left to adapt
     if progress and len(plan) > 1:
         print(f"restore-many: {len(todo)} clips in {len(plan)} length groups (padded to "
-              f"{', '.join(str(n) for _, n, _ in plan)} frames), one program each", flush=True)
+              f"{', '.join(str(b.padded_to) for b, _ in plan)} frames), one program each",
+              flush=True)
     results: dict[int, object] = {}
     calls = []
     try:
-        for g, length, width in plan:
+        for b, g in plan:
             got = adapt_many([clips[i] for i in g], policy=start, config=cfg,
                              progress=progress, slots=slots, where="restore-many",
-                             on_result=lambda j, res, g=g: keep(g[j], res), pad_to=length,
-                             min_slots=width if cfg.adapt.window_s <= 0 else 0)
+                             on_result=lambda j, res, g=g: keep(g[j], res),
+                             pad_to=b.padded_to, min_slots=b.slots)
             results.update(zip(g, got))
-            calls.append({"clips": [names[i] for i in g], "padded_to": length,
-                          "slots": width, "adapt_wall_time_s": got[0].batch_wall_time_s,
+            calls.append({"clips": [names[i] for i in g], "padded_to": b.padded_to,
+                          "slots": b.slots, "adapt_wall_time_s": got[0].batch_wall_time_s,
                           "compile_time_s": got[0].compile_time_s})
     except stopping.Stopped as e:  # the clips done so far are written; say what is kept
         where = f" in {out} (each with its summary.json)" if out is not None else ""

@@ -79,8 +79,10 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     `pad_to` (frames at the control rate) and `min_slots` give the program at least that padded
     length and that many slots (idle ones when there are fewer clips), so that a later call
     with fewer clips compiles the same programs as an earlier one did (JAX's persistent cache
-    then serves them: `restore-many --skip-existing` after a stop). An idle slot costs its
-    share of the step's compute; on a GPU the slots run side by side.
+    then serves them: `restore-many --skip-existing` after a stop, whose calls `plan.plan_batches`
+    plans). An idle slot costs its share of the step's compute; on a GPU the slots run side by
+    side. With windows (below) `min_slots` does not apply: the slots hold windows, and how many a
+    program had is not told by a count of clips.
 
     With `adapt.window_s` > 0, a clip longer than that is cut into windows of that length
     sharing `adapt.window_overlap_s` (`windows.split_windows`); every window is adapted as a clip

@@ -46,17 +46,19 @@ def length_groups(lengths: Sequence[int], bucket: int) -> list[list[int]]:
 
 
 def plan_batches(lengths: Sequence[int], bucket: int, slots: int | None,
-                 group_lengths: bool = True) -> list[Batch]:
+                 group_lengths: bool = True, where: str = "plan_batches") -> list[Batch]:
     """The programs for clips of `lengths` (frames at the control rate, already cut to the
     window length when clips go in as windows): one per length class (`length_groups`),
     shortest first, or with `group_lengths` False one for all (padded to the longest clip).
     Each is padded to `bucket_length` of its longest clip and has min(slots, its clips) slots
-    (`slots` None: all of its clips at once). No clips: no batches."""
+    (`slots` None: all of its clips at once). No clips: no batches. `where` names the caller
+    in errors."""
     if bucket < 1:
-        raise ValueError(f"plan_batches: bucket must be >= 1, got {bucket}")
+        raise ValueError(f"{where}: bucket must be >= 1, got {bucket}")
     if slots is not None and (isinstance(slots, bool) or not isinstance(slots, int)
                               or slots < 1):
-        raise ValueError(f"plan_batches: slots must be None or an int >= 1, got {slots!r}")
+        raise ValueError(f"{where}: slots must be None or an int >= 1 (clips adapted at once), "
+                         f"got {slots!r}")
     if not lengths:
         return []
     groups = length_groups(lengths, bucket) if group_lengths else [list(range(len(lengths)))]
