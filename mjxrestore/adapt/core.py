@@ -79,8 +79,10 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     `pad_to` (frames at the control rate) and `min_slots` give the program at least that padded
     length and that many slots (idle ones when there are fewer clips), so that a later call
     with fewer clips compiles the same programs as an earlier one did (JAX's persistent cache
-    then serves them: `restore-many --skip-existing` after a stop). An idle slot costs its
-    share of the step's compute; on a GPU the slots run side by side.
+    then serves them: `restore-many --skip-existing` after a stop, whose calls `plan.plan_batches`
+    plans). An idle slot costs its share of the step's compute; on a GPU the slots run side by
+    side. With windows (below) `min_slots` does not apply: the slots hold windows, and how many a
+    program had is not told by a count of clips.
 
     With `adapt.window_s` > 0, a clip longer than that is cut into windows of that length
     sharing `adapt.window_overlap_s` (`windows.split_windows`); every window is adapted as a clip
@@ -269,23 +271,6 @@ def _admit(queue: SlotQueue, new: list[int], m_eval, qpos, states, now: float,
     new = [c for c in new if queue.clip[c] >= 0]  # idle slots (min_slots) stay inactive
     evs = read_evaluations(m_eval, queue.slot_clips(), 0)
     return queue.admit(new, evs, qpos, host_policies(states, new), now, max_iters)
-
-
-def length_groups(lengths: Sequence[int], bucket: int) -> list[list[int]]:
-    """Indices of clips grouped by length class, shortest class first: a clip's class is the
-    smallest bucket * 2**k frames that holds it. `adapt_many` pads every clip of a call to its
-    longest, and each evaluation rolls out that padded length, so a dataset of 2-s clips and a
-    few 40-s ones should not run as one call; one call per class costs one compiled program per
-    class (at most log2(longest / bucket) + 1) and pads each clip less than 2x."""
-    if bucket < 1:
-        raise ValueError(f"length_groups: bucket must be >= 1, got {bucket}")
-    classes: dict[int, list[int]] = {}
-    for i, n in enumerate(lengths):
-        k = 0
-        while bucket << k < n:
-            k += 1
-        classes.setdefault(k, []).append(i)
-    return [classes[k] for k in sorted(classes)]
 
 
 def _progress_line(it: int, max_iters: int | None, latest: list[dict], success, reward,
