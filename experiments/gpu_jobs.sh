@@ -151,6 +151,23 @@ job_resume_check() {
   echo "job_resume_check: $((SECONDS - start)) s"
 }
 
+# sweep.tgz (each point's config.yaml, metrics.jsonl, selection.json; sweep.json, members.json),
+# sweep.log: a vmapped pre-training sweep from scratch, `SWEEP_FILE ITERATIONS LIMIT [overrides]`
+# (e.g. `job_sweep experiments/sweeps/recipe_vs_phc.yaml 150 560`): the points' policies stay
+# in /root/sweep. ITERATIONS must end before LIMIT (compile ~2 min; an iteration of 5 x 2048
+# envs x 32 steps at ~110 K env steps/s is ~3 s on the 1/240 s physics, unmeasured): a run cut
+# by the limit is checkpointed but has no sweep.json.
+job_sweep() {
+  local file=$1 iters=${2:-150} limit=${3:-560}; shift 3 || shift $#
+  rm -rf /root/sweep
+  timeout "$limit" mjxrestore pretrain --file "$file" train.run_dir=/root/sweep \
+    train.iterations="$iters" env.impl=warp "$@" 2>&1 | _log > "$OUT/sweep.log"
+  tail -12 "$OUT/sweep.log"
+  (cd /root/sweep && find . \( -name metrics.jsonl -o -name selection.json -o -name sweep.json \
+    -o -name config.yaml -o -name members.json \) -print0 | tar czf "$OUT/sweep.tgz" --null -T -)
+  ls -la "$OUT"
+}
+
 # ib_model.tgz, ib.log: the in-betweener trained for `minutes` (model folder tarred: orbax writes
 # nested files); resumes from /root/ib's checkpoints on a warm machine; extra args are overrides.
 job_inbetween() {

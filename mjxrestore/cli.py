@@ -290,7 +290,7 @@ def cmd_pretrain(args) -> int:
 
     # One run per grid point (each in run_dir/runNNN), or one vmapped program over the points with
     # train.vmap_sweep=true; prints "[sweep i/n] ..." and "policy: ..." itself.
-    pretrain_grid(args.config, args.overrides, force=args.force)
+    pretrain_grid(args.config, args.overrides, force=args.force, sweep_file=args.file)
     return 0
 
 
@@ -585,7 +585,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("-c", "--config", action="append", default=[],
                        help="YAML config file or name under configs/ (repeatable)")
         if name == "sweep":
-            p.add_argument("--file", default=None, help="sweep file (YAML with grid: {key: [..]})")
+            p.add_argument("--file", default=None, help="sweep file (YAML: grid: {key: [..]}, "
+                           "points: [[k=v, ..], ..], overrides: [k=v, ..])")
         p.add_argument("overrides", nargs="*", help="dotted overrides key=value "
                        "(sweep: key=v1,v2 for a grid axis)")
         p.set_defaults(func=func)
@@ -664,6 +665,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("pretrain", help="pre-train the imitation controller (PPO+AMP); "
                        "key=v1,v2 overrides run a sweep, one run each")
     _add_force_arg(p, "a run_dir that holds a run (train.resume=true goes on with it instead)")
+    p.add_argument("--file", default=None, help="sweep file (YAML: grid, points, overrides; "
+                   "the command line's overrides apply to every run)")
     _add_config_args(p)
     p.set_defaults(func=cmd_pretrain)
 

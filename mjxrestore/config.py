@@ -210,22 +210,30 @@ def expand_grid(overrides: Sequence[str]) -> list[list[str]]:
 
 
 def load_sweep_file(path: str | os.PathLike) -> list[list[str]]:
-    """Grid from a sweep file: `grid: {key: [v1, v2]}`, optional `overrides: [k=v, ...]`."""
+    """Runs of a sweep file: `grid: {key: [v1, v2]}` (a product), optional `points: [[k=v, ...],
+    ...]` (runs that change several keys together, e.g. a recipe's coefficients; each point is
+    crossed with the grid) and `overrides: [k=v, ...]` (every run)."""
     path = pathlib.Path(path)
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as e:
         raise ConfigError(f"{path}: cannot read sweep file: {e}") from None
-    unknown = set(data) - {"grid", "overrides"}
+    unknown = set(data) - {"grid", "points", "overrides"}
     if unknown:
         raise ConfigError(f"{path}: unknown top-level keys {sorted(unknown)} (expected grid, "
-                          f"overrides)")
+                          f"points, overrides)")
     grid = data.get("grid") or {}
     if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
         raise ConfigError(f"{path}: 'grid' must map each key to a non-empty list of values")
+    points = data.get("points") or [[]]
+    if not isinstance(points, list) or not all(
+            isinstance(p, list) and all(isinstance(o, str) and "=" in o for o in p)
+            for p in points):
+        raise ConfigError(f"{path}: 'points' must be a list of lists of key=value overrides "
+                          f"(use [] for the base point)")
     base = list(data.get("overrides") or [])
     axes = [[f"{k}={_yaml_scalar(v)}" for v in vals] for k, vals in grid.items()]
-    return [base + list(p) for p in itertools.product(*axes)]
+    return [base + list(pt) + list(g) for pt in points for g in itertools.product(*axes)]
 
 
 def _yaml_scalar(v) -> str:

@@ -73,9 +73,52 @@ def test_sweep_file(tmp_path):
     bad.write_text("grids: {}\n")
     with pytest.raises(ConfigError, match="unknown top-level keys"):
         load_sweep_file(bad)
+    # points change several keys together, each crossed with the grid
+    f.write_text("overrides: [env.num_envs=8]\npoints:\n  - []\n"
+                 "  - [env.reward.k_pos=33.3, env.reward.k_linvel=0.0333]\n"
+                 "grid:\n  seed: [0, 1]\n")
+    runs = load_sweep_file(f)
+    assert runs == [["env.num_envs=8", "seed=0"], ["env.num_envs=8", "seed=1"],
+                    ["env.num_envs=8", "env.reward.k_pos=33.3", "env.reward.k_linvel=0.0333",
+                     "seed=0"],
+                    ["env.num_envs=8", "env.reward.k_pos=33.3", "env.reward.k_linvel=0.0333",
+                     "seed=1"]]
+    assert load_config(overrides=runs[2]).env.reward.k_pos == pytest.approx(33.3)
+    bad.write_text("points: [env.reward.k_pos=1]\n")
+    with pytest.raises(ConfigError, match="list of lists"):
+        load_sweep_file(bad)
 
 
 def test_resolved_config_saved_and_reloadable(tmp_path):
     cfg = load_config(overrides=["env.num_envs=16", "humanoid.contact_mode=full"])
     path = save_config(cfg, tmp_path / "run1")
     assert load_config(path) == cfg
+
+
+def test_the_shipped_recipe_sweep_is_one_vmapped_program():
+    """experiments/sweeps/recipe_vs_phc.yaml: five points that differ only in traced
+    hyperparameters (rl.sweep.check_vmap_grid accepts them), PHC's tracking point at a third
+    of our k on the summed coordinates."""
+    import pathlib
+
+    from mjxrestore.rl.sweep import check_vmap_grid
+
+    path = pathlib.Path(__file__).parents[1] / "experiments" / "sweeps" / "recipe_vs_phc.yaml"
+    runs = load_sweep_file(path)
+    cfgs = [load_config(overrides=r) for r in runs]
+    assert len(cfgs) == 5 and all(c.train.vmap_sweep for c in cfgs)
+    check_vmap_grid(cfgs, runs)
+    assert cfgs[1].env.reward.k_pos == pytest.approx(cfgs[0].env.reward.k_pos / 3, rel=1e-3)
+    assert cfgs[2].amp.reward_weight == 2.0 and cfgs[0].amp.reward_weight == 0.5
+
+
+def test_pretrain_takes_the_sweep_file(monkeypatch, tmp_path):
+    """`mjxrestore pretrain --file F k=v` hands the file and the overrides to pretrain_grid."""
+    from mjxrestore import cli
+    from mjxrestore.rl import run as R
+
+    seen = {}
+    monkeypatch.setattr(R, "pretrain_grid", lambda cfgs, overrides, force=False, sweep_file=None:
+                        seen.update(overrides=list(overrides), file=sweep_file) or [])
+    assert cli.main(["pretrain", "--file", str(tmp_path / "s.yaml"), "seed=3"]) == 0
+    assert seen == {"overrides": ["seed=3"], "file": str(tmp_path / "s.yaml")}

@@ -358,18 +358,20 @@ def run_files(run_dir) -> list[pathlib.Path]:
 
 
 def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (),
-                  progress: bool = True, force: bool = False) -> list[str]:
-    """`mjxrestore pretrain`: one run per point of the override grid (`key=a,b`), each in
-    run_dir/run{i:03d}, or, with train.vmap_sweep=true, all points as one vmapped program
-    (`pretrain_many`). Returns the policy path of every point. A run_dir that holds a run is
-    refused before anything compiles unless train.resume=true or `force`
-    (`outputs.claim_run_dir`).
+                  progress: bool = True, force: bool = False,
+                  sweep_file: str | None = None) -> list[str]:
+    """`mjxrestore pretrain`: one run per point of the override grid (`key=a,b`, crossed with
+    the runs of `sweep_file`, `config.load_sweep_file`), each in run_dir/run{i:03d}, or, with
+    train.vmap_sweep=true, all points as one vmapped program (`pretrain_many`). Returns the
+    policy path of every point. A run_dir that holds a run is refused before anything compiles
+    unless train.resume=true or `force` (`outputs.claim_run_dir`).
     A run stopped by a signal ends the sweep (`stopping.note_early_stop`)."""
-    from mjxrestore.config import expand_grid, load_config
+    from mjxrestore.config import expand_grid, load_config, load_sweep_file
     from mjxrestore.outputs import claim_run_dir
     from mjxrestore.stopping import early_stops
 
-    points = expand_grid(overrides)
+    runs = load_sweep_file(sweep_file) if sweep_file else [[]]
+    points = [r + o for r in runs for o in expand_grid(overrides)]
     cfgs = [load_config(*config_files, overrides=p) for p in points]
     claim_run_dir(cfgs[0].train.run_dir, cfgs[0].train.resume, force, run_files)
     stops = early_stops()
