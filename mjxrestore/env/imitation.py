@@ -312,9 +312,15 @@ def _start(params: EnvParams, rng):
 def _data_at(params: EnvParams, clip_id, time):
     """Physics data set to the reference state of clip `clip_id` at `time`."""
     ref = sample(params.lib, clip_id, time)
+    return _data_in(params, ref.qpos, ref.qvel)
+
+
+def _data_in(params: EnvParams, qpos, qvel):
+    """Physics data in state (qpos, qvel), PD targets holding the pose, solver warm start, applied
+    forces and time cleared."""
     d0 = params.data0
-    return d0.replace(qpos=ref.qpos.astype(d0.qpos.dtype), qvel=ref.qvel.astype(d0.qvel.dtype),
-                      ctrl=ref.qpos[7:].astype(d0.ctrl.dtype),
+    return d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype),
+                      ctrl=qpos[7:].astype(d0.ctrl.dtype),
                       qacc_warmstart=jnp.zeros_like(d0.qacc_warmstart),
                       xfrc_applied=jnp.zeros_like(d0.xfrc_applied), time=jnp.zeros_like(d0.time))
 
@@ -360,13 +366,9 @@ def from_snapshot(params: EnvParams, snap: EnvSnapshot) -> EnvState:
     observations and AMP features recomputed from it; the solver's warm start, the previous
     action (only the action-rate penalty reads it) and the episode metrics start as after a
     reset."""
-    d0 = params.data0
-    data = d0.replace(qpos=snap.qpos.astype(d0.qpos.dtype), qvel=snap.qvel.astype(d0.qvel.dtype),
-                      ctrl=snap.qpos[7:].astype(d0.ctrl.dtype),
-                      qacc_warmstart=jnp.zeros_like(d0.qacc_warmstart),
-                      xfrc_applied=jnp.zeros_like(d0.xfrc_applied), time=jnp.zeros_like(d0.time))
     state = _initial_state(params, snap.rng, jnp.asarray(snap.clip_id, jnp.int32),
-                           jnp.asarray(snap.time, jnp.float32), data)
+                           jnp.asarray(snap.time, jnp.float32),
+                           _data_in(params, snap.qpos, snap.qvel))
     return state.replace(steps=jnp.asarray(snap.steps, jnp.int32))
 
 
