@@ -45,7 +45,7 @@ from flax import serialization
 
 from mjxrestore.config import load_config
 from mjxrestore.metrics.host import to_host
-from mjxrestore.outputs import atomic_write_text
+from mjxrestore.outputs import atomic_write_bytes, atomic_write_text
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import (has_train_state, load_train_state, policy_from_train_state,
@@ -193,13 +193,6 @@ def export_only(directory, out):
     atomic_write_bytes(os.path.join(out, "disc.msgpack"), serialization.to_bytes(disc))
     print(f"exported policy.msgpack and disc.msgpack of iteration {export.header.iteration} to "
           f"{out}", flush=True)
-
-
-def atomic_write_bytes(path: str, blob: bytes) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(blob)
-    os.replace(tmp, path)
 
 
 def main():

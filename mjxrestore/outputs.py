@@ -183,32 +183,33 @@ def _publish(tmp: str, path: str) -> None:
     os.replace(tmp, path)
 
 
-def atomic_savez(path: str, arrays: Mapping[str, Any], compressed: bool = False) -> None:
-    """np.savez (np.savez_compressed with `compressed`: e.g. masks, ~20x smaller) to a temporary
-    file in the target folder, then rename over `path`."""
+def _atomic_write(path: str, write, mode: str, suffix: str = "") -> None:
+    """`write(file)` into a temporary file in the target folder, then renamed over `path`: a
+    reader never sees a half-written file, and a failed write leaves none behind."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
     try:
-        with os.fdopen(fd, "wb") as f:
-            (np.savez_compressed if compressed else np.savez)(f, **arrays)
+        with os.fdopen(fd, mode) as f:
+            write(f)
         _publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_savez(path: str, arrays: Mapping[str, Any], compressed: bool = False) -> None:
+    """np.savez (np.savez_compressed with `compressed`: e.g. masks, ~20x smaller), atomically."""
+    _atomic_write(path, lambda f: (np.savez_compressed if compressed else np.savez)(f, **arrays),
+                  "wb", ".npz")
 
 
 def atomic_write_text(path: str, text: str) -> None:
-    """`text` to a temporary file in the target folder, then renamed over `path`."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        _publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """`text` to `path`, atomically."""
+    _atomic_write(path, lambda f: f.write(text), "w")
+
+
+def atomic_write_bytes(path: str, blob: bytes) -> None:
+    """`blob` to `path`, atomically (a policy export, a discriminator)."""
+    _atomic_write(path, lambda f: f.write(blob), "wb")

@@ -348,7 +348,7 @@ def test_pretrain_stopped_before_its_end_exits_143(work, capsys, monkeypatch):
 
     calls = []
 
-    def pretrain_grid(config_files, overrides, force=False):
+    def pretrain_grid(config_files, overrides, force=False, sweep_file=None):
         calls.append(1)
         if len(calls) == 1:  # the first run is stopped at iteration 20, the second is not
             stop = stopping.GracefulStop("pre-training")

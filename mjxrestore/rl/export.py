@@ -26,7 +26,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from mjxrestore.outputs import atomic_write_text
+from mjxrestore.outputs import atomic_write_bytes, atomic_write_text
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl.networks import PPONetworks, make_ppo_networks, sample_action
 
@@ -195,16 +195,7 @@ def export_policy(path, trainer: Trainer, state: TrainState, cfg) -> str:
 def save_policy(path: str | os.PathLike, export: PolicyExport) -> str:
     """Write an export atomically: `path` (msgpack) and `path.json` (the header)."""
     path = os.fspath(path)
-    blob = serialization.to_bytes(jax.device_get(export.params.payload()))
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(blob)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_bytes(path, serialization.to_bytes(jax.device_get(export.params.payload())))
     atomic_write_text(path + ".json", json.dumps(export.header.to_json(), indent=2,
                                                  sort_keys=True))
     return path
