@@ -39,6 +39,9 @@ humanoid:
   solimp: [0.9, 0.95, 0.001]
   cone: pyramidal
   impratio: 1.0
+  # MuJoCo's integrator safety (contact time constant >= 2 steps); false: stiff contacts on a
+  # coarse step
+  refsafe: true
 
   # Hinge limits [lo, hi] in degrees, per '<SMPL joint>_<x|y|z>'; a hinge absent from the final
   # config (e.g. HumanoidConfig(joint_limits={...}) built in code) is unlimited.

@@ -458,6 +458,7 @@ def test_yaml_matches_defaults_and_works_as_omegaconf_schema(repo_root):
     ("solimp", [0.99, 0.9, 0.001], "solimp"),
     ("cone", "conical", "cone"),
     ("impratio", 0.0, "impratio"),
+    ("refsafe", "no", "refsafe"),
 ])
 def test_config_rejects_bad_values(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -483,6 +484,29 @@ def test_contact_softness_and_cone_reach_every_geom():
     np.testing.assert_allclose(m.geom_solref, np.tile([0.0167, 1.0], (m.ngeom, 1)))
     np.testing.assert_allclose(m.geom_solimp[:, :3], np.tile([0.99, 0.995, 0.001], (m.ngeom, 1)))
     assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and m.opt.impratio == 10.0
+
+
+def test_refsafe_off_disables_mujocos_time_constant_floor():
+    """refsafe=false sets MuJoCo's disable flag, so a 1/120 s step keeps a 0.01 s contact time
+    constant (with the flag, MuJoCo raises it to two steps, 0.0167 s): the contact's reference
+    stiffness, visible in the constraint's efc_KBIP, differs between the two."""
+    import mujoco as mj
+
+    def stiffness(refsafe):
+        m = mjcf.build_model(HumanoidConfig(contact_mode="floor", timestep=1 / 120,
+                                            solref=[0.01, 1.0], refsafe=refsafe))
+        d = mj.MjData(m)
+        d.qpos[2] -= 0.02  # the rest pose pushed into the floor: contacts exist
+        mj.mj_forward(m, d)
+        assert d.ncon > 0
+        return m, d.efc_KBIP[: d.nefc, 0].max()
+
+    safe, k_safe = stiffness(True)
+    unsafe, k_unsafe = stiffness(False)
+    assert not safe.opt.disableflags & mj.mjtDisableBit.mjDSBL_REFSAFE
+    assert unsafe.opt.disableflags & mj.mjtDisableBit.mjDSBL_REFSAFE
+    # K ~ 1 / (dmax^2 timeconst^2 dampratio^2): (0.0167 / 0.01)^2 = 2.8x stiffer without the floor
+    np.testing.assert_allclose(k_unsafe / k_safe, (2 / 120 / 0.01) ** 2, rtol=1e-3)
 
 
 def test_other_offsets_scale_the_model():

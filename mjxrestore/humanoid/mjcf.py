@@ -88,7 +88,7 @@ def _default_kd() -> dict[str, float]:
 # controller learned to move (contact mode, gains, limits, friction): adaptation takes these from
 # the config, so that a controller trained on a coarser simulation restores on the current one.
 SOLVER_FIELDS = ("timestep", "integrator", "solver", "iterations", "ls_iterations", "jacobian",
-                 "solref", "solimp", "cone", "impratio")
+                 "solref", "solimp", "cone", "impratio", "refsafe")
 
 
 @dataclasses.dataclass
@@ -130,6 +130,10 @@ class HumanoidConfig:
     solimp: list[float] = dataclasses.field(default_factory=lambda: [0.9, 0.95, 0.001])
     cone: str = "pyramidal"
     impratio: float = 1.0
+    # MuJoCo's integrator safety: a contact's time constant is raised to >= 2 steps. False lets
+    # a coarser step keep stiff contacts (MuJoCo's `refsafe` flag disabled), at the risk of a
+    # stiffness the step cannot integrate.
+    refsafe: bool = True
     joint_limits: dict[str, list[float]] = dataclasses.field(default_factory=_default_joint_limits)
     torque_limits: dict[str, float] = dataclasses.field(default_factory=dict)
 
@@ -153,6 +157,8 @@ class HumanoidConfig:
         _positive("floor_friction", self.floor_friction)
         _choice("cone", self.cone, CONES)
         _positive("impratio", self.impratio)
+        if not isinstance(self.refsafe, bool):
+            raise ValueError(f"HumanoidConfig.refsafe: expected true or false, got {self.refsafe!r}")
         ref, imp = list(self.solref), list(self.solimp)
         if len(ref) != 2 or not all(_is_finite_number(v) for v in ref) or ref[0] == 0:
             raise ValueError(f"HumanoidConfig.solref: expected [timeconst, dampratio] (or "
@@ -300,10 +306,12 @@ def _mjcf_root(cfg: HumanoidConfig, skeleton: Skeleton, excludes) -> ET.Element:
     offsets = skeleton.offsets
     root = ET.Element("mujoco", model="smpl_humanoid")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
-    ET.SubElement(root, "option", timestep=_fmt(cfg.timestep),
-                  integrator=INTEGRATORS[cfg.integrator], solver=SOLVERS[cfg.solver],
-                  iterations=str(cfg.iterations), ls_iterations=str(cfg.ls_iterations),
-                  jacobian=cfg.jacobian, cone=cfg.cone, impratio=_fmt(cfg.impratio))
+    option = ET.SubElement(root, "option", timestep=_fmt(cfg.timestep),
+                           integrator=INTEGRATORS[cfg.integrator], solver=SOLVERS[cfg.solver],
+                           iterations=str(cfg.iterations), ls_iterations=str(cfg.ls_iterations),
+                           jacobian=cfg.jacobian, cone=cfg.cone, impratio=_fmt(cfg.impratio))
+    if not cfg.refsafe:
+        ET.SubElement(option, "flag", refsafe="disable")
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1280", offheight="720")
     asset = ET.SubElement(root, "asset")

@@ -228,7 +228,7 @@ def load_policy_export(path: str | os.PathLike) -> PolicyExport:
 # header without them was trained with these values (MuJoCo's defaults, which the model used
 # before), so that a later change of the defaults never changes an older controller's physics.
 UNRECORDED_HUMANOID = {"solref": [0.02, 1.0], "solimp": [0.9, 0.95, 0.001], "cone": "pyramidal",
-                       "impratio": 1.0}
+                       "impratio": 1.0, "refsafe": True}
 
 
 def trained_humanoid_section(header: PolicyHeader | None) -> dict:
