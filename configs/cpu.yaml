@@ -6,6 +6,8 @@
 humanoid:
   contact_mode: floor
 adapt:
+  # the controller's self-collision (contact_mode full) costs the CPU 5-9x in compile and steps
+  contact_mode: floor
   num_envs: 16
   max_iters: 20
   eval_every: 5

@@ -554,6 +554,11 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
     start = offset_controller(cfg)
     floor = load_config(overrides=OVERRIDES + ["adapt.max_iters=0", "humanoid.contact_mode=floor"])
     assert adaptation_humanoid(floor, floor.adapt, start.header).contact_mode == "feet"
+    own = load_config(overrides=OVERRIDES + ["adapt.contact_mode=full"])  # the contacts asked for
+    body = adaptation_humanoid(own, own.adapt, start.header)
+    assert body.contact_mode == "full" and body.kp == start.header.config["humanoid"]["kp"]
+    with pytest.raises(Exception, match="adapt.contact_mode"):
+        load_config(overrides=["adapt.contact_mode=self"])
     fast = resample(degraded_walk, 60.0)
     res = adapt(fast, policy=start, config=floor, progress=False)
     assert res.iterations == 0 and len(res.evaluations) == 1 and res.history == []

@@ -9,7 +9,8 @@ import pytest
 from mjxrestore.cli import main
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.io import load_clip
-from mjxrestore.motion.support import elevated_notice, elevated_spans, lowest_joint_height
+from mjxrestore.motion.support import (elevated_notice, elevated_spans, floor_offset, grounded,
+                                      lowest_joint_height)
 
 
 def lifted(clip: Clip, start: int, end: int, dz: float) -> Clip:
@@ -74,3 +75,29 @@ def test_restore_tells_the_user(motions_dir, capsys):
                      True) == []
     _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
     assert capsys.readouterr().out == ""
+
+
+def test_a_sunk_walk_is_lifted_back_onto_the_floor(motions_dir):
+    """The clean walk stands 1.3 mm up (its lowest tenth of frames): left alone. Sunk 5 cm it is
+    lifted by that less the 1.3 mm, to stand on the floor, whatever a 3-frame burst 30 cm deeper
+    does; raised 5 cm it is left alone (the floor does not hold a body down)."""
+    walk = load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
+    base = floor_offset(walk)
+    assert 0.0 < base < 0.003 and grounded(walk) is walk
+    sunk = lifted(walk, 0, walk.num_frames, -0.05)
+    up = grounded(sunk)
+    np.testing.assert_allclose(up.meta["ground_shift_m"], 0.05 - base, atol=1e-4)
+    np.testing.assert_allclose(floor_offset(up), 0.0, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(up.root_pos)[:, :2], np.asarray(walk.root_pos)[:, :2])
+    burst = grounded(lifted(sunk, 10, 13, -0.3))
+    np.testing.assert_allclose(burst.meta["ground_shift_m"], up.meta["ground_shift_m"], atol=2e-3)
+    raised = lifted(walk, 0, walk.num_frames, 0.05)
+    assert grounded(raised) is raised
+
+
+def test_the_degraded_example_stands_4_cm_deep():
+    """The README's degraded walk (a video-like estimate) stands 4.4 cm into the floor."""
+    from mjxrestore.motion.clip_set import SHIPPED_MOTIONS
+
+    clip = load_clip(SHIPPED_MOTIONS.parent / "examples" / "walk_degraded" / "motion.npz")
+    np.testing.assert_allclose(grounded(clip).meta["ground_shift_m"], 0.044, atol=0.002)

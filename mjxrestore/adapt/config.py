@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from mjxrestore.humanoid import contacts
+
 
 @dataclasses.dataclass
 class AdaptConfig:
@@ -47,12 +49,23 @@ class AdaptConfig:
     policy: str = ""            # policy export to start from; "" = the shipped default
     humanoid_from_policy: bool = True  # simulate the humanoid the policy was trained on (its
     #                                    contact mode, gains, limits), not the `humanoid` section
+    contact_mode: str = ""  # simulate these contacts (feet | floor | full) whatever the
+    #   controller trained with; "": its own. configs/cpu.yaml: floor (self-collision, `full`,
+    #   makes the CPU's compile and steps 5-9x slower; a controller that learned to keep its
+    #   limbs apart still moves without it)
+    ground: bool = True  # lift a clip whose body stands below the floor onto it first
+    #   (motion.support.grounded: a video estimate's depth error; shift in meta['ground_shift_m'])
     solver_from_policy: bool = True  # also its step, solver and contact softness (the
     #   humanoid's SOLVER_FIELDS); false: the config's, e.g. a controller trained at 1/120 s
     #   restoring on today's stiffer contacts (clean clips: as many tracked, a third of the
     #   ground penetration; the degraded example: lost on CPU; BENCHMARKS.md)
 
     def __post_init__(self):
+        if self.contact_mode:
+            try:
+                contacts.check_mode(self.contact_mode)
+            except ValueError as e:
+                raise ValueError(f"adapt.contact_mode: {e} (or \"\": the controller's own)") from None
         if not isinstance(self.max_iters, int) or self.max_iters < 0:
             raise ValueError(f"adapt.max_iters must be an int >= 0 (0: evaluate the starting "
                              f"controller only), got {self.max_iters!r}")

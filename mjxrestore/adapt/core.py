@@ -33,6 +33,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.motion.support import grounded
 from mjxrestore.rl.trainer import Trainer, make_mesh
 
 
@@ -96,6 +97,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     cfg = config or load_config()
     a = cfg.adapt
+    if a.ground:  # before windows: one shift for a whole clip
+        clips = [_grounded(c, where, progress) for c in clips]
     if a.window_s <= 0 or not clips:
         return _adapt_clips(clips, policy, cfg, progress, where, slots, on_result,
                             pad_to=pad_to, min_slots=min_slots)
@@ -134,6 +137,18 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                          unit="windows", pad_to=pad_to)
     parts.update(enumerate(final))  # the final times
     return [join(i) for i in range(len(clips))]
+
+
+def _grounded(clip, where: str, progress: bool):
+    """`motion.support.grounded` of a clip (anything else is left for validation to refuse)."""
+    if not isinstance(clip, Clip):
+        return clip
+    out = grounded(clip)
+    if progress and out is not clip:
+        lift = out.meta["ground_shift_m"] - float(clip.meta.get("ground_shift_m", 0.0))
+        print(f"{where}: {clip.name} stands {100 * lift:.1f} cm below the "
+              f"floor: lifted onto it (adapt.ground)", flush=True)
+    return out
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,

@@ -74,11 +74,11 @@ def adaptation_humanoid(cfg, a: AdaptConfig, header: PolicyHeader | None):
     section: contact mode, gains, limits, step and contact softness), so that the controller
     meets the dynamics it learned; with `adapt.solver_from_policy=false` that body on the
     config's solver settings (`SOLVER_FIELDS`); `cfg.humanoid` when there is no policy or
-    `adapt.humanoid_from_policy` is off."""
-    if not a.humanoid_from_policy:
-        return cfg.humanoid
-    return trained_humanoid(header, cfg.humanoid, keep=() if a.solver_from_policy
-                            else SOLVER_FIELDS)
+    `adapt.humanoid_from_policy` is off; in either case with `adapt.contact_mode`'s contacts
+    when it names some."""
+    body = cfg.humanoid if not a.humanoid_from_policy else trained_humanoid(
+        header, cfg.humanoid, keep=() if a.solver_from_policy else SOLVER_FIELDS)
+    return dataclasses.replace(body, contact_mode=a.contact_mode) if a.contact_mode else body
 
 
 def resolve_policy(policy) -> PolicyExport | None:

@@ -127,9 +127,9 @@ def np_matrix_to_quat(m):
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
-def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
-    """World joint positions [T, J, 3] (float64), as `kinematics.forward_kinematics`'s first
-    output; the host twin used where a clip is processed once."""
+def np_forward_kinematics(root_pos, local_rot, offsets, parents=S.PARENTS):
+    """World joint positions [T, J, 3] and global rotations [T, J, 4] (float64), as
+    `kinematics.forward_kinematics`; the host twin used where a clip is processed once."""
     root_pos = np.asarray(root_pos, dtype=np.float64)
     local_rot = np.asarray(local_rot, dtype=np.float64)
     offsets = np.asarray(offsets, dtype=np.float64)
@@ -138,7 +138,12 @@ def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
         p = parents[j]
         pos.append(pos[p] + np_quat_rotate(rot[p], np.broadcast_to(offsets[j], pos[p].shape)))
         rot.append(np_quat_mul(rot[p], local_rot[:, j]))
-    return np.stack(pos, axis=-2)
+    return np.stack(pos, axis=-2), np.stack(rot, axis=-2)
+
+
+def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
+    """World joint positions [T, J, 3] (float64), `np_forward_kinematics`'s first output."""
+    return np_forward_kinematics(root_pos, local_rot, offsets, parents)[0]
 
 
 # --- resampling ----------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
-"""Spans of a clip that a flat floor cannot carry: the body stays clear of the ground for longer
-than any jump lasts.
+"""Where a clip meets the floor: the spans a flat floor cannot carry (the body stays clear of the
+ground for longer than any jump lasts), and the height at which its body stands (`floor_offset`,
+`grounded`).
 
 The simulation has only the floor plane. A capture of someone on a box, stairs or a climbing
 frame (CMU 01_03 stands on playground equipment about 0.8 m up, twice, for 7 and 5 s) cannot be
@@ -16,7 +17,14 @@ from __future__ import annotations
 import numpy as np
 
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
+from mjxrestore.metrics.body import lowest_point_height
+from mjxrestore.motion.processing import np_forward_kinematics
 
+# A video estimate's depth error puts the whole body a few centimetres into (or above) the floor.
+# The level the body stands at is this quantile of its per-frame lowest point: flights lie above
+# it, single frames of noise below it. Low, because a clean run is in flight for most frames
+# (its 25 % quantile is 37 mm up, its 10 % 23 mm).
+GROUND_QUANTILE = 0.1
 CLEARANCE_M = 0.3      # every joint centre this far above the floor: nothing of the body on it
 MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by something, not a jump
 
@@ -73,3 +81,32 @@ def elevated_notice(clip, spans, who: str) -> str:
             "simulation has only the floor, so the simulated body cannot follow the input's "
             "height there, and where it falls behind by more than the tracking threshold the "
             "restored clip keeps the input's frames")
+
+
+def floor_offset(clip, quantile: float = GROUND_QUANTILE) -> float:
+    """Height (m) above the floor at which the clip's body stands: the `quantile` of the
+    per-frame lowest point of its capsule body (`metrics.body.lowest_point_height`, the body the
+    physical metrics measure). Negative: the feet sink into the floor."""
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"floor_offset: quantile must be in [0, 1], got {quantile!r}")
+    pos, rot = np_forward_kinematics(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                                     REST_OFFSETS)
+    low = np.asarray(lowest_point_height(pos.astype(np.float32), rot.astype(np.float32)))
+    return float(np.quantile(low, quantile))
+
+
+def grounded(clip, quantile: float = GROUND_QUANTILE):
+    """The clip lifted onto the floor when its body stands below it (`floor_offset` < 0; one
+    shift for the whole clip): a reference sunk into the floor asks a simulated body for poses the
+    floor does not allow (the README's degraded walk, 4.4 cm deep, was lost after its burst on
+    stiff contacts and tracked from the first iteration when lifted). A clip above the floor is
+    left alone: the floor stops a body going down, not up, and a clean run's low frames are
+    still 23 mm up. The shift (m, up) is `meta['ground_shift_m']`."""
+    shift = max(0.0, -floor_offset(clip, quantile))
+    if shift == 0.0:
+        return clip
+    root = np.asarray(clip.root_pos, dtype=np.float32).copy()
+    root[:, 2] += shift
+    meta = dict(clip.meta)
+    meta["ground_shift_m"] = float(meta.get("ground_shift_m", 0.0)) + shift
+    return clip.replace(root_pos=root, meta=meta)
