@@ -108,8 +108,9 @@ def test_reference_window_spacing_on_real_clip(walk_lib):
     # angles, so frame k's rates = (hinges at k+1 - hinges at k) / dt.
     d = np.angle(np.exp(1j * (w[:, 1:, HINGES] - w[:, :-1, HINGES]))) / dt
     np.testing.assert_allclose(d, w[:, :-1, RATES], atol=2e-2)
-    # Root height is qpos z of frames 8, 9, 10.
-    np.testing.assert_allclose(w[0, :, 0], np.asarray(lib.qpos[0, 8:11, 2]), atol=1e-5)
+    # Root height is qpos z of the clip's frames 8, 9, 10 (rows starts[0] + 8.. of the flat arrays).
+    rows = int(lib.starts[0]) + np.arange(8, 11)
+    np.testing.assert_allclose(w[0, :, 0], np.asarray(lib.qpos[rows, 2]), atol=1e-5)
     s = jax.jit(amp.sample_reference, static_argnums=(2, 3, 4))(lib, jax.random.PRNGKey(0), 64, K,
                                                                  dt)
     assert s.shape == (64, K, AMP_DIM) and bool(jnp.all(jnp.isfinite(s)))

@@ -5,6 +5,7 @@ import dataclasses
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mjxrestore.adapt.settings import DEFAULT_POLICY
@@ -12,7 +13,9 @@ from mjxrestore.cli import main
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.env.observation import obs_size
 from mjxrestore.rl import normalization as N
-from mjxrestore.rl.evaluate import export_eval_setup
+from mjxrestore.metrics.imitation import imitation_metrics
+from mjxrestore.motion.library import build_library
+from mjxrestore.rl.evaluate import export_eval_setup, tracking_metrics
 from mjxrestore.rl.export import (PolicyExport, PolicyHeader, PolicyParams, load_policy_export,
                                   save_policy, trained_humanoid)
 from mjxrestore.rl.networks import ppo_networks_from_config
@@ -34,6 +37,30 @@ def offset_export(path, *overrides, offset=1.0):
     header = PolicyHeader(0, obs_size(cfg.env.future_frames), 69, to_dict(cfg))
     value = jax.tree_util.tree_map(np.asarray, params.value)
     return save_policy(path, PolicyExport(PolicyParams(policy, value, stats), header))
+
+
+def test_tracking_metrics_are_those_of_the_old_padded_reference():
+    """The flat library's padded view (`clip_frames`) gives `tracking_metrics` the reference the
+    padded library was: the same figures, bit for bit, for a rollout that loses clip 0 midway
+    and runs past clip 0's end (frames there masked out)."""
+    from test_library import old_padded, smooth_clip
+
+    clips = [smooth_clip(40, 0), smooth_clip(70, 1)]
+    lib = build_library(clips, bucket=32)
+    steps = lib.max_length - 1
+    old = old_padded(clips, lib.max_length)["joint_pos"]  # [2, 96, 24, 3]
+    noise = np.random.default_rng(0).normal(0.0, 0.02, old.shape).astype(np.float32)
+    sim = old + noise
+    sim[0, 25:] += np.float32(0.8)  # clip 0 lost at frame 25
+    out = {"joint_pos": jnp.asarray(np.swapaxes(sim, 0, 1))}  # [steps + 1, B, 24, 3]
+    m, mask = jax.jit(tracking_metrics, static_argnums=(2,))(out, lib, steps)
+    want_mask = (np.arange(steps + 1)[None] < np.array([40, 70])[:, None]).astype(np.float32)
+    want = jax.vmap(imitation_metrics)(jnp.asarray(sim), jnp.asarray(old),
+                                       jnp.asarray(want_mask))
+    np.testing.assert_array_equal(mask, want_mask)
+    for k in want:
+        np.testing.assert_array_equal(m[k], want[k], err_msg=k)
+    assert m["success"].tolist() == [0.0, 1.0] and int(m["fail_frame"][0]) == 25
 
 
 def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_path, motions_dir):

@@ -183,7 +183,7 @@ def test_reweighting_evaluates_logs_and_rebinds_without_recompiling(trainer, com
     ep = S.reweight(trainer, cfg, state, clips, 7, path, progress=False)
     row = json.loads(path.read_text().splitlines()[-1])
     assert row["iteration"] == 7 and row["names"] == ["humanoid3d_walk"]
-    assert 0 < row["fail_frame"][0] <= int(trainer.env_params.lib.padded_length)
+    assert 0 < row["fail_frame"][0] <= int(trainer.env_params.lib.max_length)
     assert row["success"][0] in (0.0, 1.0) and row["weights"] == [1.0]
     np.testing.assert_allclose(S.last_clip_weights(path, 1), [1.0])
     assert S.last_clip_weights(path, 2) is None  # another library: not applied

@@ -1,9 +1,21 @@
-"""Motion library: many clips stacked into padded device arrays, sampled under jit and vmap.
+"""Motion library: many clips' frames concatenated into flat device arrays, sampled under jit/vmap.
 
 The env and the AMP discriminator read reference frames at continuous times from here. All clips are
-resampled to one fps and padded to a bucketed length (`bucket` frames) so that a library of new clips
-with similar lengths has the same array shapes and does not recompile the world. Padding repeats the
-last valid frame; `lengths` says how many frames are real.
+resampled to one fps and their frames laid end to end: every per-frame field is one array [F, ...]
+over all frames of all clips, clip n being frames `starts[n]` .. `starts[n] + lengths[n] - 1`.
+
+Why flat: memory is proportional to the motion itself. Padding every clip to the longest one
+([N, T_max, ...]) costs N x T_max frames, which for a corpus with AMASS's spread of lengths (11 K
+clips of one second to several minutes) is tens of GB of repeated last frames; flat, 40 h at 30 fps
+is 4.3 M frames of 1,852 bytes (8 GB).
+
+Why bucketed: every jitted function takes the library as an argument, so its shapes are part of
+the compiled program. The stored frame count F is rounded up to a geometric bucket
+(`bucket_total`, under 1/16 more than the motion) and the evaluation horizon `max_length` (the
+longest clip) to a multiple of `bucket` frames, so a new set of the same number of clips with
+similar lengths has the same shapes and static fields and reuses every compiled function. The
+clip count N is not bucketed: `lengths`, `starts` and `weights` are [N], as the per-clip evaluation
+and re-weighting expect one entry per real clip.
 """
 
 from __future__ import annotations
@@ -18,7 +30,12 @@ from flax import struct
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
-from mjxrestore.motion.kinematics import clip_kinematics
+from mjxrestore.motion.kinematics import NQ, NV, clip_kinematics
+
+FIELDS = ("joint_pos", "joint_rot", "joint_linvel", "joint_angvel", "qpos", "qvel")
+VELOCITY_FIELDS = ("joint_linvel", "joint_angvel", "qvel")  # zero on frames past a clip's end
+_FRAME_SHAPES = {"joint_pos": (24, 3), "joint_rot": (24, 4), "joint_linvel": (24, 3),
+                 "joint_angvel": (24, 3), "qpos": (NQ,), "qvel": (NV,)}
 
 
 class Frame(NamedTuple):
@@ -38,27 +55,39 @@ class Frame(NamedTuple):
 
 @struct.dataclass
 class MotionLibrary:
-    """Padded per-frame arrays [N, T_pad, ...] for N clips at one fps."""
+    """Per-frame arrays [F, ...] of N clips at one fps, frames of clip n at starts[n] + [0,
+    lengths[n]). Frames after the last clip (up to the bucketed F) repeat its last frame with zero
+    velocity; nothing reads them."""
 
-    joint_pos: jax.Array      # [N, T, 24, 3]
-    joint_rot: jax.Array      # [N, T, 24, 4]
-    joint_linvel: jax.Array   # [N, T, 24, 3]
-    joint_angvel: jax.Array   # [N, T, 24, 3]
-    qpos: jax.Array           # [N, T, 76]
-    qvel: jax.Array           # [N, T, 75]
-    lengths: jax.Array        # [N] int32, valid frames per clip
+    joint_pos: jax.Array      # [F, 24, 3]
+    joint_rot: jax.Array      # [F, 24, 4]
+    joint_linvel: jax.Array   # [F, 24, 3]
+    joint_angvel: jax.Array   # [F, 24, 3]
+    qpos: jax.Array           # [F, 76]
+    qvel: jax.Array           # [F, 75]
+    starts: jax.Array         # [N] int32, first frame of each clip
+    lengths: jax.Array        # [N] int32, frames of each clip
     weights: jax.Array        # [N] float32 sampling weights (sum 1)
     # Static: a change recompiles. Clip names stay with the caller so that a new set of clips of the
-    # same padded length reuses compiled functions.
+    # same bucketed sizes reuses compiled functions.
     fps: float = struct.field(pytree_node=False, default=30.0)
+    # The longest clip's frames rounded up to the bucket (or `pad_to`): the horizon of a rollout
+    # over whole clips and the T of `clip_frames`'s [B, T] view.
+    max_length: int = struct.field(pytree_node=False, default=0)
 
     @property
     def num_clips(self) -> int:
         return int(self.lengths.shape[0])
 
     @property
-    def padded_length(self) -> int:
-        return int(self.qpos.shape[1])
+    def num_frames(self) -> int:
+        """Frames stored, F (the motion's frames plus the bucket padding)."""
+        return int(self.qpos.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of all arrays (what the library occupies on its device)."""
+        return int(sum(x.nbytes for x in jax.tree_util.tree_leaves(self)))
 
     def durations(self) -> jax.Array:
         """Seconds from first to last valid frame, [N]."""
@@ -70,16 +99,41 @@ def bucket_length(num_frames: int, bucket: int) -> int:
     return int(-(-num_frames // bucket) * bucket)
 
 
+def bucket_total(num_frames: int, bucket: int) -> int:
+    """The stored frame count for `num_frames` frames of motion: a geometric bucket.
+
+    In units of u = ceil(num_frames / bucket) buckets, the count is rounded up to a multiple of
+    2^max(0, bits(u) - 5), i.e. to one of 16 steps per doubling: exact multiples of `bucket` up to
+    32 buckets, then at most 1/16 more than the motion. Why geometric: a fixed step small enough
+    for little waste on a short library would change with every clip added to a large one (each
+    change a recompile), and one large enough for stable shapes on a large library would double a
+    small one.
+    """
+    u = -(-int(num_frames) // int(bucket))
+    step = 1 << max(0, u.bit_length() - 5)
+    return int(-(-u // step) * step * bucket)
+
+
 def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int = 64,
                   weights: Sequence[float] | None = None, offsets=REST_OFFSETS,
-                  pad_to: int | None = None) -> MotionLibrary:
-    """Stack clips into a `MotionLibrary`.
+                  pad_to: int | None = None, pad_total_to: int | None = None) -> MotionLibrary:
+    """Concatenate clips into a flat `MotionLibrary`.
 
     Args:
       clips: clips to include; all are resampled to `fps` (default: the first clip's fps).
-      bucket: padded length is a multiple of this many frames.
+      bucket: `max_length` is a multiple of this many frames, and the stored frame count F a
+        geometric bucket of it (`bucket_total`).
       weights: sampling weights per clip (default: proportional to duration).
-      pad_to: force a padded length (>= every clip's length), e.g. to share shapes across runs.
+      pad_to: force `max_length` (>= every clip's length), e.g. to share shapes across runs.
+      pad_total_to: force F (>= the sum of the clips' lengths), e.g. to share shapes across runs.
+    Returns:
+      The library: F = `bucket_total(max(sum of lengths, max_length))` unless `pad_total_to`; F is
+      at least `max_length` so that one-clip libraries of one `pad_to` (adaptation's, stacked per
+      slot) have one shape.
+
+    Example:
+      lib = build_library([walk, run], fps=30.0)
+      frame = sample(lib, jnp.array([0, 1]), jnp.array([0.5, 1.2]))  # Frame of [2, ...] arrays
     """
     if not clips:
         raise ValueError("build_library: no clips given")
@@ -87,25 +141,33 @@ def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int =
     from mjxrestore.motion.processing import resample  # local: processing imports library-free code
 
     prepared = [c if abs(c.fps - fps) < 1e-9 else resample(c, fps) for c in clips]
-    kin = [jax.tree_util.tree_map(np.asarray, clip_kinematics(c, offsets)) for c in prepared]
     lengths = np.array([c.num_frames for c in prepared], dtype=np.int32)
-    T = bucket_length(int(lengths.max()), bucket)
+    max_length = bucket_length(int(lengths.max()), bucket)
     if pad_to is not None:
         if pad_to < lengths.max():
             raise ValueError(f"build_library: pad_to={pad_to} is shorter than the longest clip "
                              f"({lengths.max()} frames)")
-        T = int(pad_to)
+        max_length = int(pad_to)
+    starts = np.concatenate([[0], np.cumsum(lengths[:-1], dtype=np.int64)])
+    total = int(lengths.sum(dtype=np.int64))
+    F = bucket_total(max(total, max_length), bucket)
+    if pad_total_to is not None:
+        if pad_total_to < total:
+            raise ValueError(f"build_library: pad_total_to={pad_total_to} is fewer frames than the "
+                             f"clips hold ({total})")
+        F = int(pad_total_to)
+    if F >= 2 ** 31:
+        raise ValueError(f"build_library: {F} frames do not fit int32 frame indices")
 
-    def pad(a):
-        extra = T - a.shape[0]
-        return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)], axis=0) if extra else a
-
-    stacked = {k: np.stack([pad(d[k]) for d in kin]).astype(np.float32) for k in kin[0]}
-    # Padded frames hold still: zero velocity past the end.
-    valid = np.arange(T)[None, :] < lengths[:, None]
-    for k in ("joint_linvel", "joint_angvel", "qvel"):
-        stacked[k] = np.where(valid.reshape(valid.shape + (1,) * (stacked[k].ndim - 2)),
-                              stacked[k], 0.0).astype(np.float32)
+    # Filled clip by clip into arrays allocated once: no second copy of the whole motion.
+    flat = {k: np.empty((F,) + _FRAME_SHAPES[k], np.float32) for k in FIELDS}
+    for c, s, n in zip(prepared, starts, lengths):
+        kin = clip_kinematics(c, offsets)
+        for k in FIELDS:
+            flat[k][s:s + n] = np.asarray(kin[k])
+    # Frames past the last clip hold still: its last frame, zero velocity.
+    for k in FIELDS:
+        flat[k][total:] = 0.0 if k in VELOCITY_FIELDS else flat[k][total - 1]
     if weights is None:
         w = (lengths - 1).astype(np.float64)
     else:
@@ -115,15 +177,17 @@ def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int =
                              f"with a positive sum, got {weights}")
     w = w / w.sum()
     return MotionLibrary(
-        **{k: jnp.asarray(v) for k, v in stacked.items()},
-        lengths=jnp.asarray(lengths), weights=jnp.asarray(w, dtype=jnp.float32), fps=fps)
+        **{k: jnp.asarray(v) for k, v in flat.items()},
+        starts=jnp.asarray(starts, dtype=jnp.int32), lengths=jnp.asarray(lengths),
+        weights=jnp.asarray(w, dtype=jnp.float32), fps=fps, max_length=max_length)
 
 
 def sample(lib: MotionLibrary, ids, times) -> Frame:
     """Reference frames of clips `ids` at `times` seconds (any matching shapes), interpolated.
 
-    Times are clamped to each clip's valid range. Positions and velocities are interpolated
-    linearly, rotations by slerp, hinge angles along the shorter arc.
+    Times are clamped to each clip's valid range, so a read never reaches a neighbouring clip's
+    frames. Positions and velocities are interpolated linearly, rotations by slerp, hinge angles
+    along the shorter arc.
     """
     ids = jnp.asarray(ids, dtype=jnp.int32)
     times = jnp.asarray(times, dtype=jnp.float32)
@@ -132,15 +196,17 @@ def sample(lib: MotionLibrary, ids, times) -> Frame:
     i0 = jnp.floor(f).astype(jnp.int32)
     i1 = jnp.minimum(i0 + 1, last.astype(jnp.int32))
     a = f - i0.astype(jnp.float32)
+    start = lib.starts[ids]
+    j0, j1 = start + i0, start + i1  # rows of the flat arrays
 
     def lerp(x):
-        x0, x1 = x[ids, i0], x[ids, i1]
+        x0, x1 = x[j0], x[j1]
         w = a.reshape(a.shape + (1,) * (x0.ndim - a.ndim))
         return x0 + w * (x1 - x0)
 
-    rot0, rot1 = lib.joint_rot[ids, i0], lib.joint_rot[ids, i1]
+    rot0, rot1 = lib.joint_rot[j0], lib.joint_rot[j1]
     joint_rot = R.slerp(rot0, rot1, jnp.broadcast_to(a[..., None], rot0.shape[:-1]))
-    q0, q1 = lib.qpos[ids, i0], lib.qpos[ids, i1]
+    q0, q1 = lib.qpos[j0], lib.qpos[j1]
     w = a[..., None]
     root_quat = R.slerp(q0[..., 3:7], q1[..., 3:7], a)
     hinges = q0[..., 7:] + w * R.wrap_angle(q1[..., 7:] - q0[..., 7:])
@@ -149,6 +215,26 @@ def sample(lib: MotionLibrary, ids, times) -> Frame:
     return Frame(joint_pos=lerp(lib.joint_pos), joint_rot=joint_rot,
                  joint_linvel=lerp(lib.joint_linvel), joint_angvel=lerp(lib.joint_angvel),
                  qpos=qpos, qvel=lerp(lib.qvel))
+
+
+def clip_frames(lib: MotionLibrary, field: str, ids, num_frames: int) -> jax.Array:
+    """Whole clips as a padded view: `field`'s frames 0..num_frames-1 of clips `ids` [B],
+    [B, num_frames, ...] (traceable; `num_frames` static, e.g. `lib.max_length`).
+
+    Frames past a clip's end repeat its last frame, velocities (`VELOCITY_FIELDS`) are zero there:
+    the layout the library had when it stored clips padded, which evaluation over whole clips
+    compares rollouts with.
+    """
+    if field not in FIELDS:
+        raise ValueError(f"clip_frames: field must be one of {FIELDS}, got {field!r}")
+    ids = jnp.asarray(ids, dtype=jnp.int32)
+    t = jnp.arange(int(num_frames), dtype=jnp.int32)
+    n = lib.lengths[ids][:, None]
+    x = getattr(lib, field)[lib.starts[ids][:, None] + jnp.minimum(t, n - 1)]
+    if field in VELOCITY_FIELDS:
+        valid = (t < n).reshape((t < n).shape + (1,) * (x.ndim - 2))
+        x = jnp.where(valid, x, jnp.zeros((), x.dtype))
+    return x
 
 
 def sample_clip_ids(lib: MotionLibrary, rng, shape=()) -> jax.Array:

@@ -19,6 +19,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.env.observation import body_state
 from mjxrestore.metrics.imitation import imitation_metrics
 from mjxrestore.motion.clip_set import load_training_clips
+from mjxrestore.motion.library import clip_frames
 from mjxrestore.rl.export import Inference, PolicyParams, load_policy_export, trained_humanoid
 
 
@@ -59,10 +60,10 @@ def tracking_metrics(out: dict, lib, steps: int, threshold: float = 0.5):
     """Per-clip imitation metrics (traceable) of a `rollout` of clips 0..B-1 of `lib` over
     `steps` control steps, frames past each clip's end masked out. Returns (metrics dict of [B]
     arrays, frame mask [B, steps + 1])."""
-    ref = lib.joint_pos[: out["joint_pos"].shape[1], : steps + 1]  # [B, T, 24, 3]
     sim = jnp.swapaxes(out["joint_pos"], 0, 1)
-    mask = (jnp.arange(steps + 1)[None, :] < lib.lengths[: sim.shape[0], None]).astype(
-        jnp.float32)
+    ids = jnp.arange(sim.shape[0])
+    ref = clip_frames(lib, "joint_pos", ids, steps + 1)  # [B, T, 24, 3], last frame held
+    mask = (jnp.arange(steps + 1)[None, :] < lib.lengths[ids, None]).astype(jnp.float32)
     m = jax.vmap(lambda s, r, w: imitation_metrics(s, r, w, threshold))(sim, ref, mask)
     return m, mask
 
@@ -77,7 +78,7 @@ def evaluate(env_params: E.EnvParams, inference: Inference, policy_params: Polic
     env_terminated (the env's own strict or relative condition fired), plus `success_rate` and
     the means; and `rollout` (device arrays, see `rollout`)."""
     lib = env_params.lib
-    steps = int(lib.padded_length) - 1  # the padded length: new clips of the bucket reuse it
+    steps = int(lib.max_length) - 1  # the bucketed longest clip: new clips of the bucket reuse it
     ids = jnp.arange(lib.num_clips)
     out = rollout(env_params, inference, policy_params, ids, steps,
                   rng if rng is not None else jax.random.PRNGKey(0))
