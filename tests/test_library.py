@@ -8,7 +8,7 @@ import pytest
 
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
-from mjxrestore.motion.kinematics import clip_kinematics
+from mjxrestore.motion.kinematics import clip_kinematics, concatenated_kinematics
 from mjxrestore.motion.library import (FIELDS, VELOCITY_FIELDS, bucket_total, build_library,
                                        clip_frames, sample, sample_clip_ids, sample_times)
 
@@ -24,17 +24,30 @@ def smooth_clip(T, seed, fps=30.0, shift=0.0):
     return Clip(fps, root, np.asarray(R.axis_angle_to_quat(aa)), meta={"name": f"c{seed}"})
 
 
-def old_padded(clips, T):
-    """The layout the library had before it went flat: every clip's kinematics padded to T frames
-    by repeating its last frame, velocities zero past its end ([N, T, ...])."""
+def old_padded(kins, T):
+    """The layout the library had before it went flat: every clip's kinematics (dicts of [n, ...]
+    arrays) padded to T frames by repeating its last frame, velocities zero past its end
+    ([N, T, ...])."""
     out = {k: [] for k in FIELDS}
-    for c in clips:
-        kin = {k: np.asarray(v) for k, v in clip_kinematics(c).items()}
-        n = c.num_frames
+    for kin in kins:
+        n = kin["qpos"].shape[0]
         for k in FIELDS:
-            pad = np.zeros_like(kin[k][-1:]) if k in VELOCITY_FIELDS else kin[k][-1:]
-            out[k].append(np.concatenate([kin[k], np.repeat(pad, T - n, axis=0)]))
+            x = np.asarray(kin[k])
+            pad = np.zeros_like(x[-1:]) if k in VELOCITY_FIELDS else x[-1:]
+            out[k].append(np.concatenate([x, np.repeat(pad, T - n, axis=0)]))
     return {k: np.stack(v).astype(np.float32) for k, v in out.items()}
+
+
+def rows_of(lib, i):
+    """Clip i's frames of every field, cut from the flat arrays."""
+    s, n = int(lib.starts[i]), int(lib.lengths[i])
+    return {k: np.asarray(getattr(lib, k)[s:s + n]) for k in FIELDS}
+
+
+# Float32 rounding: `clip_kinematics` itself differs this much between two padded lengths of
+# one clip (XLA's code for another shape), and a velocity is a position difference x 30 fps.
+ATOL = {"joint_pos": 2e-6, "joint_rot": 1e-6, "qpos": 1e-6, "joint_linvel": 1e-4,
+        "joint_angvel": 1e-4, "qvel": 1e-4}
 
 
 def np_slerp(q0, q1, t):
@@ -113,9 +126,11 @@ def test_a_clips_last_frame_never_reads_the_next_clips_first():
     frame, reads before clip 1's start give its first frame."""
     a, b = smooth_clip(33, 0), smooth_clip(45, 1, shift=100.0)
     lib = build_library([a, b], bucket=32)
-    ka = {k: np.asarray(v) for k, v in clip_kinematics(a).items()}
-    kb = {k: np.asarray(v) for k, v in clip_kinematics(b).items()}
+    ka, kb = rows_of(lib, 0), rows_of(lib, 1)
     assert float(lib.qpos[33, 0]) > 99.0 and float(lib.qpos[32, 0]) < 2.0  # the seam
+    # Clip 0's velocities come from its own frames: 1 m/s forward, not the 3,000 m/s of a
+    # difference across the 100-m seam.
+    np.testing.assert_allclose(lib.qvel[:33, 0], 1.0, atol=1e-3)
     end = (a.num_frames - 1) / lib.fps
     f = sample(lib, jnp.zeros(4, jnp.int32), jnp.array([end, end + 0.4 / lib.fps, end + 1.0,
                                                          1e4]))
@@ -191,16 +206,43 @@ def test_one_clip_libraries_of_one_pad_to_share_a_shape():
 
 
 def test_clip_frames_equals_the_old_padded_arrays(clips, lib):
-    old = old_padded(clips, lib.max_length)
+    """The padded view is exactly the old padded layout of the library's own frames, and those
+    frames are each clip's `clip_kinematics` to float32 rounding."""
     ids = jnp.array([0, 1])
+    old = old_padded([rows_of(lib, i) for i in range(2)], lib.max_length)
     for k in FIELDS:
         np.testing.assert_array_equal(clip_frames(lib, k, ids, lib.max_length), old[k],
                                       err_msg=k)
+    per_clip = old_padded([clip_kinematics(c) for c in clips], lib.max_length)
+    for k in FIELDS:
+        np.testing.assert_allclose(old[k], per_clip[k], atol=ATOL[k], rtol=0, err_msg=k)
     # Any subset and order, and under jit with the frame count static.
     view = jax.jit(clip_frames, static_argnums=(1, 3))(lib, "qvel", jnp.array([1, 1, 0]), 80)
     np.testing.assert_array_equal(view, old["qvel"][[1, 1, 0], :80])
     with pytest.raises(ValueError, match="field"):
         clip_frames(lib, "lengths", ids, 4)
+
+
+def test_concatenated_kinematics_is_each_clips_across_chunk_edges():
+    """Clips of 7, 2, 30 and 9 frames in chunks of 8 frames: clips span chunks, and clip 1's last
+    frame is row 8, a chunk's first. Every clip's kinematics equal its own `clip_kinematics`,
+    and a last frame's velocities repeat the frame before it, never reaching the next clip."""
+    clips = [smooth_clip(7, 0), smooth_clip(2, 1), smooth_clip(30, 2, shift=50.0),
+             smooth_clip(9, 3)]
+    n = [c.num_frames for c in clips]
+    root = np.concatenate([c.root_pos for c in clips]).astype(np.float32)
+    rot = np.concatenate([c.local_rot for c in clips]).astype(np.float32)
+    kin = concatenated_kinematics(root, rot, n, 30.0, chunk=8)
+    s = np.concatenate([[0], np.cumsum(n)])
+    for i, c in enumerate(clips):
+        want = clip_kinematics(c)
+        for k in FIELDS:
+            got = kin[k][s[i]:s[i + 1]]
+            np.testing.assert_allclose(got, want[k], atol=ATOL[k], rtol=0, err_msg=f"{i} {k}")
+            if k in VELOCITY_FIELDS:
+                np.testing.assert_array_equal(got[-1], got[-2], err_msg=f"{i} {k}")
+    with pytest.raises(ValueError, match=">= 2"):
+        concatenated_kinematics(root[:1], rot[:1], [1], 30.0)
 
 
 def test_random_ids_and_times_follow_weights_and_ranges(lib):

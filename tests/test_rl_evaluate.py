@@ -41,14 +41,14 @@ def offset_export(path, *overrides, offset=1.0):
 
 def test_tracking_metrics_are_those_of_the_old_padded_reference():
     """The flat library's padded view (`clip_frames`) gives `tracking_metrics` the reference the
-    padded library was: the same figures, bit for bit, for a rollout that loses clip 0 midway
-    and runs past clip 0's end (frames there masked out)."""
-    from test_library import old_padded, smooth_clip
+    padded library was (bit for bit: test_library), so the same figures (to float32 rounding of
+    two compiled programs) for a rollout that loses clip 0 midway and runs past clip 0's end
+    (frames there masked out)."""
+    from test_library import old_padded, rows_of, smooth_clip
 
-    clips = [smooth_clip(40, 0), smooth_clip(70, 1)]
-    lib = build_library(clips, bucket=32)
+    lib = build_library([smooth_clip(40, 0), smooth_clip(70, 1)], bucket=32)
     steps = lib.max_length - 1
-    old = old_padded(clips, lib.max_length)["joint_pos"]  # [2, 96, 24, 3]
+    old = old_padded([rows_of(lib, 0), rows_of(lib, 1)], lib.max_length)["joint_pos"]  # [2, 96, ..]
     noise = np.random.default_rng(0).normal(0.0, 0.02, old.shape).astype(np.float32)
     sim = old + noise
     sim[0, 25:] += np.float32(0.8)  # clip 0 lost at frame 25
@@ -59,7 +59,7 @@ def test_tracking_metrics_are_those_of_the_old_padded_reference():
                                        jnp.asarray(want_mask))
     np.testing.assert_array_equal(mask, want_mask)
     for k in want:
-        np.testing.assert_array_equal(m[k], want[k], err_msg=k)
+        np.testing.assert_allclose(m[k], want[k], rtol=1e-6, err_msg=k)
     assert m["success"].tolist() == [0.0, 1.0] and int(m["fail_frame"][0]) == 25
 
 

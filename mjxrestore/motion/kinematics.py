@@ -211,6 +211,70 @@ def clip_kinematics(clip, offsets=REST_OFFSETS, pad_to: int | None = None):
     return out
 
 
+@functools.partial(jax.jit, static_argnums=(4,))
+def _chunk_kinematics(root_pos, local_rot, prev, nxt, fps, offsets):
+    """`trajectory_kinematics` of C frames from C + 2 rows (one more on either side): the rows'
+    poses, velocities of frame i by the forward difference of rows prev[i] -> nxt[i] [C]."""
+    pos, rot = forward_kinematics(root_pos, local_rot, offsets)
+    qpos = to_qpos(root_pos, local_rot)
+    pair = lambda x: jnp.stack([x[prev], x[nxt]], axis=1)  # noqa: E731  [C, 2, ...]
+
+    def velocities(p, r, q):  # of one 2-frame motion: the forward difference
+        lin, ang = finite_difference_velocities(p, r, fps)
+        return lin[0], ang[0], qvel_from_qpos(q, fps)[0]
+
+    lin, ang, qvel = jax.vmap(velocities)(pair(pos), pair(rot), pair(qpos))
+    return dict(joint_pos=pos[1:-1], joint_rot=rot[1:-1], joint_linvel=lin, joint_angvel=ang,
+                qpos=qpos[1:-1], qvel=qvel)
+
+
+def concatenated_kinematics(root_pos, local_rot, lengths, fps: float, offsets=REST_OFFSETS,
+                            out=None, chunk: int = 4096) -> dict:
+    """`clip_kinematics` of many clips laid end to end, in fixed chunks of frames.
+
+    Why: a motion library of thousands of clips (AMASS: 11 K) would compile `clip_kinematics`
+    once per 64-frame length and dispatch it once per clip; every quantity but the velocities is
+    per frame, and a velocity is a difference of two frames of the same clip, so the frames go
+    through in chunks of `chunk` (one compiled program for any library), each with one frame
+    either side for the differences across its edges.
+
+    Args:
+      root_pos: [F, 3], local_rot: [F, 24, 4]: the clips' frames concatenated (float32).
+      lengths: [N] frames of each clip (sum F; each >= 2).
+      out: optional dict of arrays [>= F, ...] (the `trajectory_kinematics` keys) to fill.
+    Returns:
+      dict of numpy arrays [F, ...] (or `out`, filled in its first F rows): per clip what
+      `clip_kinematics` gives, the last frame's velocities repeating the frame before.
+    """
+    root_pos = np.asarray(root_pos, np.float32)
+    local_rot = np.asarray(local_rot, np.float32)
+    lengths = np.asarray(lengths, np.int64)
+    F = int(lengths.sum())
+    if root_pos.shape[0] != F or local_rot.shape[0] != F or np.any(lengths < 2):
+        raise ValueError(f"concatenated_kinematics: {root_pos.shape[0]} root and "
+                         f"{local_rot.shape[0]} rotation frames for clips of {F} frames in all "
+                         f"(each needs >= 2)")
+    # Forward difference f -> f + 1, except on a clip's last frame: f - 1 -> f.
+    f = np.arange(F)
+    last = np.zeros(F, bool)
+    last[np.cumsum(lengths) - 1] = True
+    prev, nxt = np.where(last, f - 1, f), np.where(last, f, f + 1)
+    offsets = jnp.asarray(offsets, jnp.float32)
+    if out is None:
+        out = {}
+    for a in range(0, F, chunk):
+        b = min(a + chunk, F)
+        rows = np.clip(np.arange(a - 1, a + chunk + 1), 0, F - 1)  # C + 2 rows around [a, b)
+        local = lambda g: np.pad(g[a:b] - (a - 1), (0, chunk - (b - a)), constant_values=1)  # noqa
+        kin = _chunk_kinematics(root_pos[rows], local_rot[rows], local(prev), local(nxt),
+                                float(fps), offsets)
+        for k, v in kin.items():
+            if k not in out:
+                out[k] = np.empty((F,) + v.shape[1:], np.float32)
+            out[k][a:b] = np.asarray(v[: b - a])
+    return out
+
+
 def joint_positions(clip, offsets=REST_OFFSETS):
     """Global joint positions [T, 24, 3] of a clip."""
     return forward_kinematics(clip.root_pos, clip.local_rot, offsets)[0]

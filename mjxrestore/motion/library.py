@@ -30,7 +30,7 @@ from flax import struct
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
-from mjxrestore.motion.kinematics import NQ, NV, clip_kinematics
+from mjxrestore.motion.kinematics import NQ, NV, concatenated_kinematics
 
 FIELDS = ("joint_pos", "joint_rot", "joint_linvel", "joint_angvel", "qpos", "qvel")
 VELOCITY_FIELDS = ("joint_linvel", "joint_angvel", "qvel")  # zero on frames past a clip's end
@@ -159,12 +159,12 @@ def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int =
     if F >= 2 ** 31:
         raise ValueError(f"build_library: {F} frames do not fit int32 frame indices")
 
-    # Filled clip by clip into arrays allocated once: no second copy of the whole motion.
+    # All clips' kinematics in fixed chunks of frames (one compiled program whatever the clips),
+    # written into arrays allocated once: no second copy of the whole motion.
     flat = {k: np.empty((F,) + _FRAME_SHAPES[k], np.float32) for k in FIELDS}
-    for c, s, n in zip(prepared, starts, lengths):
-        kin = clip_kinematics(c, offsets)
-        for k in FIELDS:
-            flat[k][s:s + n] = np.asarray(kin[k])
+    concatenated_kinematics(np.concatenate([np.asarray(c.root_pos, np.float32) for c in prepared]),
+                            np.concatenate([np.asarray(c.local_rot, np.float32) for c in prepared]),
+                            lengths, fps, offsets, out=flat)
     # Frames past the last clip hold still: its last frame, zero velocity.
     for k in FIELDS:
         flat[k][total:] = 0.0 if k in VELOCITY_FIELDS else flat[k][total - 1]
