@@ -311,3 +311,16 @@ job_train_bench() {
     "ppo.value_sizes=[1024,512,256]" train.mirror=true 2>&1 | _log > "$OUT/bench_train.log"
   tail -8 "$OUT/bench_train.log"
 }
+
+# bench_train_library.json, bench_train_library.log: issue #35's scale, the 34-clip shipped library
+# beside one of HOURS hours built from it (AMASS: about 40 h), with the pre-training settings:
+# library build s, device MiB, library reads per env step, training env steps/s. Two libraries,
+# two compiles of the iteration and of its rollout (~60-90 s each on an H100): give it 560 s.
+job_library_bench() {
+  local hours=${1:-40} batches=${2:-8192} limit=${3:-560}
+  timeout "$limit" python experiments/bench_train.py --library-hours "$hours" --batches "$batches" \
+    --impl warp --out "$OUT/bench_train_library.json" humanoid.contact_mode=floor \
+    "ppo.policy_sizes=[1024,512,256]" "ppo.value_sizes=[1024,512,256]" 2>&1 \
+    | _log > "$OUT/bench_train_library.log"
+  tail -8 "$OUT/bench_train_library.log"
+}

@@ -35,18 +35,25 @@ from mjxrestore.rl.trainer import Trainer, make_mesh
 from mjxrestore.stopping import GracefulStop, note_early_stop
 
 
-def build(cfg, clips=None, copies: int = 1):
+def build(cfg, clips=None, copies: int = 1, lib=None):
     """(Trainer, clips) for a root config; `copies`: trainings vmapped in one program (sizes
-    MuJoCo Warp's contact buffer, `E.make_params`)."""
-    from mjxrestore.motion.library import build_library
-
+    MuJoCo Warp's contact buffer, `E.make_params`); `lib`: the library of `clips` when the
+    caller built it already (`training_library`; a benchmark times the build apart)."""
     clips = clips if clips is not None else load_training_clips(cfg)
-    lib = build_library(clips, fps=cfg.env.control_hz,
-                        weights=sampling.base_weights([c.duration for c in clips],
-                                                      cfg.train.clip_weighting))
+    lib = lib if lib is not None else training_library(cfg, clips)
     env_params = E.make_params(cfg.env, lib, cfg.humanoid, copies=copies)
     mesh = make_mesh(cfg.train.num_devices)
     return Trainer(env_params, cfg.ppo, cfg.amp, cfg.env.num_envs, mesh), clips
+
+
+def training_library(cfg, clips):
+    """The motion library pre-training samples: `clips` at the control rate, start weights by
+    `train.clip_weighting`."""
+    from mjxrestore.motion.library import build_library
+
+    return build_library(clips, fps=cfg.env.control_hz,
+                         weights=sampling.base_weights([c.duration for c in clips],
+                                                       cfg.train.clip_weighting))
 
 
 def _stat(m: dict, spread: dict | None, key: str, digits: int) -> str:
