@@ -1,8 +1,8 @@
-# Motion correction module (mjxrestore.correct): mismatch detection (`correct:`) and the
+# Motion correction module (mjxrestore.correction): mismatch detection (`correct:`) and the
 # mask-conditioned diffusion in-betweener with its training (`inbetween:`); defaults written out.
 # A partial root config (mjxrestore.config); `train-inbetween` reads it with its own root schema
-# (mjxrestore.correct.train.InbetweenRunConfig: seed, out_dir, inbetween, correct).
-#   python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
+# (mjxrestore.correction.train.InbetweenRunConfig: seed, out_dir, inbetween, correct).
+#   python -c "from mjxrestore.correction.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
 
 correct:
   keypoint_tolerance: 0.2  # flag a frame with a keypoint farther than this (m) from its detection

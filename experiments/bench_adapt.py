@@ -61,10 +61,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.adapt import adapt, adapt_many
-from mjxrestore.adapt.result import restored_clip
-from mjxrestore.adapt.settings import (DEFAULT_POLICY, adaptation_humanoid,
-                                       adaptation_settings, expand_to, validate_clip)
+from mjxrestore.adaptation import adapt, adapt_many
+from mjxrestore.adaptation.result import restored_clip
+from mjxrestore.adaptation.settings import (DEFAULT_POLICY, adaptation_humanoid,
+                                            adaptation_settings, expand_to, validate_clip)
 from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, json_ready, shipped_clips
 from mjxrestore.bench.harness import evaluate as score_against_clean
 from mjxrestore.config import load_config, to_dict

@@ -8,7 +8,7 @@ clip and seed give the same degraded clip and video signals (masks, COCO-17 keyp
 `mjxrestore benchmark`. The degradation's ground truth (the frames of flawed-frame bursts and their
 kinds) is used only for scoring. Per clip and seed:
 
- 1. Detection (`correct.detect`) from keypoints only (OKS), masks only, and both: frame precision
+ 1. Detection (`correction.detect`) from keypoints only (OKS), masks only, and both: frame precision
     and recall against the burst frames, of each signal's raw flags and of the final segments
     (dilated, merged); recall by burst kind and on the 2D-visible burst frames (a COCO-17
     keypoint moved, against the burst-free degraded clip, by more than --visible-frac of the
@@ -18,12 +18,12 @@ kinds) is used only for scoring. Per clip and seed:
  2. Correction, on two sets of segments: `detected` (both signals, what the `mcm` benchmark stage
     runs: `correct_with_report`) and `oracle` (the ground-truth bursts: the in-betweener alone).
     Rows: none (the degraded clip), interpolate (the slerp baseline, `method=interpolate`),
-    interpolate_fit (the slerp fill fitted to the 2D keypoints: `correct.fit`),
+    interpolate_fit (the slerp fill fitted to the 2D keypoints: `correction.fit`),
     interpolate_fit_masks and interpolate_fit_both (fitted to the masks alone, and to masks and
     keypoints: what `correct` does after `method=interpolate` when both are given), diffusion
     (the in-betweener with every video signal it takes: masks and keypoints; the fit off),
     diffusion_fit (that output fitted to the keypoints), guarded and guarded_fit (each regenerated
-    segment kept only where the video prefers it to the slerp fill, `correct.guard`), the
+    segment kept only where the video prefers it to the slerp fill, `correction.guard`), the
     condition ablation on the same segments, keyframes and noise — diffusion_masks (masks only),
     diffusion_keypoints (keypoints only), diffusion_nocond (neither: every frame gets the
     learned null features that training's inbetween.mask_dropout / kp_dropout teach; earlier
@@ -76,15 +76,15 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxrestore.correct import (CorrectConfig, camera_from_clip, correct_with_report,  # noqa: E402
-                                crop_masks, detect, interpolate_segments, regenerate,
-                                segments_from_flags)
-from mjxrestore.correct.fit import fit_to_video  # noqa: E402
-from mjxrestore.correct.guard import choose_segments  # noqa: E402
-from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # noqa: E402
-                                          InbetweenModel, border_frames, sample_windows)
-from mjxrestore.correct.keypoints2d import FEATURE_DIM  # noqa: E402
-from mjxrestore.correct.masks import view_directions  # noqa: E402
+from mjxrestore.correction import (CorrectConfig, camera_from_clip,  # noqa: E402
+                                   correct_with_report, crop_masks, detect,
+                                   interpolate_segments, regenerate, segments_from_flags)
+from mjxrestore.correction.fit import fit_to_video  # noqa: E402
+from mjxrestore.correction.guard import choose_segments  # noqa: E402
+from mjxrestore.correction.inbetween import (DEFAULT_MODEL_DIR, MODEL_CONFIG,  # noqa: E402
+                                             InbetweenModel, border_frames, sample_windows)
+from mjxrestore.correction.keypoints2d import FEATURE_DIM  # noqa: E402
+from mjxrestore.correction.masks import view_directions  # noqa: E402
 from mjxrestore.degrade import BURST_KINDS, degrade, preset  # noqa: E402
 from mjxrestore.motion.clip_set import held_out_paths  # noqa: E402
 from mjxrestore.bench.harness import json_ready  # noqa: E402
@@ -102,11 +102,11 @@ SOURCES = ("detected", "oracle")
 # diffusion: every video signal the model takes; then the condition ablation on the same segments,
 # keyframes and noise: masks only, keypoints only, neither (rows a model cannot take are absent).
 ABLATIONS = ("diffusion_masks", "diffusion_keypoints", "diffusion_nocond")
-# *_fit: that row's output with its repaired frames fitted to the 2D keypoints (`correct.fit`).
+# *_fit: that row's output with its repaired frames fitted to the 2D keypoints (`correction.fit`).
 # interpolate_fit_masks / _both: the slerp fill fitted to the masks alone / to masks and keypoints
 # (the fit's silhouette term, `fit_mask_weight`): the video condition's ablation for the fit.
 # guarded / guarded_fit: each of the in-betweener's segments kept only where the video prefers it
-# to the slerp fill (`correct.guard`, what `correct` does with a model), and that fitted.
+# to the slerp fill (`correction.guard`, what `correct` does with a model), and that fitted.
 METHODS = (("none", "interpolate", "interpolate_fit", "interpolate_fit_masks",
             "interpolate_fit_both", "diffusion", "diffusion_fit", "guarded", "guarded_fit")
            + ABLATIONS + ("burst_free",))
@@ -179,7 +179,7 @@ def parse_overrides(overrides):
     if not config_items:
         return CorrectConfig(), {}, degrade_items
     from mjxrestore.config import load_config
-    from mjxrestore.correct.train import InbetweenRunConfig
+    from mjxrestore.correction.train import InbetweenRunConfig
 
     run = load_config("inbetween", overrides=config_items, schema=InbetweenRunConfig)
     sampling = {f: getattr(run.inbetween, f) for s, f in keys if s == "inbetween"}
@@ -667,7 +667,7 @@ def to_markdown(result: dict) -> str:
         lines += ["", f"`correct()` (detection + regeneration) per clip: "
                       f"{s['correct_s_per_clip_mean']:.2f} s on average."]
     if s.get("fit_s_median") is not None:
-        lines += ["", f"Keypoint fit (`correct.fit`, the *_fit rows) per clip: "
+        lines += ["", f"Keypoint fit (`correction.fit`, the *_fit rows) per clip: "
                       f"{s['fit_s_median']:.2f} s median (first calls include its compile)."]
     if result.get("training"):
         t = result["training"]

@@ -34,8 +34,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxrestore.correct import (CorrectConfig, camera_from_clip, fit_to_video,  # noqa: E402
-                                fit_to_video_many, interpolate_segments, segments_from_flags)
+from mjxrestore.correction import (CorrectConfig, camera_from_clip, fit_to_video,  # noqa: E402
+                                   fit_to_video_many, interpolate_segments, segments_from_flags)
 from mjxrestore.degrade import degrade, preset  # noqa: E402
 from mjxrestore.metrics.pose import mpjpe  # noqa: E402
 from mjxrestore.motion.io import load_clip  # noqa: E402

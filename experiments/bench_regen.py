@@ -29,10 +29,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench_fit import add_problem_args, joint_error_mm, problems_of  # noqa: E402
-from mjxrestore.correct import (CorrectConfig, InbetweenModel, crop_masks,  # noqa: E402
-                                regenerate, regenerate_many)
-from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR, piece_length  # noqa: E402
-from mjxrestore.correct.masks import view_directions  # noqa: E402
+from mjxrestore.correction import (CorrectConfig, InbetweenModel, crop_masks,  # noqa: E402
+                                   regenerate, regenerate_many)
+from mjxrestore.correction.inbetween import DEFAULT_MODEL_DIR, piece_length  # noqa: E402
+from mjxrestore.correction.masks import view_directions  # noqa: E402
 from mjxrestore.outputs import atomic_write_text  # noqa: E402
 
 

@@ -21,8 +21,8 @@ import sys
 import jax
 import numpy as np
 
-from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR, InbetweenModel
-from mjxrestore.correct.train import eval_loss, load_training_clips, make_train_data
+from mjxrestore.correction.inbetween import DEFAULT_MODEL_DIR, InbetweenModel
+from mjxrestore.correction.train import eval_loss, load_training_clips, make_train_data
 
 # name -> (mask_dropout, kp_dropout) with cond_dropout 0: the mask and keypoint conditions each
 # given to every sample (0) or dropped from every sample (1).

@@ -11,8 +11,8 @@ adaptation) is stepped with MJX, and every control-step state is replayed in pla
     points and height test say;
   - lowest: the lowest point of the MJCF geometry (box corners, capsule/sphere bottoms), whose
     mean below-floor depth is GP's analogue on the simulated body.
-Then `metrics.physical` on the restored clip (`adapt.result.restored_clip` of the same qpos, the
-capsule proxy), and the joint-position gap between our forward kinematics of that clip and
+Then `metrics.physical` on the restored clip (`adaptation.result.restored_clip` of the same qpos,
+the capsule proxy), and the joint-position gap between our forward kinematics of that clip and
 MuJoCo's body positions (should be ~0: the clip is the simulated motion).
 
   JAX_PLATFORMS=cpu python experiments/probe_contacts.py --clips deepmimic/humanoid3d_walk.txt \
@@ -31,8 +31,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjxrestore.adapt.result import restored_clip
-from mjxrestore.adapt.settings import DEFAULT_POLICY
+from mjxrestore.adaptation.result import restored_clip
+from mjxrestore.adaptation.settings import DEFAULT_POLICY
 from mjxrestore.config import load_config
 from mjxrestore.humanoid.mjcf import build_model
 from mjxrestore.humanoid.skeleton import JOINT_NAMES

@@ -4,14 +4,22 @@ Public entry points:
   load_clip(path, **fmt) -> Clip     read any supported motion file as a SMPL-24 clip
   Clip                               the motion pytree; Clip.save(path)
   pretrain(config) -> policy path    the PPO+AMP pre-training job
-  adapt(clip) -> AdaptResult         test-time adaptation to one clip; adapt_many(clips)
+  adapt(clip) -> AdaptResult         test-time adaptation to one clip (PTM); adapt_many(clips)
   correct(clip, masks, keypoints)    motion correction (MCM): detection + diffusion in-betweening
   restore(clip) -> Restored          MCM then PTM, the CLI's main job
+
+The packages behind them: `mjxrestore.adaptation` (PTM), `mjxrestore.correction` (MCM),
+`mjxrestore.rl`, `mjxrestore.pipeline`.
 """
 
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.io import detect_format, load_clip
 
+__version__ = "0.1.0"
+
+# The functions below import their module when first called: `import mjxrestore` (and with it
+# every `mjxrestore` command, `--help` included) then costs JAX alone, not MJX, Warp and Flax,
+# which the adaptation, correction and training modules import (about 4 s more on a CPU).
 
 
 def pretrain(config=None, **kwargs) -> str:
@@ -29,17 +37,24 @@ def pretrain(config=None, **kwargs) -> str:
 
 
 def adapt(clip, policy=None, config=None, **kwargs):
-    """Test-time adaptation of the controller to one clip (`mjxrestore.adapt.adapt`)."""
-    from mjxrestore.adapt import adapt as _adapt
+    """Test-time adaptation of the controller to one clip (`mjxrestore.adaptation.adapt`)."""
+    from mjxrestore.adaptation.core import adapt as _adapt
 
     return _adapt(clip, policy=policy, config=config, **kwargs)
 
 
 def adapt_many(clips, policy=None, config=None, **kwargs):
-    """Adaptation of many clips in one vmapped program (`mjxrestore.adapt.adapt_many`)."""
-    from mjxrestore.adapt import adapt_many as _adapt_many
+    """Adaptation of many clips in one vmapped program (`mjxrestore.adaptation.adapt_many`)."""
+    from mjxrestore.adaptation.core import adapt_many as _adapt_many
 
     return _adapt_many(clips, policy=policy, config=config, **kwargs)
+
+
+def correct(clip, masks=None, keypoints=None, camera=None, **kwargs):
+    """Motion correction of one clip against its video (`mjxrestore.correction.correct`)."""
+    from mjxrestore.correction import correct as _correct
+
+    return _correct(clip, masks=masks, keypoints=keypoints, camera=camera, **kwargs)
 
 
 def restore(clip_or_path, **kwargs):
@@ -49,14 +64,5 @@ def restore(clip_or_path, **kwargs):
     return _restore(clip_or_path, **kwargs)
 
 
-def __getattr__(name):
-    # `mjxrestore.correct(clip, ...)`: the correction package is callable (see correct/__init__).
-    if name == "correct":
-        import importlib
-
-        return importlib.import_module("mjxrestore.correct")
-    raise AttributeError(f"module 'mjxrestore' has no attribute {name!r}")
-
-
-__all__ = ["Clip", "ClipError", "adapt", "adapt_many", "detect_format", "load_clip", "pretrain", "restore"]
-__version__ = "0.1.0"
+__all__ = ["Clip", "ClipError", "adapt", "adapt_many", "correct", "detect_format", "load_clip",
+           "pretrain", "restore"]

@@ -336,7 +336,7 @@ def cmd_eval_policy(args) -> int:
 
 
 def cmd_adapt(args) -> int:
-    from mjxrestore.adapt import adapt
+    from mjxrestore.adaptation import adapt
     from mjxrestore.motion.io import load_clip
     from mjxrestore.outputs import CLIP_KINDS, POLICY_KINDS, OutputError, check_file
     from mjxrestore.stopping import Stopped
@@ -372,7 +372,7 @@ def cmd_adapt(args) -> int:
 
 
 def cmd_train_inbetween(args) -> int:
-    from mjxrestore.correct.train import train_inbetween_main
+    from mjxrestore.correction.train import train_inbetween_main
 
     return train_inbetween_main(args.overrides, config_files=tuple(args.config) or ("inbetween",),
                                 force=args.force)

@@ -29,8 +29,8 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf import errors as oc_errors
 
-from mjxrestore.adapt.config import AdaptConfig
-from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
+from mjxrestore.adaptation.config import AdaptConfig
+from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.humanoid.mjcf import HumanoidConfig
 from mjxrestore.rl.config import AMPConfig, PPOConfig, TrainConfig

@@ -51,14 +51,15 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
       load_options: keyword arguments of `load_clip` for a file (format, up, units, rig_map,
         first_frame, which: what `mjxrestore info` takes as options).
       masks, keypoints, camera: the video's human masks, COCO-17 keypoints and camera (files or
-        arrays, see mjxrestore.correct); correction is skipped, with a notice, without them.
+        arrays, see mjxrestore.correction.inputs); correction is skipped, with a notice, without
+        them.
       policy: controller to start from (None: the shipped default).
       config: root config (`adapt` section for the budget); None = defaults.
       out_dir: where to write restored.npz, restored.bvh, summary.json (None: nothing written).
       smpl_model: optional SMPL / SMPL-H model file (or SMPLModel): the summary's physical metrics
         then measure the skinned mesh instead of the capsule proxy (read before any work).
     """
-    from mjxrestore.adapt import adapt
+    from mjxrestore.adaptation import adapt
     from mjxrestore.metrics.physical import as_smpl_model
     from mjxrestore.motion.io import load_clip
 
@@ -151,7 +152,7 @@ def run_record(policy, config) -> dict:
     """What a restore summary records of its run: the package version, the policy it started
     from (a path, or the shipped default's), the config file written beside it and the units."""
     from mjxrestore import __version__
-    from mjxrestore.adapt.settings import DEFAULT_POLICY
+    from mjxrestore.adaptation.settings import DEFAULT_POLICY
 
     if config is not None and not policy:
         policy = config.adapt.policy or None
@@ -256,10 +257,10 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     Returns:
       one Restored per clip adapted in this call (skipped clips have none).
     """
-    from mjxrestore.adapt import adapt_many
-    from mjxrestore.adapt.plan import plan_batches
-    from mjxrestore.adapt.settings import adaptation_settings, resolve_policy, validate_clip
-    from mjxrestore.adapt.windows import window_frames
+    from mjxrestore.adaptation import adapt_many
+    from mjxrestore.adaptation.plan import plan_batches
+    from mjxrestore.adaptation.settings import adaptation_settings, resolve_policy, validate_clip
+    from mjxrestore.adaptation.windows import window_frames
     from mjxrestore.config import load_config
     from mjxrestore import stopping
     from mjxrestore.metrics.physical import as_smpl_model
@@ -395,7 +396,7 @@ def _unique(names: list[str]) -> list[str]:
 
 def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who: str):
     """MCM on one clip with the config's `correct` section: (clip, summary of what it did)."""
-    from mjxrestore.correct import correct_with_report
+    from mjxrestore.correction import correct_with_report
 
     clip, report = correct_with_report(clip, masks=masks, keypoints=keypoints, camera=camera,
                                        model=model,

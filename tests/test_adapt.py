@@ -8,8 +8,8 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.adapt import adapt, adapt_many
-from mjxrestore.adapt.settings import adaptation_settings, validate_clip
+from mjxrestore.adaptation import adapt, adapt_many
+from mjxrestore.adaptation.settings import adaptation_settings, validate_clip
 from mjxrestore.config import load_config
 from mjxrestore.degrade import degrade, preset
 from mjxrestore.motion.clip import Clip, ClipError
@@ -87,7 +87,7 @@ def test_training_step_compiles_once_and_its_compile_time_is_counted(result):
     """The 12 iterations ran one compiled training step: the initial states and the step's own
     outputs reach it placed alike. Its compile time (the first call less a later one) is in
     compile_time_s, not in the adaptation time."""
-    from mjxrestore.adapt import programs
+    from mjxrestore.adaptation import programs
 
     assert programs.train_step._cache_size() == 1
     assert result.compile_time_s > 0.0 and result.wall_time_s > 0.0
@@ -429,7 +429,7 @@ def test_a_long_clip_is_adapted_as_windows_and_stitched(degraded_walk, tmp_path)
 
 
 def test_length_groups_pad_each_clip_less_than_twice():
-    from mjxrestore.adapt import length_groups
+    from mjxrestore.adaptation import length_groups
 
     assert length_groups([25, 39, 64, 65, 128, 129, 688, 150], 64) == \
         [[0, 1, 2], [3, 4], [5, 7], [6]]
@@ -454,8 +454,8 @@ def test_restore_many_runs_one_adapt_many_call_per_length_class(degraded_walk, m
     among them stops the run with nothing adapted or written."""
     import json
 
-    import mjxrestore.adapt as A
-    from mjxrestore.adapt.result import AdaptResult
+    import mjxrestore.adaptation as A
+    from mjxrestore.adaptation.result import AdaptResult
     from mjxrestore.pipeline import restore_many
 
     calls = []
@@ -522,7 +522,7 @@ def test_restore_command_reports_a_missing_input(tmp_path, capsys):
 
 def test_failed_rollout_falls_back_to_the_input_after_the_failure(degraded_walk):
     """Frames after a tracking failure come from the input (cross-faded), never the fall."""
-    from mjxrestore.adapt.result import restored_clip
+    from mjxrestore.adaptation.result import restored_clip
     from mjxrestore.motion.kinematics import to_qpos
 
     clip = degraded_walk
@@ -547,7 +547,7 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
     the starting controller is returned unchanged with its evaluation, and the body simulated is
     the policy's (its header says contact_mode=feet; the config asks for floor). A 60-fps input
     is adapted at the 30-Hz control rate and comes back at 60 fps, with its length."""
-    from mjxrestore.adapt.settings import adaptation_humanoid
+    from mjxrestore.adaptation.settings import adaptation_humanoid
     from mjxrestore.motion.processing import resample
 
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0"])
@@ -588,7 +588,7 @@ def test_pretrained_policy_gains_residual_outputs_that_start_at_zero():
     """A policy pre-trained without residual forces, fitted to the adaptation network (6 more
     outputs): its joint actions are unchanged and its residual forces are exactly zero for any
     observation, so adaptation starts from the pretrained controller itself."""
-    from mjxrestore.adapt.settings import expand_to
+    from mjxrestore.adaptation.settings import expand_to
     from mjxrestore.env.observation import obs_size
     from mjxrestore.rl.networks import ppo_networks_from_config
 

@@ -1,10 +1,10 @@
-"""The batch plan of `restore_many` (`adapt.plan.plan_batches`), on hand-worked lengths."""
+"""The batch plan of `restore_many` (`adaptation.plan.plan_batches`), on hand-worked lengths."""
 
 import dataclasses
 
 import pytest
 
-from mjxrestore.adapt.plan import Batch, plan_batches
+from mjxrestore.adaptation.plan import Batch, plan_batches
 
 
 def test_plan_groups_lengths_pads_to_the_bucket_and_caps_the_slots():

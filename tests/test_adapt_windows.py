@@ -1,11 +1,11 @@
-"""Long clips as overlapping windows (mjxrestore/adapt/windows.py): the ranges and the stitch by
-hand. The end-to-end windowed adaptation is in test_adapt.py (it shares that module's
+"""Long clips as overlapping windows (mjxrestore/adaptation/windows.py): the ranges and the
+stitch by hand. The end-to-end windowed adaptation is in test_adapt.py (it shares that module's
 compiled programs)."""
 
 import numpy as np
 import pytest
 
-from mjxrestore.adapt.windows import split_windows, stitch, window_frames
+from mjxrestore.adaptation.windows import split_windows, stitch, window_frames
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.processing import np_slerp
 
@@ -77,7 +77,7 @@ def test_a_restored_clip_comes_back_at_the_input_fps_with_its_length():
     """600 frames at 120 fps are 150 at the 30-Hz control rate, which resample back to 597: the
     last three input frames hold the final simulated pose (found restoring CMU 01_01 in windows
     of 5 s: a window came back 3 frames short)."""
-    from mjxrestore.adapt.result import at_fps
+    from mjxrestore.adaptation.result import at_fps
 
     src = _clip(600, 0, fps=120.0)
     sim = _clip(150, 1, fps=30.0)
@@ -95,7 +95,7 @@ def test_a_clips_result_from_its_windows_cuts_its_simulation_after_a_fall_and_sp
     window 1's frames over their overlap while the restored clip still blends there; seam 2
     (window 1 tracked) blends in both. The clip's time runs from the first window's entry to
     the last one's exit, less the step's compilation once (windows 0 and 1 sat through 2 s)."""
-    from mjxrestore.adapt.result import AdaptResult, stitched
+    from mjxrestore.adaptation.result import AdaptResult, stitched
 
     src = _clip(24, 0)
     ranges = [(0, 12), (8, 20), (12, 24)]

@@ -183,7 +183,7 @@ def test_stage_registry(monkeypatch):
 def test_table5_stages_correct_from_one_signal_each(monkeypatch):
     """mcm_masks / mcm_keypoints hand correction the masks alone / the keypoints alone; mcm
     both (the paper's Table 5 detection rows beside the full MCM)."""
-    import mjxrestore.correct as C
+    import mjxrestore.correction as C
 
     seen = []
     monkeypatch.setattr(C, "correct", lambda clip, masks=None, keypoints=None, config=None:

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from experiment_scripts import load_script
 
-from mjxrestore.correct.config import InbetweenConfig
-from mjxrestore.correct.detect import Detection
-from mjxrestore.correct.features import feature_dim
-from mjxrestore.correct.keypoints2d import FEATURE_DIM
-from mjxrestore.correct.inbetween import InbetweenModel
-from mjxrestore.correct.model import Denoiser
+from mjxrestore.correction.config import InbetweenConfig
+from mjxrestore.correction.detect import Detection
+from mjxrestore.correction.features import feature_dim
+from mjxrestore.correction.keypoints2d import FEATURE_DIM
+from mjxrestore.correction.inbetween import InbetweenModel
+from mjxrestore.correction.model import Denoiser
 
 
 @pytest.fixture(scope="module")

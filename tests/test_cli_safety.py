@@ -286,7 +286,7 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
     """Ctrl-C after the first of three clips: that clip's files are whole on disk, one line
     says what was kept and how to go on, exit 130; the resume with --skip-existing adapts only
     the other two and writes the summary over all three. SIGTERM exits 143."""
-    import mjxrestore.adapt as A
+    import mjxrestore.adaptation as A
 
     data = pathlib.Path("three")
     data.mkdir()
@@ -328,7 +328,7 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
 def test_interrupted_restore_says_nothing_was_written(work, capsys, monkeypatch):
     """restore of one clip stopped mid-adaptation: no half result, a line saying so, 130; the
     restore summary of a whole run records version, policy, config.yaml and units."""
-    import mjxrestore.adapt as A
+    import mjxrestore.adaptation as A
 
     def stopped(*a, **kw):
         os.kill(os.getpid(), signal.SIGINT)

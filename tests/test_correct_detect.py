@@ -10,15 +10,15 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.correct import (CorrectConfig, correct, correct_with_report, detect,
-                                interpolate_segments, load_camera, load_keypoints, load_masks)
-from mjxrestore.correct.detect import (PAD, _camera_arrays, _pad, _running_median,
-                                       _smooth_similarity, _window_trend_at_ends, bucket, dilate,
-                                       keypoint_scores, mask_scores, outside_distance,
-                                       running_median, segments_from_flags, signal_flags)
-from mjxrestore.correct.inbetween import blend
+from mjxrestore.correction import (CorrectConfig, correct, correct_with_report, detect,
+                                   interpolate_segments, load_camera, load_keypoints, load_masks)
+from mjxrestore.correction.detect import (PAD, _camera_arrays, _pad, _running_median,
+                                          _smooth_similarity, _window_trend_at_ends, bucket, dilate,
+                                          keypoint_scores, mask_scores, outside_distance,
+                                          running_median, segments_from_flags, signal_flags)
+from mjxrestore.correction.inbetween import blend
 from mjxrestore.motion.processing import np_slerp
-from mjxrestore.correct.inputs import camera_from_clip
+from mjxrestore.correction.inputs import camera_from_clip
 from mjxrestore.degrade import DegradeConfig, degrade
 from mjxrestore.humanoid.skeleton import JOINT_INDEX, MIRROR
 from mjxrestore.metrics.keypoints import COCO17_FLIP

@@ -1,4 +1,4 @@
-"""The keypoint fit (`correct.fit`): the 2D shape error's invariances by hand, a slerp-filled gap
+"""The keypoint fit (`correction.fit`): the 2D shape error's invariances by hand, a slerp-filled gap
 of a real clip pulled towards the clean motion by the clean clip's keypoints while every other
 frame stays exactly as it was, the batched fit of several clips equal to fitting each alone, bad
 input, and `correct` (and `correct_many`, fits batched; the `mjxrestore correct` command) running
@@ -10,13 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjxrestore.correct import (CorrectConfig, correct_many_with_report, correct_with_report,
-                                fit_keypoints)
-from mjxrestore.correct import interpolate_segments
-from mjxrestore.correct.fit import (MIN_VISIBLE, MaskTarget, capsule_image, fit_keypoints_many,
+from mjxrestore.correction import (CorrectConfig, correct_many_with_report, correct_with_report,
+                                   fit_keypoints)
+from mjxrestore.correction import interpolate_segments
+from mjxrestore.correction.fit import (MIN_VISIBLE, MaskTarget, capsule_image, fit_keypoints_many,
                                    fit_to_video, mask_error, shape_error, spread_samples)
 from mjxrestore.degrade.video import render_masks
-from mjxrestore.correct.inputs import Camera
+from mjxrestore.correction.inputs import Camera
 from mjxrestore.humanoid.skeleton import JOINT_INDEX
 from mjxrestore.metrics import camera, keypoints
 from mjxrestore.metrics.keypoints import COCO17_FLIP

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from mjxrestore.config import ConfigError, load_config
-from mjxrestore.correct import diffusion as D
-from mjxrestore.correct import features as F
-from mjxrestore.correct import train as TR
-from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.inbetween import (InbetweenModel, blend_weights, regenerate,
-                                          regenerate_many, sample_windows)
-from mjxrestore.correct.masks import crop_masks, render_crops
+from mjxrestore.correction import diffusion as D
+from mjxrestore.correction import features as F
+from mjxrestore.correction import train as TR
+from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correction.inbetween import (InbetweenModel, blend_weights, regenerate,
+                                             regenerate_many, sample_windows)
+from mjxrestore.correction.masks import crop_masks, render_crops
 from mjxrestore.degrade import video
-from mjxrestore.correct.keypoints2d import MIN_VISIBLE, keypoint_features
+from mjxrestore.correction.keypoints2d import MIN_VISIBLE, keypoint_features
 from mjxrestore.metrics import camera, keypoints
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.formats.deepmimic import load_deepmimic
@@ -225,7 +225,7 @@ def test_video_channels_reach_the_unet_input_beside_film(video_channels):
     (the null feature) still do not; without the option nothing but FiLM carries them."""
     from flax.traverse_util import flatten_dict, unflatten_dict
 
-    from mjxrestore.correct.model import Denoiser
+    from mjxrestore.correction.model import Denoiser
 
     cfg = TINY.replace(video_channels=video_channels)
     net, W, D_ = Denoiser(cfg), cfg.window, F.feature_dim(cfg.use_joint_pos)
@@ -254,8 +254,8 @@ def test_fill_pose_matches_the_detections_where_the_fill_is_the_motion(clips):
     itself, so its orthographic 2D pose along the camera's axis is close to the box-normalised
     perspective detections of a camera 4 m away (and exactly 0 at invisible keypoints); inside a
     gap the fill's pose departs from the detections."""
-    from mjxrestore.correct.inbetween import keypoint_input
-    from mjxrestore.correct.masks import view_directions
+    from mjxrestore.correction.inbetween import keypoint_input
+    from mjxrestore.correction.masks import view_directions
 
     clip = clips[1]
     W = 24
@@ -392,7 +392,7 @@ def test_interpolation_fill_is_the_slerp_baseline(clips):
     """Inside a window: linear root and slerp between the neighbours of a middle gap, the one
     known side held at the window ends, known frames untouched (`interpolate_segments` is this
     fill over a whole clip)."""
-    from mjxrestore.correct.inbetween import interpolate_segments
+    from mjxrestore.correction.inbetween import interpolate_segments
     from mjxrestore.motion.processing import np_slerp
 
     clip = clips[1].slice(0, 24)
@@ -448,7 +448,7 @@ def test_residual_model_that_predicts_zero_samples_the_slerp_fill(trained, clips
 def test_residual_model_that_predicts_zero_regenerates_the_slerp_baseline(trained, clips):
     """`regenerate` with a residual model that generates no difference is exactly
     `interpolate_segments` (segments are not widened; the other segment is not context)."""
-    from mjxrestore.correct.inbetween import interpolate_segments
+    from mjxrestore.correction.inbetween import interpolate_segments
 
     model, *_ = trained
     zero = dataclasses.replace(model, params=jax.tree_util.tree_map(jnp.zeros_like,
@@ -545,7 +545,7 @@ def tipped_pelvis(clip, start: int, stop: int, width: int, height: int):
     """(clip with its pelvis tipped over by 90 degrees on frames [start, stop), masks of the clean
     clip seen by a fixed camera, that Camera, the clean clip's COCO-17 keypoints [T, 17, 3]
     through it): a burst that the masks and keypoints contradict."""
-    from mjxrestore.correct.inputs import Camera
+    from mjxrestore.correction.inputs import Camera
 
     T = clip.num_frames
     pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))
@@ -568,7 +568,7 @@ def test_correct_end_to_end_with_masks_and_the_model(trained, clips):
     """A clip whose pelvis tips over for 6 frames, seen through masks and keypoints of the clean
     clip: `correct` flags those frames, regenerates them with the model (both conditions) and
     leaves the rest alone."""
-    from mjxrestore.correct import correct_with_report
+    from mjxrestore.correction import correct_with_report
 
     model, *_ = trained
     assert model.config.use_masks and model.config.use_keypoints
@@ -620,8 +620,8 @@ def test_shipped_model_repairs_a_tipped_pelvis(clips):
     frames are close to the clean clip, the others untouched."""
     import pathlib
 
-    from mjxrestore.correct import correct_with_report
-    from mjxrestore.correct.inbetween import DEFAULT_MODEL_DIR
+    from mjxrestore.correction import correct_with_report
+    from mjxrestore.correction.inbetween import DEFAULT_MODEL_DIR
     from mjxrestore.motion.kinematics import joint_positions
 
     files = [p for p in pathlib.Path(DEFAULT_MODEL_DIR).rglob("*") if p.is_file()]
@@ -654,7 +654,7 @@ def test_guard_keeps_per_segment_the_fill_the_video_prefers(clips):
     'regenerated' clip that is the clean motion on the first and the tipped one on the second:
     the guard keeps it on the first, the slerp fill on the second, the input elsewhere; a
     regenerated segment with a root jump is refused whatever the video says."""
-    from mjxrestore.correct import choose_segments, detect, interpolate_segments
+    from mjxrestore.correction import choose_segments, detect, interpolate_segments
 
     clean = clips[0]  # the walk, 39 frames
     bad, masks, cam, kp = tipped_pelvis(clean, 6, 11, 64, 48)
@@ -694,7 +694,7 @@ def test_guard_falls_back_to_slerp_for_a_deliberately_bad_model(trained, clips):
     the slerp baseline (fit off)."""
     import dataclasses
 
-    from mjxrestore.correct import correct_with_report, interpolate_segments
+    from mjxrestore.correction import correct_with_report, interpolate_segments
 
     model, *_ = trained
     leaves, tree = jax.tree_util.tree_flatten(model.params)
@@ -720,7 +720,7 @@ def test_guard_falls_back_to_slerp_for_a_deliberately_bad_model(trained, clips):
 def test_correct_repairs_with_slerp_unless_a_model_is_asked_for(clips):
     """The default repair is slerp (the in-betweener loses to it on unseen motion): no model is
     loaded and the output is the slerp baseline; a `model_path` selects the in-betweener."""
-    from mjxrestore.correct import correct_with_report, interpolate_segments
+    from mjxrestore.correction import correct_with_report, interpolate_segments
 
     bad, masks, cam, kp = tipped_pelvis(clips[0], 15, 21, 64, 48)
     cfg = CorrectConfig(align_window=0, fit_steps=0)

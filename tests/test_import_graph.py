@@ -5,8 +5,8 @@ Imports at module level (including those under `if` / `try`, not under `if TYPE_
 the graph that must stay acyclic; importing `a.b.c` counts as importing the packages `a` and
 `a.b` too (their `__init__` runs first). Imports inside functions are a second graph: with them,
 no cycle may pass through the modules issue 39 freed (`FIXED`); the cycles that remain run
-through the `adapt` and `correct` packages, whose `__init__` imports their whole machinery
-(`_callable.py`), and through `mjxrestore` / `pipeline`. `python tests/test_import_graph.py`
+through the `adaptation` and `correction` packages, whose `__init__` imports their whole machinery
+(they re-export `adapt` and `correct`), and through `mjxrestore` / `pipeline`. `python tests/test_import_graph.py`
 prints them.
 """
 
@@ -21,7 +21,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent / "mjxrestore"
 FIXED = ("mjxrestore.config", "mjxrestore.outputs", "mjxrestore.rl", "mjxrestore.env",
          "mjxrestore.motion")
 # Packages whose `__init__` imports their machinery (issue 39, item 4): left out of that check.
-PACKAGES_AS_FUNCTIONS = ("mjxrestore.adapt", "mjxrestore.correct")
+REEXPORTING_PACKAGES = ("mjxrestore.adaptation", "mjxrestore.correction")
 
 
 def module_files() -> dict[str, pathlib.Path]:
@@ -161,12 +161,12 @@ def test_no_import_cycle_at_module_level():
 def test_no_import_cycle_through_the_fixed_modules():
     """Counting imports inside functions too, no cycle passes through the config, the output
     policy, the env, the motion package or the RL package (config -> rl/run -> rl/evaluate ->
-    rl/run, motion/clip -> export -> formats -> clip were two), other than through a package
-    that is also a function."""
+    rl/run, motion/clip -> export -> formats -> clip were two), other than through the
+    adaptation or correction package (whose `__init__` re-exports its machinery)."""
     top, inner = import_graphs()
-    graph = {m: {t for t in targets if not _under(t, PACKAGES_AS_FUNCTIONS)}
+    graph = {m: {t for t in targets if not _under(t, REEXPORTING_PACKAGES)}
              for m, targets in _union(top, inner).items()
-             if not _under(m, PACKAGES_AS_FUNCTIONS)}
+             if not _under(m, REEXPORTING_PACKAGES)}
     assert [c for c in cycles(graph) if any(_under(m, FIXED) for m in c)] == []
 
 

@@ -9,7 +9,7 @@ import jax
 import numpy as np
 import pytest
 
-from mjxrestore.adapt.settings import DEFAULT_POLICY, resolve_policy
+from mjxrestore.adaptation.settings import DEFAULT_POLICY, resolve_policy
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl.export import (Inference, PolicyExport, PolicyHeader, PolicyParams,

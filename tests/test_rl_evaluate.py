@@ -7,7 +7,7 @@ import json
 import jax
 import numpy as np
 
-from mjxrestore.adapt.settings import DEFAULT_POLICY
+from mjxrestore.adaptation.settings import DEFAULT_POLICY
 from mjxrestore.cli import main
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.env.observation import obs_size
@@ -76,7 +76,7 @@ def test_adaptation_can_simulate_the_trained_body_on_the_configs_solver():
     """A controller trained at 1/120 s on soft contacts restores on its whole training physics
     by default; `adapt.solver_from_policy=false` simulates its body (gains, contact mode) with
     the config's step and contact softness; eval-policy's humanoid stays the training's."""
-    from mjxrestore.adapt.settings import adaptation_humanoid
+    from mjxrestore.adaptation.settings import adaptation_humanoid
 
     old = load_policy_export(DEFAULT_POLICY).header
     trained = old.config["humanoid"]

@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 from experiment_scripts import load_script
 
-from mjxrestore.correct import camera_from_clip, correct_with_report, load_keypoints, load_masks
+from mjxrestore.correction import camera_from_clip, correct_with_report, load_keypoints, load_masks
 from mjxrestore.motion.io import load_clip
 from mjxrestore.motion.kinematics import joint_positions
 

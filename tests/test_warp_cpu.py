@@ -72,7 +72,7 @@ def test_adapt_many_runs_its_iterations_on_warp(walk):
     """adapt_many over three clips in two slots on warp: every adaptation iteration runs (the
     step the tracer escaped from), the third clip takes a freed slot (the slot refill selects
     per clip, as the step does), and every evaluation returns a finite tracking error."""
-    from mjxrestore.adapt import adapt_many
+    from mjxrestore.adaptation import adapt_many
 
     cfg = load_config(overrides=[
         "env.impl=warp", f"adapt.num_envs={NUM_ENVS}", "adapt.max_iters=2", "adapt.eval_every=1",

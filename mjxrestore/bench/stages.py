@@ -6,8 +6,9 @@ returns the restored clip with the same number of frames at the same fps. A stag
 may report a failed rollout (the humanoid fell or was terminated) as `meta["success"] = 0`.
 
 Entries are callables or "module:function" strings imported on first use, so stages that live in
-modules above this one (correct/, adapt/) are found without importing them here. Names joined by
-"+" run left to right: "mcm+ptm" is MCM's correction, then PTM's simulation of the corrected clip.
+modules above this one (correction/, adaptation/) are found without importing them here. Names
+joined by "+" run left to right: "mcm+ptm" is MCM's correction, then PTM's simulation of the
+corrected clip.
 """
 
 from __future__ import annotations
@@ -31,10 +32,10 @@ def identity(clip: Clip, info: Mapping) -> Clip:
 
 STAGES: dict[str, StageFn | str] = {
     "none": identity,
-    "mcm": "mjxrestore.correct:benchmark_stage",
-    "mcm_masks": "mjxrestore.correct:benchmark_stage_masks",  # Table 5: mask-based detection
-    "mcm_keypoints": "mjxrestore.correct:benchmark_stage_keypoints",  # keypoint-based
-    "ptm": "mjxrestore.adapt:benchmark_stage",
+    "mcm": "mjxrestore.correction:benchmark_stage",
+    "mcm_masks": "mjxrestore.correction:benchmark_stage_masks",  # Table 5: mask-based detection
+    "mcm_keypoints": "mjxrestore.correction:benchmark_stage_keypoints",  # keypoint-based
+    "ptm": "mjxrestore.adaptation:benchmark_stage",
 }
 
 

@@ -13,7 +13,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.adapt.windows import stitch
+from mjxrestore.adaptation.windows import stitch
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.kinematics import from_qpos
 from mjxrestore.motion.processing import np_slerp, resample

@@ -1,10 +1,12 @@
-"""MCM, the motion correction module: find the frames of a clip that disagree with the video (OKS
-of projected keypoints, share of body points inside the human mask) and repair them: slerp across
-the gap by default, or the mask-conditioned diffusion in-betweener, whose segments are kept only
-where they agree with the video better than slerp (`guard`); the repaired frames are then fitted
-to the video (`fit.fit_to_video`: the pose takes the 2D keypoints' shape and fills the masks).
+"""MCM, the paper's motion correction module: find the frames of a clip that disagree with the
+video (OKS of projected keypoints, share of body points inside the human mask) and repair them:
+slerp across the gap by default, or the mask-conditioned diffusion in-betweener, whose segments
+are kept only where they agree with the video better than slerp (`guard`); the repaired frames
+are then fitted to the video (`fit.fit_to_video`: the pose takes the 2D keypoints' shape and
+fills the masks).
 
-  correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip
+  correct(clip, masks=None, keypoints=None, camera=None, model=None) -> Clip  (also
+    `mjxrestore.correct`)
   correct_with_report(...) -> (Clip, Report)     the same, with the detection and what was done
   correct_many(clips, masks, keypoints, cameras, ...) -> [Clip]    many clips, fits batched
   detect(clip, masks, keypoints, camera, config) -> Detection
@@ -20,17 +22,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mjxrestore._callable import make_callable
-from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.detect import Detection, detect, segments_from_flags
-from mjxrestore.correct.fit import (fit_keypoints, fit_keypoints_many, fit_to_video,
+from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correction.detect import Detection, detect, segments_from_flags
+from mjxrestore.correction.fit import (fit_keypoints, fit_keypoints_many, fit_to_video,
                                    fit_to_video_many)
-from mjxrestore.correct.guard import SegmentChoice, choose_segments
-from mjxrestore.correct.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel, border_frames,
-                                          interpolate_segments, regenerate, regenerate_many)
-from mjxrestore.correct.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
-                                       load_masks)
-from mjxrestore.correct.masks import crop_masks, view_directions
+from mjxrestore.correction.guard import SegmentChoice, choose_segments
+from mjxrestore.correction.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel, border_frames,
+                                             interpolate_segments, regenerate, regenerate_many)
+from mjxrestore.correction.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
+                                          load_masks)
+from mjxrestore.correction.masks import crop_masks, view_directions
 
 
 class Report(NamedTuple):
@@ -52,7 +53,7 @@ def _resolve_model(model, cfg: CorrectConfig) -> InbetweenModel:
     if not os.path.isdir(path):
         raise FileNotFoundError(
             f"correct: no in-betweener model at {path}; train one with `mjxrestore "
-            "train-inbetween` (mjxrestore.correct.train.train_inbetween_main) and pass "
+            "train-inbetween` (mjxrestore.correction.train.train_inbetween_main) and pass "
             "model=<run>/model, or use "
             "config=CorrectConfig(method='interpolate') for the slerp baseline")
     return InbetweenModel.load(path)
@@ -276,7 +277,3 @@ def benchmark_stage_masks(clip, info):
 def benchmark_stage_keypoints(clip, info):
     """The `mcm_keypoints` stage: correction that sees the 2D keypoints alone."""
     return benchmark_stage(clip, info, "keypoints")
-
-
-# `mjxrestore.correct(clip, ...)` calls `correct` (the package stays importable as such).
-make_callable(__name__, "correct")

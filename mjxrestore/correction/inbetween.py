@@ -28,12 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.correct import diffusion as D
-from mjxrestore.correct import features as F
-from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.keypoints2d import (FEATURE_DIM, NUM_KEYPOINTS, keypoint_features,
-                                            pose_seen_along)
-from mjxrestore.correct.model import Denoiser
+from mjxrestore.correction import diffusion as D
+from mjxrestore.correction import features as F
+from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correction.keypoints2d import (FEATURE_DIM, NUM_KEYPOINTS, keypoint_features,
+                                               pose_seen_along)
+from mjxrestore.correction.model import Denoiser
 from mjxrestore.metrics.keypoints import coco_keypoints_3d
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion import rotations as R

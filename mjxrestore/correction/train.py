@@ -15,7 +15,7 @@ with warmup + cosine decay, gradient clipping, an EMA of the weights; orbax chec
 the model written.
 
 Command line (the lead wires it as `mjxrestore train-inbetween`):
-  python -c "from mjxrestore.correct.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
+  python -c "from mjxrestore.correction.train import train_inbetween_main as m; m(['out_dir=runs/ib'])"
 """
 
 from __future__ import annotations
@@ -34,13 +34,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mjxrestore.correct import diffusion as D
-from mjxrestore.correct import features as F
-from mjxrestore.correct.config import CorrectConfig, InbetweenConfig
-from mjxrestore.correct.inbetween import InbetweenModel, keypoint_input, prepare_window
-from mjxrestore.correct.keypoints2d import input_dim, keypoint_features
-from mjxrestore.correct.masks import render_crops, view_directions
-from mjxrestore.correct.model import Denoiser
+from mjxrestore.correction import diffusion as D
+from mjxrestore.correction import features as F
+from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
+from mjxrestore.correction.inbetween import InbetweenModel, keypoint_input, prepare_window
+from mjxrestore.correction.keypoints2d import input_dim, keypoint_features
+from mjxrestore.correction.masks import render_crops, view_directions
+from mjxrestore.correction.model import Denoiser
 from mjxrestore.degrade import video
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.kinematics import forward_kinematics

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from mjxrestore.adapt.result import AdaptResult, at_fps, restored_clip
+from mjxrestore.adaptation.result import AdaptResult, at_fps, restored_clip
 from mjxrestore.motion.clip import Clip
 from mjxrestore.rl.export import PolicyExport, PolicyHeader, PolicyParams
 

@@ -22,13 +22,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from mjxrestore import stopping
-from mjxrestore.adapt.programs import (SlotPrograms, Spec, host_policies, read_evaluations,
-                                       stack_libraries)
-from mjxrestore.adapt.result import AdaptResult, stitched
-from mjxrestore.adapt.settings import (adaptation_humanoid, adaptation_settings, adapted_header,
-                                       resolve_policy, validate_clip)
-from mjxrestore.adapt.slots import ClipRecord, Clock, SlotQueue
-from mjxrestore.adapt.windows import split_windows, window_frames
+from mjxrestore.adaptation.programs import (SlotPrograms, Spec, host_policies, read_evaluations,
+                                            stack_libraries)
+from mjxrestore.adaptation.result import AdaptResult, stitched
+from mjxrestore.adaptation.settings import (adaptation_humanoid, adaptation_settings,
+                                            adapted_header, resolve_policy, validate_clip)
+from mjxrestore.adaptation.slots import ClipRecord, Clock, SlotQueue
+from mjxrestore.adaptation.windows import split_windows, window_frames
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.correct import features as F
+from mjxrestore.correction import features as F
 
 
 class Schedule(NamedTuple):

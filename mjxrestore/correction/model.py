@@ -20,8 +20,8 @@ import math
 import flax.linen as nn
 import jax.numpy as jnp
 
-from mjxrestore.correct.config import InbetweenConfig
-from mjxrestore.correct.features import feature_dim
+from mjxrestore.correction.config import InbetweenConfig
+from mjxrestore.correction.features import feature_dim
 
 
 def sinusoidal_embedding(t, dim: int):

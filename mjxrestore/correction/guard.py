@@ -19,8 +19,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mjxrestore.correct.config import CorrectConfig
-from mjxrestore.correct.detect import Detection, detect
+from mjxrestore.correction.config import CorrectConfig
+from mjxrestore.correction.detect import Detection, detect
 from mjxrestore.motion.kinematics import joint_positions
 
 

@@ -53,7 +53,7 @@ class CorrectConfig:
     # Repair of the flagged segments: slerp across the gap (the default: held out and on unseen
     # takes it plus the fit beat the shipped in-betweener plus the fit, BENCHMARKS.md) or the
     # diffusion in-betweener, each of whose segments is kept only where it agrees with the video
-    # better than the slerp fill (`guard`, mjxrestore.correct.guard). Passing a model to
+    # better than the slerp fill (`guard`, mjxrestore.correction.guard). Passing a model to
     # `correct`, or a `model_path`, selects the in-betweener.
     method: str = "interpolate"
     model_path: str = ""  # in-betweener checkpoint; "" = the shipped default model
@@ -61,7 +61,7 @@ class CorrectConfig:
     guard_margin: float = 0.0  # ... by more than this (mean of OKS and mask share, in [0, 1])
     guard_max_root_speed: float = 10.0  # refuse a regenerated segment whose root is faster (m/s)
     guard_max_offset: float = 0.5  # ... or whose joints are on average this far (m) from slerp
-    # Keypoint fit of the repaired frames (correct.fit; used when 2D keypoints are given).
+    # Keypoint fit of the repaired frames (correction.fit; used when 2D keypoints are given).
     fit_keypoints: bool = True
     fit_steps: int = 500  # Adam steps (0 = off)
     fit_lr: float = 0.02  # Adam step size (radians, metres)

@@ -50,9 +50,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.correct.config import CorrectConfig
-from mjxrestore.correct.inputs import Camera
-from mjxrestore.correct.masks import COVER_PX, crop_intrinsics, silhouette_box
+from mjxrestore.correction.config import CorrectConfig
+from mjxrestore.correction.inputs import Camera
+from mjxrestore.correction.masks import COVER_PX, crop_intrinsics, silhouette_box
 from mjxrestore.degrade.video import capsule_mask
 from mjxrestore.humanoid.skeleton import JOINT_NAMES
 from mjxrestore.metrics import body

@@ -42,7 +42,8 @@ class AdaptConfig:
     bucket: int = 64            # clips are padded to a multiple of this many frames
     success_threshold: float = 0.5  # metres: mean joint error that counts as failure
     window_s: float = 0.0       # > 0: a clip longer than this many seconds is adapted as
-    #                             overlapping windows of it, stitched (adapt/windows.py); 0: whole
+    #                             overlapping windows of it, stitched (adaptation/windows.py);
+    #                             0: whole
     window_overlap_s: float = 1.0  # seconds consecutive windows share (cross-faded)
     policy: str = ""            # policy export to start from; "" = the shipped default
     humanoid_from_policy: bool = True  # simulate the humanoid the policy was trained on (its

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.adapt.settings import expand_to
+from mjxrestore.adaptation.settings import expand_to
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.imitation import tracked_share
 from mjxrestore.rl import evaluate as EV

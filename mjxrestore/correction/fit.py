@@ -53,10 +53,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mjxrestore.correct.config import CorrectConfig
-from mjxrestore.correct.detect import bucket
-from mjxrestore.correct.inputs import Camera, load_masks
-from mjxrestore.correct.masks import COVER_PX
+from mjxrestore.correction.config import CorrectConfig
+from mjxrestore.correction.detect import bucket
+from mjxrestore.correction.inputs import Camera, load_masks
+from mjxrestore.correction.masks import COVER_PX
 from mjxrestore.metrics import body, camera
 from mjxrestore.metrics import keypoints as KP
 from mjxrestore.motion import rotations as R

@@ -14,8 +14,8 @@ import pathlib
 import jax
 import numpy as np
 
-from mjxrestore.adapt.config import AdaptConfig
-from mjxrestore.adapt.result import AdaptResult
+from mjxrestore.adaptation.config import AdaptConfig
+from mjxrestore.adaptation.result import AdaptResult
 from mjxrestore.humanoid.mjcf import SOLVER_FIELDS
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.processing import resample
