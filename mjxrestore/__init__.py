@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 
 # The functions below import their module when first called: `import mjxrestore` (and with it
 # every `mjxrestore` command, `--help` included) then costs JAX alone, not MJX, Warp and Flax,
-# which the adaptation, correction and training modules import (about 4 s more on a CPU).
+# which the adaptation, correction and training modules import (about 5 s more on a CPU).
 
 
 def pretrain(config=None, **kwargs) -> str:
@@ -38,14 +38,14 @@ def pretrain(config=None, **kwargs) -> str:
 
 def adapt(clip, policy=None, config=None, **kwargs):
     """Test-time adaptation of the controller to one clip (`mjxrestore.adaptation.adapt`)."""
-    from mjxrestore.adaptation.core import adapt as _adapt
+    from mjxrestore.adaptation import adapt as _adapt
 
     return _adapt(clip, policy=policy, config=config, **kwargs)
 
 
 def adapt_many(clips, policy=None, config=None, **kwargs):
     """Adaptation of many clips in one vmapped program (`mjxrestore.adaptation.adapt_many`)."""
-    from mjxrestore.adaptation.core import adapt_many as _adapt_many
+    from mjxrestore.adaptation import adapt_many as _adapt_many
 
     return _adapt_many(clips, policy=policy, config=config, **kwargs)
 

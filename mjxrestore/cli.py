@@ -3,9 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import pathlib
+import signal
 import sys
+import textwrap
+
+import numpy as np
+
+from mjxrestore import __version__, outputs, stopping
+from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache
+from mjxrestore.motion.io import clip_summary, load_clip
+from mjxrestore.outputs import (CLIP_KINDS, JSON_KINDS, PLOT_KINDS, POLICY_KINDS, VIDEO_KINDS,
+                                OutputError, atomic_write_text, check_file, check_folder)
+from mjxrestore.stopping import Stopped
+
+# A command imports the modules it runs when it runs (`cmd_*`, the dispatch): what reads or
+# writes motion beyond the clip file imports jaxlie and with it Flax (0.3 s), the config and
+# what simulates or trains MJX and the in-betweener (5 s more), the plots matplotlib. The parser
+# and the modules above cost no more than `import mjxrestore`, so `mjxrestore --help` stays
+# fast, and each command pays for its own modules only (`info` not for MJX).
 
 EPILOG = r"""examples:
   mjxrestore info mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt
@@ -54,7 +73,6 @@ def _load_options(args) -> dict:
 
 
 def cmd_info(args) -> int:
-    from mjxrestore.motion.io import clip_summary, load_clip
     from mjxrestore.motion.support import describe
 
     clip = load_clip(args.clip, **_load_options(args))
@@ -95,8 +113,6 @@ def _rig_rows(meta) -> list[tuple[str, str]]:
 
 
 def cmd_rig_map(args) -> int:
-    import textwrap
-
     from mjxrestore.motion import retarget as RT
     from mjxrestore.motion.formats.bvh import parse_bvh
 
@@ -110,9 +126,7 @@ def cmd_rig_map(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from mjxrestore.motion.io import load_clip
     from mjxrestore.motion.processing import mirror
-    from mjxrestore.outputs import CLIP_KINDS, check_file
 
     check_file(args.output, [args.input], args.force, CLIP_KINDS, "motion file")
     clip = load_clip(args.input, fps=args.fps or None, ground_align=not args.no_ground_align,
@@ -146,8 +160,6 @@ def cmd_sweep(args) -> int:
 
 def _labels(args, paths) -> list[str]:
     """--labels a,b or the file names without extension (numbered where they repeat)."""
-    import os
-
     if args.labels:
         labels = [x.strip() for x in args.labels.split(",")]
         if len(labels) != len(paths):
@@ -158,8 +170,6 @@ def _labels(args, paths) -> list[str]:
 
 
 def cmd_render(args) -> int:
-    from mjxrestore.motion.io import load_clip
-    from mjxrestore.outputs import VIDEO_KINDS, check_file
     from mjxrestore.viz.render import RenderError, render_video, video_kind
 
     try:
@@ -179,10 +189,6 @@ def cmd_render(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    import json as _json
-
-    from mjxrestore.motion.io import load_clip
-    from mjxrestore.outputs import PLOT_KINDS, check_file
     from mjxrestore.viz import plots
 
     try:
@@ -191,7 +197,7 @@ def cmd_plot(args) -> int:
                    "plot")
         if args.kind == "metrics":
             with open(args.table) as f:
-                data = _json.load(f)
+                data = json.load(f)
             if not isinstance(data, dict) or not isinstance(data.get("rows"), dict):
                 raise ValueError(f"{args.table}: expected a benchmark summary.json or clip JSON "
                                  f"with a 'rows' object")
@@ -219,7 +225,6 @@ def cmd_plot(args) -> int:
                 elif args.kind == "root":
                     path = plots.plot_root_height(named, args.out, title=args.title)
                 else:  # scores
-                    import numpy as np
 
                     with np.load(args.signals) as z:
                         need = ("keypoints", "masks", "cam_K", "cam_R", "cam_t")
@@ -246,11 +251,9 @@ def cmd_plot(args) -> int:
 
 def cmd_benchmark(args) -> int:
     from mjxrestore.bench import run_benchmark
-    from mjxrestore.outputs import check_folder
 
     stages = [s.strip() for s in args.stages.split(",") if s.strip()]
     if args.clips:  # `--clips a b key=value`: nargs="+" takes the overrides too; give them back
-        import os
 
         moved = [c for c in args.clips if "=" in c and not os.path.exists(c)]
         args.clips = [c for c in args.clips if c not in moved]
@@ -273,8 +276,6 @@ def cmd_benchmark(args) -> int:
 def _split_overrides(words: list[str]) -> tuple[list[str], list[str]]:
     """(paths, overrides) of a list of words that takes both: a `key=value` word that is not an
     existing file is an override."""
-    import os
-
     given = [x for x in words if "=" in x and not os.path.exists(x)]
     return [x for x in words if x not in given], given
 
@@ -301,8 +302,6 @@ def cmd_eval_policy(args) -> int:
     args.clips, moved = _split_overrides(args.clips)
     args.overrides = list(args.overrides) + moved
     if args.json:
-        from mjxrestore.outputs import JSON_KINDS, check_file
-
         check_file(args.json, [args.policy, *args.clips], args.force, JSON_KINDS, "results file")
     given = [o for o in args.overrides if o.split("=", 1)[0].startswith("humanoid.")]
     if given and not args.config_humanoid:
@@ -328,8 +327,6 @@ def cmd_eval_policy(args) -> int:
     print(f"{'all':<{width}}  {res['success_rate'] * 100:6.1f}%  {res['mean_mpjpe_g']:7.1f}  "
           f"{res['mean_mpjpe']:5.1f}  {res['mean_pa_mpjpe']:8.1f}")
     if args.json:
-        from mjxrestore.outputs import atomic_write_text
-
         atomic_write_text(args.json, json.dumps({k: v for k, v in res.items() if k != "rollout"},
                                                 indent=2))
     return 0
@@ -337,9 +334,6 @@ def cmd_eval_policy(args) -> int:
 
 def cmd_adapt(args) -> int:
     from mjxrestore.adaptation import adapt
-    from mjxrestore.motion.io import load_clip
-    from mjxrestore.outputs import CLIP_KINDS, POLICY_KINDS, OutputError, check_file
-    from mjxrestore.stopping import Stopped
 
     inputs = [args.clip, args.policy]
     check_file(args.out, inputs, args.force, CLIP_KINDS, "motion file")
@@ -408,9 +402,7 @@ def _video_inputs(args) -> list:
 
 
 def cmd_restore(args) -> int:
-    from mjxrestore.outputs import check_folder
     from mjxrestore.pipeline import restore
-    from mjxrestore.stopping import Stopped
 
     check_folder(args.out, _video_inputs(args), args.force, writes=RESTORE_FILES)
     cfg = _load_cfg(args)
@@ -447,7 +439,6 @@ def cmd_restore(args) -> int:
 
 
 def cmd_restore_many(args) -> int:
-    from mjxrestore.outputs import check_folder
     from mjxrestore.pipeline import restore_many
 
     # Overrides (key=value) may follow the inputs directly: both are positional (those after an
@@ -494,7 +485,6 @@ def cmd_restore_many(args) -> int:
 
 
 def cmd_correct(args) -> int:
-    from mjxrestore.outputs import check_folder
     from mjxrestore.pipeline import correct_only
 
     if args.masks is None and args.keypoints is None:
@@ -549,7 +539,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjxrestore", description="Physically plausible human motion from video capture.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    from mjxrestore import __version__
 
     parser.add_argument("--version", action="version", version=f"mjxrestore {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -763,8 +752,6 @@ COMPILING_COMMANDS = ("benchmark", "pretrain", "eval-policy", "adapt", "train-in
 
 
 def _compile_cache() -> None:
-    from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache
-
     try:
         enable_compilation_cache()
     except OSError as e:  # an unwritable cache directory costs speed, not the run
@@ -793,11 +780,6 @@ def os_error_line(e: OSError) -> str:
 
 
 def main(argv=None) -> int:
-    import contextlib
-    import signal
-
-    from mjxrestore import outputs, stopping
-
     parser = build_parser()
     # Overrides may come after options (`restore clip --out o adapt.num_envs=8`); argparse leaves
     # such trailing positionals unparsed, so they are added to the command's overrides here.
@@ -807,8 +789,6 @@ def main(argv=None) -> int:
             args.overrides = list(args.overrides) + extra
         else:
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    from mjxrestore.config import ConfigError
-    from mjxrestore.motion.clip import ClipError
 
     if args.command in COMPILING_COMMANDS:
         _compile_cache()
@@ -843,9 +823,9 @@ def main(argv=None) -> int:
         print(f"{who}: interrupted (Ctrl-C): files written before are kept whole (every write "
               f"is a temporary file renamed when complete)", file=sys.stderr)
         return 130
-    # Bad input (ClipError is a ValueError; `correct` raises ValueError naming the clip and
-    # field, e.g. a camera missing): the message, not a traceback.
-    except (ClipError, ConfigError, ValueError) as e:
+    # Bad input (ClipError, ConfigError and OutputError are ValueErrors; `correct` raises
+    # ValueError naming the clip and field, e.g. a camera missing): the message, not a traceback.
+    except ValueError as e:
         outputs.remove_created()
         print(f"{who}: error: {e}", file=sys.stderr)
         return 2

@@ -17,6 +17,8 @@ import os
 import pathlib
 from collections.abc import Mapping
 
+import jax
+
 ENV_VAR = "MJXRESTORE_JAX_CACHE"
 
 
@@ -35,8 +37,6 @@ def enable_compilation_cache(path: str | None = None) -> str | None:
 
     `path` None takes `default_cache_dir()`. Programs that compile in under a second are not
     stored (the cache would fill with small ones)."""
-    import jax
-
     configured = jax.config.jax_compilation_cache_dir
     if configured:
         return configured

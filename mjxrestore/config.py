@@ -33,6 +33,7 @@ from mjxrestore.adaptation.config import AdaptConfig
 from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
 from mjxrestore.env.config import EnvConfig
 from mjxrestore.humanoid.mjcf import HumanoidConfig
+from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl.config import AMPConfig, PPOConfig, TrainConfig
 
 REPO_CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
@@ -188,8 +189,6 @@ def to_yaml(cfg) -> str:
 
 def save_config(cfg, run_dir: str | os.PathLike, name: str = "config.yaml") -> pathlib.Path:
     """Write the resolved config next to a run's outputs (atomic)."""
-    from mjxrestore.outputs import atomic_write_text
-
     path = pathlib.Path(run_dir) / name
     atomic_write_text(str(path), to_yaml(cfg))
     return path

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
@@ -157,8 +158,6 @@ def claim_run_dir(run_dir, resume: bool, force: bool, files: Callable[[pathlib.P
     lists its files) is refused unless `resume` (`key`=true: go on with it) or `force` (those
     files are deleted first); else a new run would append to the old logs, overwrite its
     config and then fail on its checkpoints."""
-    import shutil
-
     old = files(pathlib.Path(run_dir))
     if not old or resume:
         return

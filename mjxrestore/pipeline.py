@@ -16,7 +16,17 @@ import re
 
 import numpy as np
 
-from mjxrestore.motion.clip import Clip
+from mjxrestore import __version__, adaptation, stopping
+from mjxrestore.adaptation.plan import plan_batches
+from mjxrestore.adaptation.settings import (DEFAULT_POLICY, adaptation_settings, resolve_policy,
+                                            validate_clip)
+from mjxrestore.adaptation.windows import window_frames
+from mjxrestore.config import load_config, save_config
+from mjxrestore.correction import correct_with_report
+from mjxrestore.metrics.physical import as_smpl_model, clip_physical_metrics
+from mjxrestore.motion.clip import Clip, ClipError
+from mjxrestore.motion.io import load_clip
+from mjxrestore.motion.support import elevated_notice, elevated_spans, in_seconds
 from mjxrestore.outputs import atomic_write_text
 
 
@@ -36,8 +46,6 @@ def physical_summary(clip: Clip, smpl_model=None) -> dict:
     """Ground penetration, floating, foot skate (mm) and self-penetration of a clip, with
     `surface`: "capsules" (the body proxy, default) or "smpl_mesh" (the clip's skinned mesh when
     `smpl_model`, an SMPLModel or model file path, is given); see mjxrestore.metrics.physical."""
-    from mjxrestore.metrics.physical import clip_physical_metrics
-
     return clip_physical_metrics(clip, smpl_model)
 
 
@@ -59,10 +67,6 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
       smpl_model: optional SMPL / SMPL-H model file (or SMPLModel): the summary's physical metrics
         then measure the skinned mesh instead of the capsule proxy (read before any work).
     """
-    from mjxrestore.adaptation import adapt
-    from mjxrestore.metrics.physical import as_smpl_model
-    from mjxrestore.motion.io import load_clip
-
     model = None if smpl_model is None else as_smpl_model(smpl_model)
 
     clip = (clip_or_path if isinstance(clip_or_path, Clip)
@@ -76,7 +80,7 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
     elif progress:
         print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
     elevated = _elevated(source, "restore", progress)
-    res = adapt(clip, policy=policy, config=config, progress=progress)
+    res = adaptation.adapt(clip, policy=policy, config=config, progress=progress)
     summary = _adapt_summary(source.name, source, clip, res, model, elevated, correction)
     if corrected:  # the motion adaptation started from
         summary["physical_corrected"] = physical_summary(clip, model)
@@ -88,8 +92,6 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
 def _elevated(clip: Clip, who: str, progress: bool) -> list[list[float]]:
     """The input's spans the floor cannot carry (`motion.support`), in seconds for the summary;
     the user is told of them when there are any."""
-    from mjxrestore.motion.support import elevated_notice, elevated_spans, in_seconds
-
     spans = elevated_spans(clip)
     if spans and progress:
         print(elevated_notice(clip, spans, who), flush=True)
@@ -151,9 +153,6 @@ SUMMARY_UNITS = {
 def run_record(policy, config) -> dict:
     """What a restore summary records of its run: the package version, the policy it started
     from (a path, or the shipped default's), the config file written beside it and the units."""
-    from mjxrestore import __version__
-    from mjxrestore.adaptation.settings import DEFAULT_POLICY
-
     if config is not None and not policy:
         policy = config.adapt.policy or None
     if not isinstance(policy, (str, os.PathLike, type(None))):
@@ -166,8 +165,6 @@ def run_record(policy, config) -> dict:
 def _write_restored(out_dir, clip: Clip, summary: dict, config=None) -> dict:
     """restored.npz, restored.bvh, config.yaml (the resolved config, when given) and
     summary.json (written last: it marks the clip done) in `out_dir`; returns their paths."""
-    from mjxrestore.config import load_config, save_config
-
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"npz": clip.save(out / "restored.npz"), "bvh": clip.save(out / "restored.bvh"),
@@ -186,8 +183,6 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
     of other suffixes, and a .txt that is prose, not JSON (a licence, a readme). A file that
     claims to be motion and fails to load is an error of the run (`restore_many`), not left
     out. A missing path or an empty folder is an error naming it."""
-    from mjxrestore.motion.clip import ClipError
-
     found = []
     for item in inputs:
         path = pathlib.Path(item)
@@ -257,16 +252,6 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     Returns:
       one Restored per clip adapted in this call (skipped clips have none).
     """
-    from mjxrestore.adaptation import adapt_many
-    from mjxrestore.adaptation.plan import plan_batches
-    from mjxrestore.adaptation.settings import adaptation_settings, resolve_policy, validate_clip
-    from mjxrestore.adaptation.windows import window_frames
-    from mjxrestore.config import load_config
-    from mjxrestore import stopping
-    from mjxrestore.metrics.physical import as_smpl_model
-    from mjxrestore.motion.clip import ClipError
-    from mjxrestore.motion.io import load_clip
-
     cfg = config or load_config()
     model = None if smpl_model is None else as_smpl_model(smpl_model)
     clips, files, bad = [], [], []
@@ -343,7 +328,7 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     calls = []
     try:
         for b, g in plan:
-            got = adapt_many([clips[i] for i in g], policy=start, config=cfg,
+            got = adaptation.adapt_many([clips[i] for i in g], policy=start, config=cfg,
                              progress=progress, slots=slots, where="restore-many",
                              on_result=lambda j, res, g=g: keep(g[j], res),
                              pad_to=b.padded_to, min_slots=b.slots)
@@ -396,8 +381,6 @@ def _unique(names: list[str]) -> list[str]:
 
 def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who: str):
     """MCM on one clip with the config's `correct` section: (clip, summary of what it did)."""
-    from mjxrestore.correction import correct_with_report
-
     clip, report = correct_with_report(clip, masks=masks, keypoints=keypoints, camera=camera,
                                        model=model,
                                        config=None if config is None else config.correct)
@@ -425,9 +408,6 @@ def correct_only(clip_or_path, masks=None, keypoints=None, camera=None, model=No
     repaired, physical metrics before and after) to `out_dir` when given. Returns (clip,
     summary, files). Needs masks or keypoints (a ValueError names what is missing).
     `load_options`: keyword arguments of `load_clip` for a file, as for `restore`."""
-    from mjxrestore.metrics.physical import as_smpl_model
-    from mjxrestore.motion.io import load_clip
-
     if masks is None and keypoints is None:
         raise ValueError("correct: neither masks nor keypoints given: nothing to check the clip "
                          "against (pass --masks and/or --keypoints)")

@@ -5,9 +5,11 @@ Imports at module level (including those under `if` / `try`, not under `if TYPE_
 the graph that must stay acyclic; importing `a.b.c` counts as importing the packages `a` and
 `a.b` too (their `__init__` runs first). Imports inside functions are a second graph: with them,
 no cycle may pass through the modules issue 39 freed (`FIXED`); the cycles that remain run
-through the `adaptation` and `correction` packages, whose `__init__` imports their whole machinery
-(they re-export `adapt` and `correct`), and through `mjxrestore` / `pipeline`. `python tests/test_import_graph.py`
-prints them.
+through the `adaptation` package, whose `__init__` imports its machinery (it re-exports `adapt`)
+while `mjxrestore.config` imports its `AdaptConfig`, and through `mjxrestore` / `pipeline` (the
+top-level functions import their modules when called). Imports inside functions are only those
+(`LOCAL_IMPORTS`), the command line's and the top-level functions'. `python
+tests/test_import_graph.py` prints the cycles.
 """
 
 from __future__ import annotations
@@ -22,6 +24,20 @@ FIXED = ("mjxrestore.config", "mjxrestore.outputs", "mjxrestore.rl", "mjxrestore
          "mjxrestore.motion")
 # Packages whose `__init__` imports their machinery (issue 39, item 4): left out of that check.
 REEXPORTING_PACKAGES = ("mjxrestore.adaptation", "mjxrestore.correction")
+# The package's modules imported inside functions, outside the command line (which imports a
+# command's modules when it runs, so that `--help` and `info` stay fast) and the top-level
+# functions of `mjxrestore/__init__` (which keep `import mjxrestore` at the cost of JAX and
+# MuJoCo): the config imports the adaptation package, whose modules need the config; and what
+# `import mjxrestore` imports leaves the motion formats and processing, which import jaxlie and
+# Flax, to the first file read or written.
+LOCAL_IMPORTS = {
+    "mjxrestore.adaptation.core": {"mjxrestore.config"},
+    "mjxrestore.rl.evaluate": {"mjxrestore.config"},
+    "mjxrestore.rl.export": {"mjxrestore.config"},
+    "mjxrestore.motion.export": {"mjxrestore.motion.formats", "mjxrestore.motion.formats.bvh",
+                                 "mjxrestore.motion.formats.smpl"},
+    "mjxrestore.motion.io": {"mjxrestore.motion.processing", "mjxrestore.motion.support"},
+}
 
 
 def module_files() -> dict[str, pathlib.Path]:
@@ -168,6 +184,13 @@ def test_no_import_cycle_through_the_fixed_modules():
              for m, targets in _union(top, inner).items()
              if not _under(m, REEXPORTING_PACKAGES)}
     assert [c for c in cycles(graph) if any(_under(m, FIXED) for m in c)] == []
+
+
+def test_imports_inside_functions_are_the_known_ones():
+    """Every other import of the package's modules is at module top (issue 39, item 4)."""
+    _, inner = import_graphs()
+    local = {m: t for m, t in inner.items() if t and m not in ("mjxrestore", "mjxrestore.cli")}
+    assert local == LOCAL_IMPORTS
 
 
 if __name__ == "__main__":  # the cycles that remain, for a report

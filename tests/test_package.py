@@ -22,10 +22,8 @@ def test_adapt_and_correct_are_plain_functions_beside_their_packages(monkeypatch
     assert type(mjxrestore.adaptation) is type(inspect) is type(mjxrestore.correction)
 
     # The top-level functions call the packages' ones.
-    import mjxrestore.adaptation.core
-
     calls = []
-    monkeypatch.setattr(mjxrestore.adaptation.core, "adapt",
+    monkeypatch.setattr(mjxrestore.adaptation, "adapt",
                         lambda *a, **k: calls.append(("adapt", a, k)))
     monkeypatch.setattr(mjxrestore.correction, "correct",
                         lambda *a, **k: calls.append(("correct", a, k)))

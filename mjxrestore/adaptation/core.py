@@ -92,6 +92,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     window's exit (what one waits for the clip; the windows' own times overlap when they share
     the call), tracked_fraction their length-weighted mean, `windows` their own results.
     """
+    # local: cycle mjxrestore.config -> this package (its __init__ re-exports adapt from here)
     from mjxrestore.config import load_config
 
     cfg = config or load_config()

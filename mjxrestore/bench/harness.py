@@ -27,10 +27,17 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
+from mjxrestore import metrics as M
 from mjxrestore import stopping
 from mjxrestore.bench.stages import resolve_stage
 from mjxrestore.bench.table import aggregate, to_csv, to_markdown
+from mjxrestore.degrade import degrade as degrade_clip
+from mjxrestore.degrade import preset
+from mjxrestore.metrics.camera import world_to_camera
+from mjxrestore.metrics.physical import SURFACE_CAPSULES, SURFACE_MESH, as_smpl_model, smpl_surface
 from mjxrestore.motion.clip import Clip, ClipError
+from mjxrestore.motion.io import detect_format, load_clip
+from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.outputs import atomic_savez, atomic_write_text
 
 MOTIONS_DIR = pathlib.Path(__file__).resolve().parents[1] / "data" / "motions"
@@ -40,8 +47,6 @@ CLEAN_ROW, INPUT_ROW = "clean", "input"
 
 def shipped_clips() -> list[str]:
     """Paths of every motion file shipped in mjxrestore/data/motions (DeepMimic and CMU)."""
-    from mjxrestore.motion.io import detect_format
-
     out = []
     for p in sorted(MOTIONS_DIR.rglob("*")):
         if p.is_file() and p.suffix.lower() in (".bvh", ".txt", ".json", ".npz"):
@@ -62,10 +67,6 @@ def row_name(stage: str) -> str:
 
 def _clip_metrics(pred_root, pred_local, gt_root, gt_local, mask, keypoints, masks, K, Rc, t,
                   vertices=None, surface=None):
-    from mjxrestore import metrics as M
-    from mjxrestore.metrics.camera import world_to_camera
-    from mjxrestore.motion.kinematics import forward_kinematics
-
     pp, pr = forward_kinematics(pred_root, pred_local)
     gp, gr = forward_kinematics(gt_root, gt_local)
     out = dict(M.world_metrics(pp, gp, mask))
@@ -121,8 +122,6 @@ def evaluate(pred: Clip, clean: Clip, video: dict, bucket: int = 64, smpl_model=
               _pad(video["masks"], n), np.asarray(video["cam_K"]), _pad(video["cam_R"], n),
               _pad(video["cam_t"], n)]
     if smpl_model is not None:
-        from mjxrestore.metrics.physical import as_smpl_model, smpl_surface
-
         model = as_smpl_model(smpl_model)
         betas = pred.betas if pred.betas is not None else clean.betas
         betas = None if betas is None else np.asarray(betas)
@@ -190,10 +189,6 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
         adapt settings and policy of `ptm`, the correction settings and model of `mcm`); None =
         each stage's defaults.
     """
-    from mjxrestore.degrade import degrade as degrade_clip, preset
-    from mjxrestore.metrics.physical import SURFACE_CAPSULES, SURFACE_MESH, as_smpl_model
-    from mjxrestore.motion.io import load_clip
-
     cfg = preset(degrade)
     stages = list(stages)
     if not stages:

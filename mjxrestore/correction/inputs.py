@@ -34,6 +34,7 @@ import re
 from typing import NamedTuple
 
 import numpy as np
+from PIL import Image
 
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.formats.smpl import CAMERA_TO_WORLD
@@ -93,8 +94,6 @@ def _check_frames(source, field, n, num_frames):
 
 
 def _read_image_mask(path: str) -> np.ndarray:
-    from PIL import Image
-
     try:
         with Image.open(path) as im:
             if im.mode in ("1", "P", "I", "I;16"):

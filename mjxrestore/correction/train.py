@@ -33,7 +33,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import orbax.checkpoint as ocp
+from flax import serialization
 
+from mjxrestore.config import load_config, save_config
 from mjxrestore.correction import diffusion as D
 from mjxrestore.correction import features as F
 from mjxrestore.correction.config import CorrectConfig, InbetweenConfig
@@ -43,9 +46,12 @@ from mjxrestore.correction.masks import render_crops, view_directions
 from mjxrestore.correction.model import Denoiser
 from mjxrestore.degrade import video
 from mjxrestore.motion import rotations as R
+from mjxrestore.motion.io import load_clip
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion.library import bucket_length
+from mjxrestore.motion.processing import mirror as mirror_clip
 from mjxrestore.motion.processing import resample
+from mjxrestore.outputs import claim_run_dir
 from mjxrestore.stopping import GracefulStop, note_early_stop
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -117,9 +123,6 @@ def load_training_clips(patterns: Sequence[str], fps: float, mirror: bool,
                         speeds: Sequence[float] = (1.0,), holdout: Sequence[str] = ()):
     """Clips at `fps`, on the floor, at each playback speed of `speeds` (`at_speeds`), plus their
     mirror images when `mirror`; files named in `holdout` left out (`training_files`)."""
-    from mjxrestore.motion.io import load_clip
-    from mjxrestore.motion.processing import mirror as mirror_clip
-
     clips = at_speeds([load_clip(f, fps=fps, ground_align=True)
                        for f in training_files(patterns, holdout)], fps, speeds)
     return clips + ([mirror_clip(c) for c in clips] if mirror else [])
@@ -272,8 +275,6 @@ def init_params(cfg: InbetweenConfig, rng):
 def load_mask_encoder(params, path: str):
     """Replace the mask encoder's parameters with a flax msgpack file of the same structure (as
     written by `flax.serialization.to_bytes(params['params']['mask_encoder'])`)."""
-    from flax import serialization
-
     target = params["params"]["mask_encoder"]
     try:
         with open(path, "rb") as f:
@@ -386,8 +387,6 @@ def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
     state = TrainState(jnp.int32(0), params, ema, make_optimizer(cfg).init(params))
     manager = None
     if out_dir is not None:
-        import orbax.checkpoint as ocp
-
         ckpt_dir = pathlib.Path(out_dir).resolve() / "checkpoints"
         manager = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(
             max_to_keep=cfg.keep_checkpoints))
@@ -450,9 +449,6 @@ def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[s
 
     As `pretrain` does: an out_dir that holds a run is refused before anything compiles unless
     `resume=true` (go on from its checkpoints) or `force` (its run is deleted first)."""
-    from mjxrestore.config import load_config, save_config
-    from mjxrestore.outputs import claim_run_dir
-
     run = load_config(*config_files, overrides=list(overrides), schema=InbetweenRunConfig)
     claim_run_dir(run.out_dir, run.resume, force,
                   lambda d: [d / n for n in INBETWEEN_RUN_FILES if (d / n).exists()], "resume")

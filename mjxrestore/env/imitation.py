@@ -164,7 +164,7 @@ def resolve_impl(impl: str) -> str:
         return impl
     if jax.default_backend() == "gpu":
         try:
-            from mujoco.mjx import warp as mjx_warp
+            from mujoco.mjx import warp as mjx_warp  # optional: MuJoCo Warp (the `warp` extra)
 
             if getattr(mjx_warp, "WARP_INSTALLED", False):
                 return "warp"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 
@@ -22,6 +23,7 @@ import mujoco
 import numpy as np
 
 from mjxrestore.humanoid import contacts
+from mjxrestore.humanoid.mjx_import import mjx as _mjx
 from mjxrestore.humanoid.skeleton import (FEET, GAIN_GROUPS, JOINT_GROUP, JOINT_INDEX, JOINT_NAMES,
                                           MASSES, MJCF_ORDER, PARENTS, RADII, SOLE_BELOW_ANKLE,
                                           Skeleton, children)
@@ -404,14 +406,12 @@ def build_model(cfg: HumanoidConfig | None = None, skeleton: Skeleton | None = N
 def put_model(mj_model: mujoco.MjModel, impl: str = "jax"):
     """The MJX model on the default device. impl "jax" (any backend) or "warp" (NVIDIA GPUs, needs
     the warp-lang and mujoco_warp packages)."""
-    from mjxrestore.humanoid.mjx_import import mjx as _mjx
-
     mjx = _mjx()
 
     if impl not in ("jax", "warp"):
         raise ValueError(f"put_model: impl must be 'jax' or 'warp', got {impl!r}")
     if impl == "warp":
-        from mujoco.mjx import warp as mjx_warp
+        from mujoco.mjx import warp as mjx_warp  # optional: MuJoCo Warp (the `warp` extra)
         if not getattr(mjx_warp, "WARP_INSTALLED", False):
             raise ImportError("put_model: impl='warp' needs the warp-lang and mujoco_warp packages "
                               "(pip install warp-lang mujoco-warp), which are not installed; "
@@ -428,9 +428,7 @@ def _quiet_kernel_loads() -> None:
     at the first step of an MJX-Warp program, a screen of noise before any progress line) at its
     default level, INFO. Raise Warp's level to WARNING, unless it was set to something else
     already or MJXRESTORE_WARP_LOG=info asks to keep those lines; warnings and errors still show."""
-    import os
-
-    import warp
+    import warp  # optional (the `warp` extra): only called after put_model(impl="warp")
 
     if os.environ.get("MJXRESTORE_WARP_LOG", "").strip().lower() == "info":
         return
@@ -443,7 +441,7 @@ def _quiet_solver_warnings(model):
     the iteration limit. Our humanoid runs few solver iterations on purpose (humanoid.iterations),
     so at thousands of worlds that would flood the output and slow the kernels; buffer overflows
     (contacts, constraint rows) still warn."""
-    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType  # optional: warp
 
     impl_opt = getattr(model.opt, "_impl", None)
     if impl_opt is None or not hasattr(impl_opt, "warn_overflow"):

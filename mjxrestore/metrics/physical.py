@@ -24,9 +24,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxrestore.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS, Skeleton, children
+from mjxrestore.humanoid.skeleton import (JOINT_INDEX, NUM_JOINTS, PARENTS, SMPL_TO_WORLD,
+                                          Skeleton, children)
+from mjxrestore.humanoid.smpl_model import SMPLModel, SMPLModelError
 from mjxrestore.metrics import body
 from mjxrestore.metrics._util import MM, frame_mask, masked_mean
+from mjxrestore.metrics.host import to_host
+from mjxrestore.motion.kinematics import forward_kinematics
 
 SURFACE_CAPSULES = "capsules"
 SURFACE_MESH = "smpl_mesh"
@@ -247,8 +251,6 @@ class MeshSurface(NamedTuple):
 
 def as_smpl_model(model):
     """An `SMPLModel` from a model object or a model file path (.npz / .pkl)."""
-    from mjxrestore.humanoid.smpl_model import SMPLModel
-
     if isinstance(model, SMPLModel):
         return model
     if isinstance(model, (str, os.PathLike)):
@@ -281,9 +283,6 @@ def smpl_surface(model, betas=None, min_bones: int = 3, sole_band: float = SOLE_
       rest_margin: a (vertex, capsule) pair that is inside or within this distance of the capsule
         at rest is not tested (the inscribed proxy overlaps flesh there; the rest pose has SP 0).
     """
-    from mjxrestore.humanoid.skeleton import SMPL_TO_WORLD
-    from mjxrestore.humanoid.smpl_model import SMPLModelError
-
     model = as_smpl_model(model)
     X = model.shaped_vertices_model(betas) @ SMPL_TO_WORLD.T  # [V, 3] rest pose, our frame
     Jr, W = model.J_regressor, model.weights
@@ -464,9 +463,6 @@ def clip_physical_metrics(clip, smpl_model=None, floor: float = 0.0,
     `SMPLModel` or a model file path) the clip's skinned mesh at its own betas (mean shape when it
     has none): `SMPLModel.vertices(clip.local_rot, clip.root_pos, clip.betas)`.
     """
-    from mjxrestore.metrics.host import to_host
-    from mjxrestore.motion.kinematics import forward_kinematics
-
     kw = dict(floor=floor, float_threshold=float_threshold, contact_threshold=contact_threshold)
     if smpl_model is None:
         pos, rot = forward_kinematics(jnp.asarray(clip.root_pos), jnp.asarray(clip.local_rot))

@@ -23,7 +23,9 @@ def save_amass(clip: Clip, path, model=None, gender=None) -> str:
     The SMPL pelvis J0 (trans = pelvis - J0) comes from `model` at the clip's betas when given,
     else the mean-shape value, exactly as `load_amass` assumes when reading.
     """
-    from mjxrestore.motion.formats.smpl import clip_to_smpl  # local: formats import processing
+    # local (as in `_save_bvh`): `import mjxrestore` imports this module (motion/__init__), and
+    # the formats import jaxlie and with it Flax (0.3 s, +15 % on its import time)
+    from mjxrestore.motion.formats.smpl import clip_to_smpl
 
     path = os.fspath(path)
     if not path.endswith(".npz"):
@@ -58,7 +60,7 @@ def save_any(clip: Clip, path, **kw) -> str:
 
 
 def _save_bvh(clip: Clip, path, **kw) -> str:
-    from mjxrestore.motion.formats.bvh import save_bvh  # local: the motion package imports export
+    from mjxrestore.motion.formats.bvh import save_bvh  # local: import time, see save_amass
 
     save_bvh(clip, path, **kw)
     return path

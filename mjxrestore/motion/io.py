@@ -21,6 +21,7 @@ import zipfile
 
 import numpy as np
 
+from mjxrestore.humanoid.skeleton import PARENTS, REST_OFFSETS
 from mjxrestore.motion.clip import Clip, ClipError
 
 FORMATS = ("clip", "amass", "gvhmr", "tram", "bvh", "deepmimic")
@@ -134,14 +135,14 @@ def load_clip(path: str | os.PathLike, format: str | None = None, fps: float | N
         if fps:  # readers resample themselves (once, before their own ground alignment)
             fmt = {**fmt, "fps": fps}
         clip = reader(path, **fmt)
+    # local: `import mjxrestore` imports this module, and processing imports jaxlie and with it
+    # Flax (0.3 s, +15 % on its import time); the readers import it anyway
+    from mjxrestore.motion import processing
+
     if fps and abs(clip.fps - fps) > 1e-9:
-        from mjxrestore.motion.processing import resample
-
-        clip = resample(clip, fps)
+        clip = processing.resample(clip, fps)
     if ground_align:
-        from mjxrestore.motion.processing import ground_align as _ground_align
-
-        clip = _ground_align(clip)
+        clip = processing.ground_align(clip)
     meta = dict(clip.meta)
     meta.setdefault("name", os.path.splitext(os.path.basename(path))[0])
     meta.setdefault("source", path)
@@ -152,7 +153,7 @@ def load_clip(path: str | os.PathLike, format: str | None = None, fps: float | N
 def clip_summary(clip: Clip) -> dict:
     """What `mjxrestore info` prints: sizes, root path length, lowest sole height, finiteness,
     and the spans the floor cannot carry (`motion.support`)."""
-    from mjxrestore.humanoid.skeleton import PARENTS, REST_OFFSETS
+    # local: import time, as in `load_clip`
     from mjxrestore.motion.processing import lowest_sole_height, np_joint_positions
     from mjxrestore.motion.support import in_seconds, off_floor_spans
 

@@ -19,6 +19,7 @@ from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.kinematics import clip_kinematics
+from mjxrestore.motion.processing import resample
 
 
 class Frame(NamedTuple):
@@ -84,7 +85,6 @@ def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int =
     if not clips:
         raise ValueError("build_library: no clips given")
     fps = float(fps or clips[0].fps)
-    from mjxrestore.motion.processing import resample  # local: processing imports library-free code
 
     prepared = [c if abs(c.fps - fps) < 1e-9 else resample(c, fps) for c in clips]
     kin = [jax.tree_util.tree_map(np.asarray, clip_kinematics(c, offsets)) for c in prepared]

@@ -26,6 +26,7 @@ import numpy as np
 
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion.clip import Clip, ClipError
+from mjxrestore.motion.processing import np_joint_positions
 
 UPRIGHT_COS = np.cos(np.radians(45.0))  # trunk within 45 degrees of vertical
 NEAR_FLOOR_M = 0.8      # every joint below this: lying, crawling, sitting on the floor
@@ -119,8 +120,6 @@ def check_clip(clip: Clip, source: str, grounded: bool = True, hint: str = "",
     `floor_if_lying`: heights are checked (grounded) only for a body that lies throughout - where
     only the floor tells a body lying on it from one read with the wrong up axis - so that an
     upright file whose translation does not stand it on z = 0 still imports."""
-    from mjxrestore.motion.processing import np_joint_positions
-
     pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
                              S.REST_OFFSETS)
     if floor_if_lying:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
+from mjxrestore.motion.processing import np_joint_positions
 
 CLEARANCE_M = 0.3      # every joint centre this far above the floor: nothing of the body on it
 MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by something, not a jump
@@ -23,8 +24,6 @@ MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by somethi
 
 def lowest_joint_height(clip) -> np.ndarray:
     """Per-frame height [T] (m) of the clip's lowest joint centre above the floor (z = 0)."""
-    from mjxrestore.motion.processing import np_joint_positions
-
     pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), REST_OFFSETS)
     return pos[..., 2].min(axis=-1)
 

@@ -19,6 +19,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.env.observation import body_state
 from mjxrestore.metrics.imitation import imitation_metrics
 from mjxrestore.motion.clip_set import load_training_clips
+from mjxrestore.motion.library import build_library
 from mjxrestore.rl.export import Inference, PolicyParams, load_policy_export, trained_humanoid
 
 
@@ -110,8 +111,8 @@ def export_eval_setup(path, clip_paths=None, cfg=None, humanoid_from_policy: boo
     control rate from its header, and, with `humanoid_from_policy`, the humanoid it was trained
     on (contact mode, gains, limits), so the figures match the training run's evaluation;
     otherwise `cfg.humanoid`."""
+    # local: cycle mjxrestore.config -> adaptation (its __init__) -> adaptation.programs -> here
     from mjxrestore.config import load_config
-    from mjxrestore.motion.library import build_library
 
     export = load_policy_export(path)
     header = export.header

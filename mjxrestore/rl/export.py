@@ -180,7 +180,8 @@ def make_policy(export: PolicyExport, deterministic: bool = True) -> Callable:
 def policy_header(trainer: Trainer, cfg, iteration: int) -> PolicyHeader:
     """The header of a trainer's export: the iteration, its sizes and the resolved root config
     it was trained (or adapted) with."""
-    from mjxrestore.config import to_dict  # local: the config imports the adapt package
+    # local: cycle mjxrestore.config -> adaptation (its __init__) -> adaptation.settings -> here
+    from mjxrestore.config import to_dict
 
     st = trainer.env_params.static
     return PolicyHeader(int(iteration), st.observation_size, st.action_size, to_dict(cfg))

@@ -22,24 +22,25 @@ from typing import Any
 
 import jax
 import numpy as np
+from tensorboardX import SummaryWriter
 
+from mjxrestore.config import expand_grid, load_config, load_sweep_file, save_config
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip_set import load_training_clips
-from mjxrestore.outputs import atomic_write_text
+from mjxrestore.motion.library import build_library
+from mjxrestore.outputs import atomic_write_text, claim_run_dir
 from mjxrestore.rl import sampling
 from mjxrestore.rl import sweep as SW
 from mjxrestore.rl.checkpoint import Checkpointer
 from mjxrestore.rl.export import PolicyExport, export_policy, policy_header, save_policy
 from mjxrestore.rl.trainer import Trainer, make_mesh
-from mjxrestore.stopping import GracefulStop, note_early_stop
+from mjxrestore.stopping import GracefulStop, early_stops, note_early_stop
 
 
 def build(cfg, clips=None, copies: int = 1):
     """(Trainer, clips) for a root config; `copies`: trainings vmapped in one program (sizes
     MuJoCo Warp's contact buffer, `E.make_params`)."""
-    from mjxrestore.motion.library import build_library
-
     clips = clips if clips is not None else load_training_clips(cfg)
     lib = build_library(clips, fps=cfg.env.control_hz,
                         weights=sampling.base_weights([c.duration for c in clips],
@@ -85,8 +86,6 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     metrics.jsonl, TensorBoard events (tb/), policy.msgpack (+ .json header). With
     `train.vmap_seeds > 1` see `pretrain_many` (one policy per seed, the best as policy.msgpack).
     """
-    from mjxrestore.config import save_config  # local: the config imports the adapt package
-
     if cfg.train.vmap_seeds > 1:  # several seeds in one program: policy.msgpack is the best
         return pretrain_many([cfg], clips, progress)[0]
     if cfg.train.distributed:
@@ -228,8 +227,6 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
     point's best seed by `train.vmap_select`. A sweep adds run_dir/sweep.json. Returns each
     point's policy.msgpack path.
     """
-    from mjxrestore.config import save_config  # local: the config imports the adapt package
-
     cfgs = list(cfgs)
     base, tc = cfgs[0], cfgs[0].train
     labels = [list(x) for x in labels] if labels is not None else [[] for _ in cfgs]
@@ -366,10 +363,6 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
     policy path of every point. A run_dir that holds a run is refused before anything compiles
     unless train.resume=true or `force` (`outputs.claim_run_dir`).
     A run stopped by a signal ends the sweep (`stopping.note_early_stop`)."""
-    from mjxrestore.config import expand_grid, load_config, load_sweep_file
-    from mjxrestore.outputs import claim_run_dir
-    from mjxrestore.stopping import early_stops
-
     runs = load_sweep_file(sweep_file) if sweep_file else [[]]
     points = [r + o for r in runs for o in expand_grid(overrides)]
     cfgs = [load_config(*config_files, overrides=p) for p in points]
@@ -396,8 +389,4 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
 
 
 def _tensorboard(path) -> Any:
-    try:
-        from tensorboardX import SummaryWriter
-    except ImportError:  # pragma: no cover - tensorboardX is a dependency
-        return None
     return SummaryWriter(str(path))

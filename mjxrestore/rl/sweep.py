@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjxrestore.config import to_dict
 from mjxrestore.env import imitation as E
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl.config import AMPHP, PPOHP, amp_hparams, ppo_hparams
@@ -60,8 +61,6 @@ def _flat(tree: dict, prefix: str = "") -> dict:
 def check_vmap_grid(cfgs: Sequence, labels: Sequence[str] | None = None) -> None:
     """Raise ValueError, naming the key, when grid points differ in anything one vmapped program
     cannot take as a traced argument (network sizes, env counts, unroll length, seeds, ...)."""
-    from mjxrestore.config import to_dict  # local: the config imports the adapt package
-
     allowed = sweepable_keys()
     base = _flat(to_dict(cfgs[0]))
     for i, cfg in enumerate(cfgs[1:], 1):

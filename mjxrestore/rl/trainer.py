@@ -37,6 +37,7 @@ from mjxrestore.rl import amp as A
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import replay as RB
 from mjxrestore.rl.config import AMPHP, PPOHP, AMPConfig, PPOConfig, amp_hparams, ppo_hparams
+from mjxrestore.rl.gae import gae
 from mjxrestore.rl.networks import (PPOParams, log_prob, make_discriminator,
                                     ppo_networks_from_config)
 from mjxrestore.rl.optim import get_learning_rate, make_optimizer, set_learning_rate
@@ -308,7 +309,6 @@ class Trainer:
         norm = functools.partial(self._normalize_obs, state.obs_stats, clip=obs_clip)
         final_values = self.nets.value_apply(state.params.value, norm(traj.final_obs))
         bootstrap = self.nets.value_apply(state.params.value, norm(env_state.obs))
-        from mjxrestore.rl.gae import gae  # local: keeps the import graph shallow
 
         adv, targets = gae(reward, traj.value, final_values, bootstrap, traj.terminated,
                            traj.truncated, hp.gamma, hp.gae_lambda)

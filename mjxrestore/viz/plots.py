@@ -10,13 +10,22 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 
+import jax
 import numpy as np
+
+from mjxrestore.metrics import body
+from mjxrestore.metrics import keypoints as kp
+from mjxrestore.metrics.body import SOLE_POINTS, lowest_point_height, sole_points
+from mjxrestore.motion.clip import Clip
+from mjxrestore.motion.kinematics import forward_kinematics
 
 DEFAULT_BAR_METRICS = ("wa_mpjpe", "w_mpjpe", "mpjpe", "pa_mpjpe", "accel", "oks", "mps", "gp",
                        "float", "fs", "sp")
 
 
 def _plt():
+    # Local: the Agg backend is chosen when a plot is drawn, not when this module is imported
+    # (importing it leaves a notebook's matplotlib backend alone).
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,8 +35,6 @@ def _plt():
 
 
 def _named(clips) -> dict:
-    from mjxrestore.motion.clip import Clip
-
     if isinstance(clips, Clip):
         return {clips.name: clips}
     clips = dict(clips)
@@ -68,9 +75,6 @@ def _shade(ax, flagged, fps: float, color="tab:red", label="flawed"):
 
 
 def _frame_scores(root_pos, local_rot, keypoints, masks, K, Rc, t):
-    from mjxrestore.metrics import body, keypoints as kp
-    from mjxrestore.motion.kinematics import forward_kinematics
-
     pos, rot = forward_kinematics(root_pos, local_rot)
     uv, _ = kp.project_coco(pos, rot, K, Rc, t)
     oks, has = kp.oks_per_frame(uv, keypoints)
@@ -82,8 +86,6 @@ def frame_scores(clip, keypoints, masks, cam_K, cam_R, cam_t) -> dict:
     """Per-frame OKS against 2D keypoints [T, 17, 3] and mask share (MPS) against masks [T, H, W]
     of a clip seen by the camera (K [3, 3], R [T, 3, 3], t [T, 3]); dict of numpy [T] arrays
     (`has_keypoints` marks frames with a visible keypoint; OKS is 0 elsewhere)."""
-    import jax
-
     oks, has, share = jax.device_get(jax.jit(_frame_scores)(
         clip.root_pos, clip.local_rot, keypoints, masks, cam_K, cam_R, cam_t))
     return dict(oks=np.asarray(oks), has_keypoints=np.asarray(has), mps=np.asarray(share))
@@ -121,10 +123,6 @@ def plot_feet(clips, path: str, threshold: float = 0.03, title: str | None = Non
     """Sole heights (heel and toe of both feet, `metrics.body.sole_points`) over time and, below,
     the frames where each sole point is in contact (height < `threshold` m), per clip."""
     plt = _plt()
-    import jax
-
-    from mjxrestore.metrics.body import SOLE_POINTS, sole_points
-    from mjxrestore.motion.kinematics import forward_kinematics
 
     clips = _named(clips)
     n = len(clips)
@@ -163,10 +161,6 @@ def plot_root_height(clips, path: str, title: str | None = None) -> str:
     """Pelvis height (solid) and the lowest body point's height (dashed: below 0 is ground
     penetration, well above 0 floating or flight) over time, clips overlaid."""
     plt = _plt()
-    import jax
-
-    from mjxrestore.metrics.body import lowest_point_height
-    from mjxrestore.motion.kinematics import forward_kinematics
 
     clips = _named(clips)
     fig, ax = plt.subplots(figsize=(10, 4))

@@ -25,7 +25,16 @@ import subprocess
 import sys
 import warnings
 
+import imageio_ffmpeg
+import jax
+import mujoco
 import numpy as np
+from PIL import Image, ImageDraw, ImageSequence
+
+from mjxrestore.humanoid.mjcf import build_model
+from mjxrestore.motion.clip import Clip
+from mjxrestore.motion.kinematics import to_qpos
+from mjxrestore.motion.processing import resample
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 _FILE_KINDS = {".mp4": "mp4", ".gif": "gif"}
@@ -99,14 +108,10 @@ def select_gl(backend: str | None = None) -> str:
             raise RenderError(f"render: MuJoCo already rendered with {platform!r}; cannot "
                                f"switch to {want!r} in this process")
         importlib.reload(ctx)
-    import mujoco  # noqa: F401 - first import reads MUJOCO_GL set above
-
     return want
 
 
 def _renderer(model, height: int, width: int):
-    import mujoco
-
     vis = model.vis.global_
     vis.offwidth, vis.offheight = max(vis.offwidth, width), max(vis.offheight, height)
     model.vis.headlight.ambient[:] = 0.3  # the model's own lights leave the camera side dark
@@ -155,10 +160,6 @@ def heading_deg(local_rot0) -> float:
 
 
 def _qpos(clip) -> np.ndarray:
-    import jax
-
-    from mjxrestore.motion.kinematics import to_qpos
-
     return np.asarray(jax.device_get(to_qpos(clip.root_pos, clip.local_rot)), np.float64)
 
 
@@ -170,8 +171,6 @@ def _hold_last(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
-    from PIL import Image, ImageDraw
-
     im = Image.fromarray(img)
     draw = ImageDraw.Draw(im)
     draw.rectangle([0, 0, 7 * len(text) + 8, 15], fill=(0, 0, 0))
@@ -199,9 +198,6 @@ def render_frames(clips, width: int = 480, height: int = 360, fps: float | None 
       backend: OpenGL backend ('egl', 'osmesa'); see `select_gl`.
       humanoid_config: `HumanoidConfig` for the model (default config).
     """
-    from mjxrestore.motion.clip import Clip
-    from mjxrestore.motion.processing import resample
-
     clips = [clips] if isinstance(clips, Clip) else list(clips)
     if not clips:
         raise ValueError("render: need at least one clip")
@@ -222,9 +218,6 @@ def render_frames(clips, width: int = 480, height: int = 360, fps: float | None 
     az = heading_deg(np.asarray(clips[0].local_rot[0, 0])) + 90.0 if azimuth is None else azimuth
 
     select_gl(backend)
-    import mujoco
-
-    from mjxrestore.humanoid.mjcf import build_model
 
     model = build_model(humanoid_config)
     data = mujoco.MjData(model)
@@ -290,8 +283,6 @@ def write_video(frames: np.ndarray, path: str, fps: float) -> str:
     tmp = os.path.join(os.path.dirname(path), f".tmp-{os.getpid()}-{os.path.basename(path)}")
     try:
         if kind == "mp4":
-            import imageio_ffmpeg
-
             frames = _even(frames)
             T, H, W, _ = frames.shape
             writer = imageio_ffmpeg.write_frames(tmp, (W, H), fps=fps, codec="libx264",
@@ -303,8 +294,6 @@ def write_video(frames: np.ndarray, path: str, fps: float) -> str:
                 writer.send(np.ascontiguousarray(f))
             writer.close()
         else:
-            from PIL import Image
-
             images = [Image.fromarray(f) for f in frames]
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                            duration=max(int(round(1000.0 / fps)), 20), loop=0, optimize=False)
@@ -321,14 +310,11 @@ def read_video(path: str) -> np.ndarray:
     if not os.path.exists(path):
         raise FileNotFoundError(f"render: {path}: no such file")
     if kind == "mp4":
-        import imageio_ffmpeg
-
         gen = imageio_ffmpeg.read_frames(path)
         with _spawning():
             meta = next(gen)
         W, H = meta["size"]
         return np.stack([np.frombuffer(b, np.uint8).reshape(H, W, 3) for b in gen])
-    from PIL import Image, ImageSequence
 
     with Image.open(path) as im:
         return np.stack([np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)])
@@ -342,7 +328,6 @@ def render_video(clips, path: str, width: int = 480, height: int = 360, fps: flo
       render_video([degraded, restored], "compare.mp4", labels=["input", "restored"])
     """
     video_kind(path)  # fail on a bad extension before rendering
-    from mjxrestore.motion.clip import Clip
 
     first = clips if isinstance(clips, Clip) else list(clips)[0]
     rate = float(fps or first.fps)

@@ -8,6 +8,8 @@ import os
 import numpy as np
 
 from mjxrestore.humanoid.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from mjxrestore.motion.kinematics import joint_positions
+from mjxrestore.motion.processing import lowest_sole_height
 
 
 def plot_clip(clip, path: str, num_snapshots: int = 8, title: str | None = None) -> str:
@@ -17,13 +19,10 @@ def plot_clip(clip, path: str, num_snapshots: int = 8, title: str | None = None)
     right by their own root x so the path reads left to right). Middle: the path from above (x-y).
     Bottom: heights over time (pelvis, head, lowest sole).
     """
-    import matplotlib
+    import matplotlib  # local: the Agg backend is chosen here, not at import (as viz.plots)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from mjxrestore.motion.kinematics import joint_positions
-    from mjxrestore.motion.processing import lowest_sole_height
 
     pos = np.asarray(joint_positions(clip))
     T = pos.shape[0]
