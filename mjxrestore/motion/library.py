@@ -31,6 +31,7 @@ from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip
 from mjxrestore.motion.kinematics import NQ, NV, concatenated_kinematics
+from mjxrestore.motion.processing import resample
 
 FIELDS = ("joint_pos", "joint_rot", "joint_linvel", "joint_angvel", "qpos", "qvel")
 VELOCITY_FIELDS = ("joint_linvel", "joint_angvel", "qvel")  # zero on frames past a clip's end
@@ -138,7 +139,6 @@ def build_library(clips: Sequence[Clip], fps: float | None = None, bucket: int =
     if not clips:
         raise ValueError("build_library: no clips given")
     fps = float(fps or clips[0].fps)
-    from mjxrestore.motion.processing import resample  # local: processing imports library-free code
 
     prepared = [c if abs(c.fps - fps) < 1e-9 else resample(c, fps) for c in clips]
     lengths = np.array([c.num_frames for c in prepared], dtype=np.int32)

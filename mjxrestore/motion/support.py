@@ -18,7 +18,7 @@ import numpy as np
 
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.metrics.body import lowest_point_height
-from mjxrestore.motion.processing import np_forward_kinematics
+from mjxrestore.motion.processing import np_forward_kinematics, np_joint_positions
 
 # A video estimate's depth error puts the whole body a few centimetres into (or above) the floor.
 # The level the body stands at is this quantile of its per-frame lowest point: flights lie above
@@ -31,8 +31,6 @@ MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by somethi
 
 def lowest_joint_height(clip) -> np.ndarray:
     """Per-frame height [T] (m) of the clip's lowest joint centre above the floor (z = 0)."""
-    from mjxrestore.motion.processing import np_joint_positions
-
     pos = np_joint_positions(np.asarray(clip.root_pos), np.asarray(clip.local_rot), REST_OFFSETS)
     return pos[..., 2].min(axis=-1)
 

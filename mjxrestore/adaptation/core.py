@@ -22,13 +22,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from mjxrestore import stopping
-from mjxrestore.adapt.programs import (SlotPrograms, Spec, host_policies, read_evaluations,
-                                       stack_libraries)
-from mjxrestore.adapt.result import AdaptResult, stitched
-from mjxrestore.adapt.settings import (adaptation_humanoid, adaptation_settings, adapted_header,
-                                       resolve_policy, validate_clip)
-from mjxrestore.adapt.slots import ClipRecord, Clock, SlotQueue
-from mjxrestore.adapt.windows import split_windows, window_frames
+from mjxrestore.adaptation.programs import (SlotPrograms, Spec, host_policies, read_evaluations,
+                                            stack_libraries)
+from mjxrestore.adaptation.result import AdaptResult, stitched
+from mjxrestore.adaptation.settings import (adaptation_humanoid, adaptation_settings,
+                                            adapted_header, resolve_policy, validate_clip)
+from mjxrestore.adaptation.slots import ClipRecord, Clock, SlotQueue
+from mjxrestore.adaptation.windows import split_windows, window_frames
 from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
@@ -93,6 +93,7 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
     window's exit (what one waits for the clip; the windows' own times overlap when they share
     the call), tracked_fraction their length-weighted mean, `windows` their own results.
     """
+    # local: cycle mjxrestore.config -> this package (its __init__ re-exports adapt from here)
     from mjxrestore.config import load_config
 
     cfg = config or load_config()
