@@ -78,26 +78,60 @@ def test_restore_tells_the_user(motions_dir, capsys):
 
 
 def test_a_sunk_walk_is_lifted_back_onto_the_floor(motions_dir):
-    """The clean walk stands 1.3 mm up (its lowest tenth of frames): left alone. Sunk 5 cm it is
-    lifted by that less the 1.3 mm, to stand on the floor, whatever a 3-frame burst 30 cm deeper
-    does; raised 5 cm it is left alone (the floor does not hold a body down)."""
+    """The clean walk stands 0.4-6 mm up: left alone. Sunk 5 cm it is lifted by that less its own
+    height, to stand on the floor, whatever a 3-frame burst 30 cm deeper in a longer clip does; raised 5 cm it is
+    left alone (the floor does not hold a body down)."""
     walk = load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
     base = floor_offset(walk)
-    assert 0.0 < base < 0.003 and grounded(walk) is walk
+    assert base.shape == (walk.num_frames,) and (base > 0).all() and (base < 0.006).all()
+    assert grounded(walk) is walk
     sunk = lifted(walk, 0, walk.num_frames, -0.05)
     up = grounded(sunk)
-    np.testing.assert_allclose(up.meta["ground_shift_m"], 0.05 - base, atol=1e-4)
-    np.testing.assert_allclose(floor_offset(up), 0.0, atol=1e-4)
+    lift = np.asarray(up.root_pos)[:, 2] - np.asarray(sunk.root_pos)[:, 2]
+    np.testing.assert_allclose(lift, 0.05 - base, atol=1e-5)
+    np.testing.assert_allclose(up.meta["ground_shift_m"], lift.max(), atol=1e-6)
+    assert np.abs(floor_offset(up)).max() < 1.5e-3
     np.testing.assert_allclose(np.asarray(up.root_pos)[:, :2], np.asarray(walk.root_pos)[:, :2])
-    burst = grounded(lifted(sunk, 10, 13, -0.3))
-    np.testing.assert_allclose(burst.meta["ground_shift_m"], up.meta["ground_shift_m"], atol=2e-3)
+    # a burst of 3 frames (under a tenth of the 1-s window) does not move the level
+    loop = Clip(walk.fps, np.concatenate([np.asarray(sunk.root_pos)] * 4),
+                np.concatenate([np.asarray(walk.local_rot)] * 4), meta={"name": "walk4"})
+    lift_loop = np.asarray(grounded(loop).root_pos)[:, 2] - np.asarray(loop.root_pos)[:, 2]
+    deep = lifted(loop, 70, 73, -0.3)
+    lift_deep = np.asarray(grounded(deep).root_pos)[:, 2] - np.asarray(deep.root_pos)[:, 2]
+    assert np.abs(lift_deep - lift_loop).max() < 2e-3
     raised = lifted(walk, 0, walk.num_frames, 0.05)
     assert grounded(raised) is raised
 
 
-def test_the_degraded_example_stands_4_cm_deep():
-    """The README's degraded walk (a video-like estimate) stands 4.4 cm into the floor."""
+def test_grounding_moves_the_camera_with_the_body(motions_dir):
+    """A lifted clip's camera moves with it: every joint projects where it did."""
+    walk = load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt")
+    T = walk.num_frames
+    ang = np.linspace(0.0, 0.5, T)
+    cam_R = np.zeros((T, 3, 3), np.float32)
+    cam_R[:, 0, 0], cam_R[:, 0, 1], cam_R[:, 1, 0], cam_R[:, 1, 1] = (np.cos(ang), -np.sin(ang),
+                                                                      np.sin(ang), np.cos(ang))
+    cam_R[:, 2, 2] = 1.0
+    cam_t = np.tile(np.array([0.1, -0.2, 4.0], np.float32), (T, 1))
+    sunk = lifted(walk, 0, T, -0.05).replace(extras={"cam_K": np.eye(3, dtype=np.float32),
+                                                     "cam_R": cam_R, "cam_t": cam_t})
+    up = grounded(sunk)
+    assert up.meta["ground_shift_m"] > 0.04
+
+    def in_camera(c):
+        return np.einsum("tij,tj->ti", c.extras["cam_R"], np.asarray(c.root_pos)) + c.extras["cam_t"]
+
+    np.testing.assert_allclose(in_camera(up), in_camera(sunk), atol=1e-5)
+    assert not np.allclose(up.extras["cam_t"], cam_t)
+
+
+def test_the_degraded_example_is_lifted_out_of_the_floor():
+    """The README's degraded walk (a video-like estimate) stands 1-4.5 cm into the floor, its
+    first half deepest: lifted by up to about 4.4 cm, more at its start than at its end."""
     from mjxrestore.motion.clip_set import SHIPPED_MOTIONS
 
     clip = load_clip(SHIPPED_MOTIONS.parent / "examples" / "walk_degraded" / "motion.npz")
-    np.testing.assert_allclose(grounded(clip).meta["ground_shift_m"], 0.044, atol=0.002)
+    up = grounded(clip)
+    lift = np.asarray(up.root_pos)[:, 2] - np.asarray(clip.root_pos)[:, 2]
+    np.testing.assert_allclose(up.meta["ground_shift_m"], 0.044, atol=0.003)
+    assert lift[:10].mean() > lift[-10:].mean() + 0.01

@@ -55,7 +55,8 @@ class AdaptConfig:
     #   makes the CPU's compile and steps 5-9x slower; a controller that learned to keep its
     #   limbs apart still moves without it)
     ground: bool = True  # lift a clip whose body stands below the floor onto it first
-    #   (motion.support.grounded: a video estimate's depth error; shift in meta['ground_shift_m'])
+    #   (motion.support.grounded: a video estimate's depth error; the largest lift in
+    #   meta['ground_shift_m'])
     solver_from_policy: bool = True  # also its step, solver and contact softness (the
     #   humanoid's SOLVER_FIELDS); false: the config's, e.g. a controller trained at 1/120 s
     #   restoring on today's stiffer contacts (clean clips: as many tracked, a third of the

@@ -146,9 +146,8 @@ def _grounded(clip, where: str, progress: bool):
         return clip
     out = grounded(clip)
     if progress and out is not clip:
-        lift = out.meta["ground_shift_m"] - float(clip.meta.get("ground_shift_m", 0.0))
-        print(f"{where}: {clip.name} stands {100 * lift:.1f} cm below the "
-              f"floor: lifted onto it (adapt.ground)", flush=True)
+        print(f"{where}: {clip.name} stands up to {100 * out.meta['ground_shift_m']:.1f} cm "
+              f"below the floor: lifted onto it (adapt.ground)", flush=True)
     return out
 
 

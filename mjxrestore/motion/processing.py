@@ -321,14 +321,15 @@ def lowest_sole_height(joint_pos):
                       xp.min(z[..., toes], axis=-1) - TOE_HALF_HEIGHT)
 
 
-def _shift_world(extras, shift):
-    """Extrinsics after the world moved by `shift` [3] (x' = x + shift): t' = t - R shift."""
+def shift_world(extras, shift):
+    """Extrinsics after the world moved by `shift` [3] (or per frame [T, 3]; x' = x + shift):
+    t' = t - R shift."""
     if "cam_R" not in extras or "cam_t" not in extras:
         return dict(extras)
     cam_R = np.asarray(extras["cam_R"])
     cam_t = np.asarray(extras["cam_t"])
     out = dict(extras)
-    out["cam_t"] = (cam_t - np.einsum("...ij,j->...i", cam_R, shift)).astype(cam_t.dtype)
+    out["cam_t"] = (cam_t - np.einsum("...ij,...j->...i", cam_R, shift)).astype(cam_t.dtype)
     return out
 
 
@@ -355,7 +356,7 @@ def ground_align(clip: Clip, offsets=S.REST_OFFSETS, percentile: float = 2.0) ->
     shift = np.array([0.0, 0.0, -floor])
     root_pos = np.asarray(clip.root_pos, dtype=np.float32) + shift.astype(np.float32)
     meta = {"ground_shift": float(clip.meta.get("ground_shift", 0.0)) - floor}
-    return clip.replace(root_pos=root_pos, extras=_shift_world(clip.extras, shift), meta=meta,
+    return clip.replace(root_pos=root_pos, extras=shift_world(clip.extras, shift), meta=meta,
                         source=str(clip.meta.get("source", clip.name)))
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
 from mjxrestore.metrics.body import lowest_point_height
-from mjxrestore.motion.processing import np_forward_kinematics, np_joint_positions
+from mjxrestore.motion.processing import np_forward_kinematics, np_joint_positions, shift_world
 
 # A video estimate's depth error puts the whole body a few centimetres into (or above) the floor.
 # The level the body stands at is this quantile of its per-frame lowest point: flights lie above
@@ -81,30 +81,53 @@ def elevated_notice(clip, spans, who: str) -> str:
             "restored clip keeps the input's frames")
 
 
-def floor_offset(clip, quantile: float = GROUND_QUANTILE) -> float:
-    """Height (m) above the floor at which the clip's body stands: the `quantile` of the
-    per-frame lowest point of its capsule body (`metrics.body.lowest_point_height`, the body the
-    physical metrics measure). Negative: the feet sink into the floor."""
-    if not 0.0 <= quantile <= 1.0:
-        raise ValueError(f"floor_offset: quantile must be in [0, 1], got {quantile!r}")
+GROUND_WINDOW_S = 1.0  # the level is taken over this long around each frame: twice a long flight
+
+
+def lowest_point_heights(clip) -> np.ndarray:
+    """Per-frame height [T] (m) of the lowest point of the clip's capsule body
+    (`metrics.body.lowest_point_height`, the body the physical metrics measure)."""
     pos, rot = np_forward_kinematics(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
                                      REST_OFFSETS)
-    low = np.asarray(lowest_point_height(pos.astype(np.float32), rot.astype(np.float32)))
-    return float(np.quantile(low, quantile))
+    return np.asarray(lowest_point_height(pos.astype(np.float32), rot.astype(np.float32)))
 
 
-def grounded(clip, quantile: float = GROUND_QUANTILE):
-    """The clip lifted onto the floor when its body stands below it (`floor_offset` < 0; one
-    shift for the whole clip): a reference sunk into the floor asks a simulated body for poses the
-    floor does not allow (the README's degraded walk, 4.4 cm deep, was lost after its burst on
-    stiff contacts and tracked from the first iteration when lifted). A clip above the floor is
-    left alone: the floor stops a body going down, not up, and a clean run's low frames are
-    still 23 mm up. The shift (m, up) is `meta['ground_shift_m']`."""
-    shift = max(0.0, -floor_offset(clip, quantile))
-    if shift == 0.0:
+def floor_offset(clip, quantile: float = GROUND_QUANTILE,
+                 window_s: float = GROUND_WINDOW_S) -> np.ndarray:
+    """Per-frame height [T] (m) above the floor at which the clip's body stands: the `quantile`
+    of its lowest point over the `window_s` around each frame, then averaged over the same
+    window so that it changes smoothly. Negative: the feet sink into the floor. A video
+    estimate's depth error changes over a clip (the README's degraded walk stands 4.4 cm deep at
+    first, 2 cm later, and its repaired burst 7 cm), so one shift for the whole clip lifts
+    some frames off the floor."""
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"floor_offset: quantile must be in [0, 1], got {quantile!r}")
+    low = lowest_point_heights(clip)
+    T, half = len(low), max(1, int(round(window_s * clip.fps / 2)))
+    level = np.array([np.quantile(low[max(0, t - half):t + half + 1], quantile)
+                      for t in range(T)])
+    return np.array([level[max(0, t - half):t + half + 1].mean() for t in range(T)])
+
+
+def grounded(clip, quantile: float = GROUND_QUANTILE, window_s: float = GROUND_WINDOW_S):
+    """The clip lifted onto the floor where its body stands below it (`floor_offset` < 0): a
+    reference sunk into the floor asks a simulated body for poses the floor does not allow (the
+    README's degraded walk, 2-7 cm deep, was lost after its burst on stiff contacts and tracked
+    from the first iteration when lifted). Frames above the floor are left alone: the floor
+    stops a body going down, not up, and a clean run's low frames are still 23 mm up. The
+    largest lift (m) is `meta['ground_shift_m']`; a camera in the clip's extras moves with it, so
+    the body projects where it did.
+
+    Unlike `processing.ground_align` (at import: one shift up or down putting a clean capture's
+    soles on the floor, for a file whose floor is elsewhere), this only lifts, frame by frame, and
+    measures the whole body (a crawl or a roll lies on the floor with its feet up)."""
+    lift = np.maximum(0.0, -floor_offset(clip, quantile, window_s))
+    if not lift.any():
         return clip
     root = np.asarray(clip.root_pos, dtype=np.float32).copy()
-    root[:, 2] += shift
+    root[:, 2] += lift.astype(np.float32)
     meta = dict(clip.meta)
-    meta["ground_shift_m"] = float(meta.get("ground_shift_m", 0.0)) + shift
-    return clip.replace(root_pos=root, meta=meta)
+    meta["ground_shift_m"] = float(lift.max())
+    shift = np.zeros((clip.num_frames, 3))
+    shift[:, 2] = lift
+    return clip.replace(root_pos=root, meta=meta, extras=shift_world(clip.extras, shift))
