@@ -81,13 +81,36 @@ def test_setup_simulates_the_humanoid_and_rate_the_policy_was_trained_with(tmp_p
     assert trained.names == ["humanoid3d_walk"]
 
 
+def older_header(timestep: float = 1 / 120):
+    """The shipped controller's header as one written before humanoid.solref/solimp/cone/
+    impratio/refsafe were recorded (the controllers shipped until 2026-12-24 have such headers),
+    trained at `timestep`."""
+    header = load_policy_export(DEFAULT_POLICY).header
+    humanoid = {k: v for k, v in header.config["humanoid"].items()
+                if k not in ("solref", "solimp", "cone", "impratio", "refsafe")}
+    humanoid["timestep"] = timestep
+    return dataclasses.replace(header, config={**header.config, "humanoid": humanoid})
+
+
+def test_the_shipped_header_records_its_physics():
+    """The shipped controller (2415) trained on the 1/240 s step, 0.01 s contacts and
+    self-collision; its header says so, and adaptation simulates that."""
+    from mjxrestore.adaptation.settings import adaptation_humanoid
+
+    header = load_policy_export(DEFAULT_POLICY).header
+    cfg = load_config(overrides=["humanoid.timestep=0.01", "humanoid.contact_mode=feet"])
+    h = adaptation_humanoid(cfg, cfg.adapt, header)
+    assert (h.contact_mode, list(h.solref), h.refsafe) == ("full", [0.01, 1.0], True)
+    np.testing.assert_allclose(h.timestep, 1 / 240)
+
+
 def test_a_header_older_than_the_contact_options_keeps_the_contacts_it_was_trained_with():
-    """The shipped controller's header predates humanoid.solref/solimp/cone/impratio: it trained
-    on MuJoCo's defaults, so a config with other contact settings must not change its physics,
-    while a header that records them gets its own."""
+    """A header that predates humanoid.solref/solimp/cone/impratio trained on MuJoCo's
+    defaults, so a config with other contact settings must not change its physics, while a
+    header that records them gets its own."""
     base = load_config(overrides=["humanoid.solref=[0.01,1.5]", "humanoid.impratio=5",
                                   "humanoid.cone=elliptic"]).humanoid
-    old = load_policy_export(DEFAULT_POLICY).header
+    old = older_header()
     assert "solref" not in old.config["humanoid"]
     h = trained_humanoid(old, base)
     assert (list(h.solref), list(h.solimp), h.cone, h.impratio) == (
@@ -105,7 +128,7 @@ def test_adaptation_can_simulate_the_trained_body_on_the_configs_solver():
     the config's step and contact softness; eval-policy's humanoid stays the training's."""
     from mjxrestore.adaptation.settings import adaptation_humanoid
 
-    old = load_policy_export(DEFAULT_POLICY).header
+    old = older_header()
     trained = old.config["humanoid"]
     over = ["humanoid.contact_mode=feet", "humanoid.kp.legs=123"]
     cfg = load_config(overrides=over)

@@ -77,7 +77,8 @@ def test_adapt_many_runs_its_iterations_on_warp(walk):
     cfg = load_config(overrides=[
         "env.impl=warp", f"adapt.num_envs={NUM_ENVS}", "adapt.max_iters=2", "adapt.eval_every=1",
         "adapt.unroll_length=8", "adapt.num_minibatches=2", "adapt.num_epochs=2",
-        "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]", "humanoid.contact_mode=floor"])
+        "ppo.policy_sizes=[64,64]", "ppo.value_sizes=[64,64]", "humanoid.contact_mode=floor",
+        "adapt.contact_mode=floor"])
     results = adapt_many([walk, walk.slice(4, 24), walk.slice(2, 20)], policy=None, config=cfg,
                          progress=False, slots=2)
     assert len(results) == 3
