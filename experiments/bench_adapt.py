@@ -79,6 +79,7 @@ from mjxrestore.motion.io import detect_format, load_clip
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.motion.library import bucket_length, build_library
 from mjxrestore.outputs import atomic_write_text
+from mjxrestore.progress import setup_logging
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl.export import (Inference, PolicyParams, load_policy_export,
@@ -654,6 +655,7 @@ def main(argv=None):
                     "--out (per clip and length the union of its rows, a later file winning)")
     ap.add_argument("overrides", nargs="*", help="root config overrides key=value")
     args = ap.parse_intermixed_args(argv)
+    setup_logging()  # the library's lines (adapt's with --verbose) on stderr
 
     t_start = time.perf_counter()
     budget = args.minutes * 60.0

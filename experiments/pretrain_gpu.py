@@ -46,6 +46,7 @@ from flax import serialization
 from mjxrestore.config import load_config
 from mjxrestore.metrics.host import to_host
 from mjxrestore.outputs import atomic_write_bytes, atomic_write_text
+from mjxrestore.progress import setup_logging
 from mjxrestore.rl import normalization as N
 from mjxrestore.rl import sampling
 from mjxrestore.rl.checkpoint import (has_train_state, load_train_state, policy_from_train_state,
@@ -237,6 +238,7 @@ def main():
     ap.add_argument("--out", default=os.environ.get("OUT", "runs/pretrain_gpu"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
+    setup_logging()  # the library's lines (the evaluations' "eval at iteration ...") on stderr
     exports = [] if args.exports == "none" else [e for e in args.exports.split(",") if e]
     if any(e not in EXPORTS for e in exports):
         ap.error(f"--exports: a comma list of {EXPORTS} or none, got {args.exports!r}")

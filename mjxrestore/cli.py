@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import os
 import pathlib
 import signal
@@ -18,6 +19,7 @@ from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache
 from mjxrestore.motion.io import clip_summary, load_clip
 from mjxrestore.outputs import (CLIP_KINDS, JSON_KINDS, PLOT_KINDS, POLICY_KINDS, VIDEO_KINDS,
                                 OutputError, atomic_write_text, check_file, check_folder)
+from mjxrestore.progress import setup_logging
 from mjxrestore.stopping import Stopped
 
 # A command imports the modules it runs when it runs (`cmd_*`, the dispatch): what reads or
@@ -25,6 +27,8 @@ from mjxrestore.stopping import Stopped
 # what simulates or trains MJX and the in-betweener (5 s more), the plots matplotlib. The parser
 # and the modules above cost no more than `import mjxrestore`, so `mjxrestore --help` stays
 # fast, and each command pays for its own modules only (`info` not for MJX).
+
+log = logging.getLogger(__name__)
 
 EPILOG = r"""examples:
   mjxrestore info mjxrestore/data/motions/deepmimic/humanoid3d_walk.txt
@@ -535,12 +539,26 @@ def _add_config_args(p):
     p.add_argument("overrides", nargs="*", help="dotted overrides key=value")
 
 
+def _add_output_args(p, top: bool = False):
+    """-q / -v, the log level (`progress.setup_logging`): on the parser (`mjxrestore -q
+    restore ...`) and on every command (`mjxrestore restore ... -q`); a command's own flag
+    leaves the one given before it alone unless given itself."""
+    default = 0 if top else argparse.SUPPRESS
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
+                   default=default, help="only warnings, errors and the command's results: no "
+                   "progress lines")
+    g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
+                   default=default, help="debug lines too")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjxrestore", description="Physically plausible human motion from video capture.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
 
     parser.add_argument("--version", action="version", version=f"mjxrestore {__version__}")
+    _add_output_args(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("info", help="summarise a motion file (fps, length, root path, feet, NaN)")
@@ -742,6 +760,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_format_args(p)
     _add_smpl_and_config_args(p)
     p.set_defaults(func=cmd_correct)
+    for p in [*sub.choices.values(), *kinds.choices.values()]:
+        _add_output_args(p)
     return parser
 
 
@@ -755,8 +775,8 @@ def _compile_cache() -> None:
     try:
         enable_compilation_cache()
     except OSError as e:  # an unwritable cache directory costs speed, not the run
-        print(f"mjxrestore: compilation cache off ({e}; set {ENV_VAR} to a writable "
-              f"directory, or to '' to silence this)", file=sys.stderr)
+        log.warning(f"compilation cache off ({e}; set {ENV_VAR} to a writable directory, or to "
+                    f"'' to silence this)")
 
 
 # Commands that stop cleanly on Ctrl-C / SIGTERM (`stopping.StopOnSignal`): where they stop,
@@ -789,7 +809,15 @@ def main(argv=None) -> int:
             args.overrides = list(args.overrides) + extra
         else:
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    restore_logging = setup_logging(args.verbosity)
+    try:
+        return _run(args)
+    finally:
+        restore_logging()
 
+
+def _run(args) -> int:
+    """The command of `args`, under the exit-code contract of `main`."""
     if args.command in COMPILING_COMMANDS:
         _compile_cache()
     who = f"mjxrestore {args.command}"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import pathlib
 import re
@@ -28,6 +29,8 @@ from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.io import load_clip
 from mjxrestore.motion.support import elevated_notice, elevated_spans, in_seconds
 from mjxrestore.outputs import atomic_write_text
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -78,7 +81,7 @@ def restore(clip_or_path, masks=None, keypoints=None, camera=None, policy=None, 
                                     "restore")
         corrected = True
     elif progress:
-        print("restore: no masks or keypoints given: motion correction (MCM) skipped", flush=True)
+        log.info("restore: no masks or keypoints given: motion correction (MCM) skipped")
     elevated = _elevated(source, "restore", progress)
     res = adaptation.adapt(clip, policy=policy, config=config, progress=progress)
     summary = _adapt_summary(source.name, source, clip, res, model, elevated, correction)
@@ -94,7 +97,7 @@ def _elevated(clip: Clip, who: str, progress: bool) -> list[list[float]]:
     the user is told of them when there are any."""
     spans = elevated_spans(clip)
     if spans and progress:
-        print(elevated_notice(clip, spans, who), flush=True)
+        log.warning(elevated_notice(clip, spans, who))
     return in_seconds(spans, clip.fps)
 
 
@@ -196,7 +199,7 @@ def motion_files(inputs, who: str = "restore-many") -> list[pathlib.Path]:
             if skipped:
                 shown = ", ".join(skipped[:8]) + (f" and {len(skipped) - 8} more"
                                                    if len(skipped) > 8 else "")
-                print(f"{who}: {path}: not motion files, left out: {shown}", flush=True)
+                log.info(f"{who}: {path}: not motion files, left out: {shown}")
             if not here:
                 raise ClipError(f"{path}: no motion files (expected {', '.join(MOTION_SUFFIXES)})")
             found += here
@@ -272,8 +275,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
             files.append(str(f))
     if bad:
         if progress:
-            print(f"restore-many: {len(bad)} file(s) failed to load, left out (--keep-going): "
-                  + "; ".join(b["error"] for b in bad), flush=True)
+            log.warning(f"restore-many: {len(bad)} file(s) failed to load, left out "
+                        "(--keep-going): " + "; ".join(b["error"] for b in bad))
         if failed is not None:
             failed.extend(bad)
     if not clips:
@@ -286,9 +289,9 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
     done_before = {n for n in names if skip_existing and (out / n / "summary.json").is_file()}
     todo = [i for i, n in enumerate(names) if n not in done_before]
     if progress:
-        print(f"restore-many: {len(clips)} clips"
-              + (f", {len(done_before)} restored before (skipped)" if done_before else "")
-              + "; no masks or keypoints: motion correction (MCM) skipped", flush=True)
+        log.info(f"restore-many: {len(clips)} clips"
+                 + (f", {len(done_before)} restored before (skipped)" if done_before else "")
+                 + "; no masks or keypoints: motion correction (MCM) skipped")
     elevated = {i: _elevated(clips[i], "restore-many", progress) for i in todo}
     rows: dict[str, dict] = {n: {"name": n, **_read_summary(out / n / "summary.json")}
                              for n in done_before}
@@ -321,9 +324,8 @@ def restore_many(inputs, policy=None, config=None, out_dir: str | os.PathLike | 
             for b in plan_batches(lengths, cfg.adapt.bucket, slots, group_lengths, "restore-many")]
     plan = [(b, g) for b, g in plan if g]  # each program with the clips it has left to adapt
     if progress and len(plan) > 1:
-        print(f"restore-many: {len(todo)} clips in {len(plan)} length groups (padded to "
-              f"{', '.join(str(b.padded_to) for b, _ in plan)} frames), one program each",
-              flush=True)
+        log.info(f"restore-many: {len(todo)} clips in {len(plan)} length groups (padded to "
+                 f"{', '.join(str(b.padded_to) for b, _ in plan)} frames), one program each")
     results: dict[int, object] = {}
     calls = []
     try:
@@ -392,11 +394,11 @@ def _correct(clip, masks, keypoints, camera, model, config, progress: bool, who:
                   "segment_methods": [{"segment": [c.start, c.end], "method": c.method,
                                        "reason": c.reason} for c in report.segments]}
     if progress:
-        print(f"{who}: motion correction: {correction['flagged_frames']} frame(s) in "
-              f"{len(correction['segments'])} segment(s) repaired ({report.method}"
-              + (f", {report.fit['frames']} fitted to the "
-                 f"{report.fit['signals'].replace('+', ' and ')}" if report.fit else "")
-              + ")" + (f"; {report.reason}" if report.reason else ""), flush=True)
+        log.info(f"{who}: motion correction: {correction['flagged_frames']} frame(s) in "
+                 f"{len(correction['segments'])} segment(s) repaired ({report.method}"
+                 + (f", {report.fit['frames']} fitted to the "
+                    f"{report.fit['signals'].replace('+', ' and ')}" if report.fit else "")
+                 + ")" + (f"; {report.reason}" if report.reason else ""))
     return clip, correction
 
 

@@ -53,6 +53,8 @@ class GracefulStop:
             raise KeyboardInterrupt
         self.requested = True
         self.signum = signum
+        # print, not logging: this runs in a signal handler, where logging's locks (held by the
+        # interrupted code) could deadlock; the notice shows whatever the log level
         print(f"\n{signal.Signals(signum).name}: stopping {self.what} after this step (its "
               f"checkpoint and export follow; Ctrl-C again to abort at once)",
               file=sys.stderr, flush=True)
@@ -133,6 +135,7 @@ class StopOnSignal:
             raise KeyboardInterrupt
         if not _signal:
             _signal.append(signum)
+            # print, not logging: a signal handler (see GracefulStop._handle)
             print(f"\n{signal.Signals(signum).name}: stopping {self.what} at {self.boundary} "
                   f"(what is finished is kept; Ctrl-C again to abort at once)", file=sys.stderr,
                   flush=True)

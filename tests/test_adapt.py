@@ -237,9 +237,9 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     degraded_walk.save(clip_file)
     out = tmp_path / "out"
     assert main(["restore", str(clip_file), "--policy", policy, "--out", str(out)] + overrides) == 0
-    printed = capsys.readouterr().out
-    assert "correction skipped" in printed or "no masks" in printed.lower()
-    assert "success" in printed
+    printed = capsys.readouterr()  # progress is logged on stderr, the results on stdout
+    assert "correction skipped" in printed.err or "no masks" in printed.err.lower()
+    assert "success" in printed.out
     files = sorted(p.name for p in out.iterdir())
     npz = [f for f in files if f.endswith(".npz")]
     bvh = [f for f in files if f.endswith(".bvh")]
@@ -288,7 +288,7 @@ def test_restore_command_writes_clip_bvh_and_summary(degraded_walk, motions_dir,
     args = ["restore", str(clip_file), "--keypoints", str(tmp_path / "kp.npz"), "--policy",
             policy, "--out", str(out2)] + overrides
     assert main(args + ["correct.method=interpolate", "correct.align_window=0"]) == 0
-    assert "motion correction:" in capsys.readouterr().out
+    assert "motion correction:" in capsys.readouterr().err
     summary = json.loads((out2 / "summary.json").read_text())
     corr = summary["correction"]
     assert summary["corrected"] is True and corr["method"] == "interpolate"
@@ -319,9 +319,9 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     args = ["restore-many", str(tmp_path / "data"), str(tmp_path / "more" / "walk_a.npz")]
     args += overrides[:-1] + ["--out", str(out), "--slots", "2", "--policy", policy]
     assert main(args + overrides[-1:]) == 0
-    printed = capsys.readouterr().out
-    assert "LICENSE.txt" in printed and "restored 3 clips" in printed
-    assert "3/3 clips done" in printed  # a line as each clip leaves its slot
+    printed = capsys.readouterr()
+    assert "LICENSE.txt" in printed.err and "restored 3 clips" in printed.out
+    assert "3/3 clips done" in printed.err  # a line as each clip leaves its slot
     total = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in total["clips"]] == ["walk_a", "walk_b", "walk_a_2"]
     assert total["slots"] == 2
@@ -345,8 +345,8 @@ def test_restore_many_command_restores_a_folder_through_slots(degraded_walk, tmp
     again = ["restore-many", str(tmp_path / "data"), str(tmp_path / "more" / "walk_a.npz"),
              "--out", str(out), "--policy", policy, "--skip-existing"] + overrides
     assert main(again) == 0
-    printed = capsys.readouterr().out
-    assert "1 restored before (skipped)" in printed and "restored 2 clips" in printed
+    printed = capsys.readouterr()
+    assert "1 restored before (skipped)" in printed.err and "restored 2 clips" in printed.out
     redo = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in redo["clips"]] == ["walk_a", "walk_b", "walk_a_2"]
     assert redo["clips"][0] == total["clips"][0] and redo["adapted_now"] == 2

@@ -493,7 +493,8 @@ def test_restore_commands_take_the_import_options(tmp_path, capsys):
         assert cli._load_options(args) == {"format": "bvh", "up": "z", "units": "cm"}, argv
     # Refused as it comes (before anything compiles), with the option that would pass ...
     assert cli.main(["restore-many", path, "--out", str(tmp_path / "a"), "--keep-going"]) != 0
-    assert "with --up-axis=z the motion passes" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "with --up-axis=z the motion passes" in printed.out + printed.err
     # ... which restore-many hands to its loader: the take loads (and is left out of nothing).
     from mjxrestore.pipeline import restore_many
 

@@ -201,8 +201,9 @@ def test_left_out_files_and_keep_going(work, capsys, monkeypatch):
 
     monkeypatch.setattr(pipeline, "restore_many", fake_restore_many)
     assert main(["restore-many", "good", "bad", "--out", "new", "--keep-going", *CPU]) == 0
-    out = capsys.readouterr().out
-    assert "bad: not motion files, left out: LICENSE.txt" in out
+    printed = capsys.readouterr()
+    out = printed.out
+    assert "bad: not motion files, left out: LICENSE.txt" in printed.err  # logged
     assert got["keep_going"] and got["files"] == ["empty.npz", "text.npz", "walk.txt",
                                                   "truncated.txt"]
     assert "failed (left out, --keep-going): good/empty.npz: not valid" in out
@@ -296,7 +297,8 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
     monkeypatch.setattr(A, "adapt_many", _fake_adapt_many(stop_after=1))
     assert main(argv) == 130
     err = capsys.readouterr().err
-    notice, line = err.strip().splitlines()  # the notice at the signal, then the last line
+    # restore-many's progress lines (logged), the notice at the signal, then the last line
+    notice, line = err.strip().splitlines()[-2:]
     assert notice.startswith("SIGINT: stopping restore-many at the next adaptation iteration")
     assert line.startswith("mjxrestore restore-many: stopped by SIGINT: restore-many: stopped")
     assert "kept 1 of 3 clips in out" in line and "--skip-existing" in line
@@ -311,7 +313,7 @@ def test_interrupted_restore_many_keeps_finished_clips_and_resumes(work, capsys,
     seen = []
     monkeypatch.setattr(A, "adapt_many", _fake_adapt_many(stop_after=None, seen=seen))
     assert main(argv + ["--skip-existing"]) == 0
-    assert "1 restored before (skipped)" in capsys.readouterr().out
+    assert "1 restored before (skipped)" in capsys.readouterr().err
     # b and c only, in the program of the stopped run (3 slots, padded as before: the
     # compilation cache serves it)
     assert len(seen) == 2 and all(p == {"pad_to": 64, "min_slots": 3} for _, p in seen), seen

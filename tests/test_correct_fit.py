@@ -338,7 +338,7 @@ def test_correct_command_writes_the_corrected_clip_and_its_report(scene, tmp_pat
             str(tmp_path / "cam.npz"), "--out", str(out), "correct.method=interpolate",
             "correct.align_window=0"]
     assert main(args) == 0
-    assert "motion correction:" in capsys.readouterr().out
+    assert "motion correction:" in capsys.readouterr().err
     report = json.loads((out / "correction.json").read_text())
     corr = report["correction"]
     assert corr["method"] == "interpolate" and corr["flagged_frames"] >= e - s

@@ -2,6 +2,7 @@
 which stands on playground equipment twice) and on a walk lifted by hand."""
 
 import json
+import logging
 
 import numpy as np
 import pytest
@@ -61,16 +62,22 @@ def test_info_reports_the_spans(motions_dir, capsys, name, expect):
     assert ("longer than a jump: needs support" in text) == bool(expect)
 
 
-def test_restore_tells_the_user(motions_dir, capsys):
-    """What `restore` and `restore-many` print before adapting 01_03 (and nothing for a walk)."""
+def test_restore_tells_the_user(motions_dir, caplog):
+    """What `restore` and `restore-many` warn of before adapting 01_03 (and nothing for a
+    walk, or with progress off)."""
     from mjxrestore.pipeline import _elevated
 
-    seconds = _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", True)
+    with caplog.at_level(logging.INFO, logger="mjxrestore"):
+        seconds = _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", True)
     np.testing.assert_allclose(seconds, [(3.7, 11.1), (21.1, 26.6)], atol=0.1)  # for summary.json
-    out = capsys.readouterr().out
-    assert out.startswith("restore: 01_03: ") and "3.7-11.1 s, 21.1-26.6 s" in out
-    assert "cannot follow the input's height" in out
-    assert _elevated(load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"), "restore",
-                     True) == []
-    _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
-    assert capsys.readouterr().out == ""
+    (record,) = caplog.records
+    assert record.levelno == logging.WARNING and record.name == "mjxrestore.pipeline"
+    text = record.getMessage()
+    assert text.startswith("restore: 01_03: ") and "3.7-11.1 s, 21.1-26.6 s" in text
+    assert "cannot follow the input's height" in text
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="mjxrestore"):
+        assert _elevated(load_clip(motions_dir / "deepmimic" / "humanoid3d_walk.txt"),
+                         "restore", True) == []
+        _elevated(load_clip(motions_dir / "cmu" / "01_03.bvh"), "restore", False)
+    assert caplog.records == []

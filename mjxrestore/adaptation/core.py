@@ -16,6 +16,7 @@ their own modules.
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Callable, Sequence
 
@@ -34,6 +35,8 @@ from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.library import bucket_length, build_library
 from mjxrestore.rl.trainer import Trainer, make_mesh
+
+log = logging.getLogger(__name__)
 
 
 def adapt(clip: Clip, policy=None, config=None, progress: bool = True) -> AdaptResult:
@@ -123,14 +126,14 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
         if not all(j in parts for j in mine):
             return
         if progress and len(mine) > 1:
-            print(f"  {where}: {clips[i].name}: {sum(parts[j].success for j in mine)}/"
-                  f"{len(mine)} windows tracked to their end", flush=True)
+            log.info(f"  {where}: {clips[i].name}: {sum(parts[j].success for j in mine)}/"
+                     f"{len(mine)} windows tracked to their end")
         if on_result is not None:
             on_result(i, join(i))
 
     if progress and len(pieces) > len(clips):
-        print(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "
-              f"({a.window_overlap_s:g} s shared)", flush=True)
+        log.info(f"{where}: {len(clips)} clip(s) as {len(pieces)} windows of {a.window_s:g} s "
+                 f"({a.window_overlap_s:g} s shared)")
     final = _adapt_clips(windows, policy, cfg, progress, where, slots, window_done,
                          unit="windows", pad_to=pad_to)
     parts.update(enumerate(final))  # the final times
@@ -175,10 +178,9 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             f"{num} {unit} padded to {L} frames" + (f", {S} at a time" if S < num else "")
         if S > num:
             what += f" in {S} slots ({S - num} idle: the program of the earlier run's clips)"
-        print(f"{where} {what}, {a.num_envs} envs{' per clip' if num > 1 else ''}, compiled in "
-              f"{compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
-              f"{f'; first {warmup} iterations train the critic only' if warmup else ''}",
-              flush=True)
+        log.info(f"{where} {what}, {a.num_envs} envs{' per clip' if num > 1 else ''}, compiled "
+                 f"in {compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
+                 f"{f'; first {warmup} iterations train the critic only' if warmup else ''}")
     clock = Clock(origin=time.perf_counter(), compile_s=compile_s)
 
     def leave(c: int, iterations: int):
@@ -186,7 +188,7 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
         q = queue.finish(c)
         rec = records[q]
         if progress and num > 1:
-            print(_left_line(where, rec, iterations, queue.done, num, unit), flush=True)
+            log.info(_left_line(where, rec, iterations, queue.done, num, unit))
         if on_result is not None:
             on_result(q, rec.result(adapted_header(trainer, cfg, rec.iterations), clock,
                                     until=rec.left))
@@ -224,8 +226,8 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
         host_m = to_host(m)  # waits for the step
         clock.step_ended(began)
         if it == 1 and progress:
-            print(f"{where}: first iteration (compiles the training step) took "
-                  f"{clock.steps[0]:.1f} s", flush=True)
+            log.info(f"{where}: first iteration (compiles the training step) took "
+                     f"{clock.steps[0]:.1f} s")
         for c in np.flatnonzero(queue.active):
             queue.record(c).trained(int(local[c]), {k: v[c] for k, v in host_m.items()})
         if warmup:
@@ -244,10 +246,10 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
             for c, params in zip(improved, host_policies(states, improved)):
                 queue.record(c).best_params = params
             if progress:
-                print(_progress_line(it, a.max_iters if S == num else None,
-                                     [evs[c] for c in due], queue.successes(),
-                                     np.asarray(host_m["reward/total"]),
-                                     waiting=len(queue.waiting)), flush=True)
+                log.info(_progress_line(it, a.max_iters if S == num else None,
+                                        [evs[c] for c in due], queue.successes(),
+                                        np.asarray(host_m["reward/total"]),
+                                        waiting=len(queue.waiting)))
         for c in queue.leaving(local, a.max_iters):
             leave(c, int(local[c]))
     until = time.perf_counter()

@@ -17,6 +17,7 @@ change any value (every metric takes the mask).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import pathlib
@@ -39,6 +40,8 @@ from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.io import detect_format, load_clip
 from mjxrestore.motion.kinematics import forward_kinematics
 from mjxrestore.outputs import atomic_savez, atomic_write_text
+
+log = logging.getLogger(__name__)
 
 MOTIONS_DIR = pathlib.Path(__file__).resolve().parents[1] / "data" / "motions"
 VIDEO_KEYS = ("masks", "keypoints", "cam_K", "cam_R", "cam_t")  # what a stage may see
@@ -154,21 +157,20 @@ def _write_json(path, obj):
     atomic_write_text(str(path), json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n")
 
 
-def print_progress(i: int, n: int, record: dict) -> None:
+def log_progress(i: int, n: int, record: dict) -> None:
     """Default progress: one line per clip with its size, time and the input row's key errors."""
     r = record["rows"].get(INPUT_ROW, {})
     extra = (f"; input WA-MPJPE {r['wa_mpjpe']:.1f} mm, OKS {r['oks']:.3f}, FS {r['fs']:.2f} mm/f"
              if r else "")
-    print(f"[{i}/{n}] {record['clip']}: {record['frames']} frames, "
-          f"{record['flawed_share'] * 100:.0f}% flawed{extra} ({record['seconds']:.1f} s)",
-          flush=True)
+    log.info(f"[{i}/{n}] {record['clip']}: {record['frames']} frames, "
+             f"{record['flawed_share'] * 100:.0f}% flawed{extra} ({record['seconds']:.1f} s)")
 
 
 def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
                   stages: Sequence[str] = ("none",), out: str = "bench", seed: int = 0,
                   fps: float = 30.0, max_frames: int | None = None, bucket: int = 64,
                   save_clips: bool = False,
-                  progress: Callable[[int, int, dict], None] | None = print_progress,
+                  progress: Callable[[int, int, dict], None] | None = log_progress,
                   smpl_model=None, config=None) -> dict:
     """Run the benchmark and write its files; returns the summary (also in summary.json).
 

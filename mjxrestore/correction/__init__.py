@@ -16,6 +16,7 @@ fills the masks).
 
 from __future__ import annotations
 
+import logging
 import os
 import warnings
 from typing import NamedTuple
@@ -32,6 +33,8 @@ from mjxrestore.correction.inbetween import (DEFAULT_MODEL_DIR, InbetweenModel, 
 from mjxrestore.correction.inputs import (Camera, camera_from_clip, load_camera, load_keypoints,
                                           load_masks)
 from mjxrestore.correction.masks import crop_masks, view_directions
+
+log = logging.getLogger(__name__)
 
 
 class Report(NamedTuple):
@@ -166,14 +169,14 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
             rep = checked[-1].report
             what = (f"{len(rep.detection.segments)} segment(s) to repair ({rep.method})"
                     if rep.method != "none" else rep.reason)
-            print(f"correct: {i + 1}/{n} {clip.name}: {what}", flush=True)
+            log.info(f"correct: {i + 1}/{n} {clip.name}: {what}")
     repaired, choices = _regenerate_all(checked, model, cfg, rng, method)
     if progress and any(choices):
         for i, picked in enumerate(choices):
             if picked:
                 kept = sum(p.method == "diffusion" for p in picked)
-                print(f"correct: {clips[i].name}: in-betweener kept on {kept} of {len(picked)} "
-                      "segment(s), slerp on the rest (the video preferred it)", flush=True)
+                log.info(f"correct: {clips[i].name}: in-betweener kept on {kept} of {len(picked)} "
+                         "segment(s), slerp on the rest (the video preferred it)")
     kp_of = [c.keypoints if cfg.fit_keypoints else None for c in checked]
     masks_of = [c.masks if cfg.fit_mask_weight > 0 else None for c in checked]
     fit_now = [i for i, c in enumerate(checked) if c.report.method != "none"
@@ -183,7 +186,7 @@ def correct_many_with_report(clips, masks=None, keypoints=None, cameras=None, mo
         [kp_of[i] for i in fit_now], [masks_of[i] for i in fit_now],
         [checked[i].camera for i in fit_now], cfg)))
     if progress and fit_now:
-        print(f"correct: {len(fit_now)} clip(s) fitted to the video", flush=True)
+        log.info(f"correct: {len(fit_now)} clip(s) fitted to the video")
     results = []
     for i, c in enumerate(checked):
         rep = c.report

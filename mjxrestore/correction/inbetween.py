@@ -27,7 +27,6 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 
 from mjxrestore.correction import diffusion as D
 from mjxrestore.correction import features as F
@@ -56,6 +55,8 @@ class InbetweenModel:
 
     def save(self, path: str | os.PathLike) -> pathlib.Path:
         """Write a model folder: `inbetween_config.json` and the orbax checkpoint `params/`."""
+        import orbax.checkpoint as ocp  # local: see `load`
+
         path = pathlib.Path(path).resolve()
         path.mkdir(parents=True, exist_ok=True)
         tree = {"params": self.params, "mean": np.asarray(self.mean), "std": np.asarray(self.std)}
@@ -67,6 +68,11 @@ class InbetweenModel:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "InbetweenModel":
         """Read a folder written by `save` (or a training run's `model/` folder)."""
+        # local: importing Orbax logs through absl-py, whose first line installs a handler on the
+        # root logger (logging.basicConfig), which would then ignore the application's own
+        # basicConfig; the config imports this package, so every user of the config would have it
+        import orbax.checkpoint as ocp
+
         path = pathlib.Path(path).resolve()
         cfg_file = path / MODEL_CONFIG
         if not cfg_file.is_file() or not (path / "params").is_dir():

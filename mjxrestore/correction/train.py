@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import glob
+import logging
 import os
 import pathlib
 import time
@@ -53,6 +54,8 @@ from mjxrestore.motion.processing import mirror as mirror_clip
 from mjxrestore.motion.processing import resample
 from mjxrestore.outputs import claim_run_dir
 from mjxrestore.stopping import GracefulStop, note_early_stop
+
+log = logging.getLogger(__name__)
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 TRAIN_IMAGE_PX = 256  # side of the training cameras' image (masks are rendered into crops)
@@ -458,15 +461,15 @@ def train_inbetween_main(overrides: Sequence[str] = (), config_files: Sequence[s
     clips = load_training_clips(cfg.clips, cfg.fps, cfg.mirror, cfg.speeds, cfg.holdout)
     frames = sum(c.num_frames for c in clips)
     held = f" ({', '.join(cfg.holdout)} held out)" if cfg.holdout else ""
-    print(f"train-inbetween: {len(clips)} clips{held}, {frames} frames at {cfg.fps:g} fps, "
-          f"{cfg.steps} steps of {cfg.batch_size} windows x {cfg.window} frames on "
-          f"{jax.devices()[0].device_kind}", flush=True)
+    log.info(f"train-inbetween: {len(clips)} clips{held}, {frames} frames at {cfg.fps:g} fps, "
+             f"{cfg.steps} steps of {cfg.batch_size} windows x {cfg.window} frames on "
+             f"{jax.devices()[0].device_kind}")
 
-    def log(step, terms):
+    def show(step, terms):
         text = " ".join(f"{k}={v:.4g}" for k, v in terms.items())
-        print(f"step {step}: {text}", flush=True)
+        log.info(f"step {step}: {text}")
 
-    _, history = train(cfg, clips, jax.random.key(run.seed), run.out_dir, log)
-    print(f"train-inbetween: done in {history[-1][1]['seconds']:.0f} s; model in "
-          f"{pathlib.Path(run.out_dir) / 'model'}", flush=True)
+    _, history = train(cfg, clips, jax.random.key(run.seed), run.out_dir, show)
+    log.info(f"train-inbetween: done in {history[-1][1]['seconds']:.0f} s; model in "
+             f"{pathlib.Path(run.out_dir) / 'model'}")
     return 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import json
+import logging
 import os
 import pickle
 import zipfile
@@ -23,6 +24,8 @@ import numpy as np
 
 from mjxrestore.humanoid.skeleton import PARENTS, REST_OFFSETS
 from mjxrestore.motion.clip import Clip, ClipError
+
+log = logging.getLogger(__name__)
 
 FORMATS = ("clip", "amass", "gvhmr", "tram", "bvh", "deepmimic")
 
@@ -135,6 +138,7 @@ def load_clip(path: str | os.PathLike, format: str | None = None, fps: float | N
         if fps:  # readers resample themselves (once, before their own ground alignment)
             fmt = {**fmt, "fps": fps}
         clip = reader(path, **fmt)
+    log.debug(f"{path}: read as {fmt_name}: {clip.num_frames} frames at {clip.fps:g} fps")
     # local: `import mjxrestore` imports this module, and processing imports jaxlie and with it
     # Flax (0.3 s, +15 % on its import time); the readers import it anyway
     from mjxrestore.motion import processing

@@ -13,9 +13,9 @@ import contextlib
 import dataclasses
 import functools
 import json
+import logging
 import math
 import pathlib
-import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -37,6 +37,8 @@ from mjxrestore.rl.export import PolicyExport, export_policy, policy_header, sav
 from mjxrestore.rl.trainer import Trainer, make_mesh
 from mjxrestore.stopping import GracefulStop, early_stops, note_early_stop
 
+log = logging.getLogger(__name__)
+
 
 def build(cfg, clips=None, copies: int = 1):
     """(Trainer, clips) for a root config; `copies`: trainings vmapped in one program (sizes
@@ -56,11 +58,11 @@ def _stat(m: dict, spread: dict | None, key: str, digits: int) -> str:
 
 
 class _Progress:
-    """One line per log interval: iteration, env steps/s, ETA and the main statistics (with
+    """One log line per log interval: iteration, env steps/s, ETA and the main statistics (with
     `spread`: mean +- standard deviation over the members of a vmapped run)."""
 
-    def __init__(self, total: int, steps_per_iter: int, stream=sys.stdout):
-        self.total, self.steps_per_iter, self.stream = total, steps_per_iter, stream
+    def __init__(self, total: int, steps_per_iter: int):
+        self.total, self.steps_per_iter = total, steps_per_iter
         self.t0 = time.perf_counter()
         self.last_t, self.last_i = self.t0, 0
 
@@ -71,11 +73,10 @@ class _Progress:
         self.last_t, self.last_i = now, i
         bar = "#" * int(20 * i / max(self.total, 1))
         s = functools.partial(_stat, m, spread)
-        print(f"[{bar:<20}] {i}/{self.total} | {sps:,.0f} env steps/s | ETA {eta / 60:.1f} min | "
-              f"reward {s('reward/total', 3)} (task {s('reward/task', 3)}, style "
-              f"{s('reward/style', 3)}) | episode {s('episode/length', 2)} s | terminated "
-              f"{s('episode/terminated_rate', 2)} | disc acc {s('amp/accuracy', 2)}",
-              file=self.stream, flush=True)
+        log.info(f"[{bar:<20}] {i}/{self.total} | {sps:,.0f} env steps/s | ETA {eta / 60:.1f} "
+                 f"min | reward {s('reward/total', 3)} (task {s('reward/task', 3)}, style "
+                 f"{s('reward/style', 3)}) | episode {s('episode/length', 2)} s | terminated "
+                 f"{s('episode/terminated_rate', 2)} | disc acc {s('amp/accuracy', 2)}")
         return sps
 
 
@@ -101,14 +102,14 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     if cfg.train.resume and ckpt.latest_step() is not None:
         start, restored = ckpt.restore(state)
         state = trainer.place(jax.tree_util.tree_map(np.asarray, restored))
-        print(f"resumed from {ckpt.directory} at iteration {start}", flush=True)
+        log.info(f"resumed from {ckpt.directory} at iteration {start}")
     step_fn = trainer.compile(state)
     t0 = time.perf_counter()
     compiled = step_fn.lower(state).compile()
     compile_s = time.perf_counter() - t0
-    print(f"compiled the training iteration in {compile_s:.1f} s "
-          f"({trainer.num_envs} envs x {cfg.ppo.unroll_length} steps, "
-          f"{trainer.mesh.devices.size} device(s), {len(clips)} clips)", flush=True)
+    log.info(f"compiled the training iteration in {compile_s:.1f} s "
+             f"({trainer.num_envs} envs x {cfg.ppo.unroll_length} steps, "
+             f"{trainer.mesh.devices.size} device(s), {len(clips)} clips)")
     evals_path = run_dir / "evals.jsonl"
     if start and cfg.train.reweight_every:  # go on with the start weights the last eval set
         last = sampling.last_clip_weights(evals_path, trainer.env_params.lib.num_clips)
@@ -123,20 +124,20 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
         ep = sampling.reweight(trainer, cfg, state, clips, i, evals_path, progress)
         return trainer.replicated_env_params(ep)
 
-    with open(run_dir / "metrics.jsonl", "a") as log:
+    with open(run_dir / "metrics.jsonl", "a") as rows:
         state, stop, it = _host_loop(
             compiled, state, start, cfg.train, ckpt,
-            functools.partial(_log_one, log, writer, show if progress else None), reweight)
+            functools.partial(_log_one, rows, writer, show if progress else None), reweight)
     if writer is not None:
         writer.close()
     _note_stop(stop, it, cfg.train.iterations, run_dir)
     return export_policy(run_dir / "policy.msgpack", trainer, state, cfg)
 
 
-def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log, reweight=None):
+def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log_rows, reweight=None):
     """The host loop of every training, one or several in one program: the compiled iteration
-    from `start` + 1 to `tc.iterations`; `log(i, metrics)` every `tc.log_every` iterations, at
-    the last and on a stop; a checkpoint when due and at the end; `reweight(i, state)` (new
+    from `start` + 1 to `tc.iterations`; `log_rows(i, metrics)` every `tc.log_every` iterations,
+    at the last and on a stop; a checkpoint when due and at the end; `reweight(i, state)` (new
     env params for the compiled iteration) every `tc.reweight_every`. A signal ends it after
     the iteration under way (`GracefulStop`). Returns (state, stop, last iteration)."""
     with GracefulStop("pre-training") as stop:
@@ -146,7 +147,7 @@ def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log, reweigh
                     and not stop.requested:
                 compiled = compiled.with_env_params(reweight(i, state))
             if i % tc.log_every == 0 or i == tc.iterations or stop.requested:
-                log(i, metrics)
+                log_rows(i, metrics)
             ckpt.save(i, state)
             if stop.requested:
                 break
@@ -157,13 +158,13 @@ def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log, reweigh
     return state, stop, it
 
 
-def _log_one(log, writer, show, i: int, metrics) -> None:
+def _log_one(rows, writer, show, i: int, metrics) -> None:
     """A single training's row: metrics.jsonl, the progress line (`show`, None: none), tb/."""
     m = to_host(metrics)
     m["iteration"] = i
     m["sps"] = show(i, m) if show is not None else float("nan")
-    log.write(json.dumps(m) + "\n")
-    log.flush()
+    rows.write(json.dumps(m) + "\n")
+    rows.flush()
     if writer is not None:
         for k, v in m.items():
             if isinstance(v, float) and math.isfinite(v):
@@ -185,8 +186,8 @@ def _log_members(logs, writer, show, members, i: int, metrics) -> None:
             for k, v in row.items():
                 if k not in ("seed", "point") and isinstance(v, float) and math.isfinite(v):
                     writer.add_scalar(f"{k}/{m.tag}", v, i)
-    for log in logs:
-        log.flush()
+    for rows in logs:
+        rows.flush()
     if writer is not None:
         for k, v in mean.items():
             if math.isfinite(v):
@@ -275,23 +276,23 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
     if resume:
         start, restored = ckpt.restore(states)
         states = trainer.place_many(jax.tree_util.tree_map(np.asarray, restored))
-        print(f"resumed from {ckpt.directory} at iteration {start}", flush=True)
+        log.info(f"resumed from {ckpt.directory} at iteration {start}")
     atomic_write_text(str(layout_path), json.dumps(layout, indent=1))
     compiled = None
     if start < tc.iterations:  # a finished run that is resumed only exports again
         step_fn = trainer.compile_many(states, SW.member_hparams(members))
         t0 = time.perf_counter()
         compiled = step_fn.lower(states).compile()
-        print(f"compiled the training iteration in {time.perf_counter() - t0:.1f} s "
-              f"({B} trainings = {len(cfgs)} point(s) x {S} seed(s), each {trainer.num_envs} "
-              f"envs x {base.ppo.unroll_length} steps, 1 device, {len(clips)} clips)", flush=True)
+        log.info(f"compiled the training iteration in {time.perf_counter() - t0:.1f} s "
+                 f"({B} trainings = {len(cfgs)} point(s) x {S} seed(s), each {trainer.num_envs} "
+                 f"envs x {base.ppo.unroll_length} steps, 1 device, {len(clips)} clips)")
     writer = _tensorboard(run_dir / "tb") if tc.tensorboard else None
     show = _Progress(tc.iterations, B * trainer.num_envs * base.ppo.unroll_length)
     show.last_i = start
     with contextlib.ExitStack() as stack:
         logs = [stack.enter_context(open(f / "metrics.jsonl", "a")) for f in folders]
-        log = functools.partial(_log_members, logs, writer, show if progress else None, members)
-        states, stop, it = _host_loop(compiled, states, start, tc, ckpt, log)
+        rows = functools.partial(_log_members, logs, writer, show if progress else None, members)
+        states, stop, it = _host_loop(compiled, states, start, tc, ckpt, rows)
     if writer is not None:
         writer.close()
     if compiled is not None:
@@ -370,19 +371,19 @@ def pretrain_grid(config_files: Sequence[str] = (), overrides: Sequence[str] = (
     stops = early_stops()
     if len(points) > 1 and cfgs[0].train.vmap_sweep:
         if progress:
-            print(f"[vmapped sweep] {len(points)} points x {cfgs[0].train.vmap_seeds} seed(s) "
-                  f"in one program", flush=True)
+            log.info(f"[vmapped sweep] {len(points)} points x {cfgs[0].train.vmap_seeds} seed(s) "
+                     f"in one program")
         paths = pretrain_many(cfgs, progress=progress, labels=points)
         for point, path in zip(points, paths):
-            print(f"policy: {path}  ({' '.join(point)})")
+            log.info(f"policy: {path}  ({' '.join(point)})")
         return paths
     paths = []
     for i, (point, cfg) in enumerate(zip(points, cfgs)):
         if len(points) > 1:  # one run per grid point, each in its own folder
             cfg.train.run_dir = f"{cfg.train.run_dir}/run{i:03d}"
-            print(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}", flush=True)
+            log.info(f"[sweep {i + 1}/{len(points)}] {' '.join(point)}")
         paths.append(pretrain(cfg, progress=progress))
-        print(f"policy: {paths[-1]}")
+        log.info(f"policy: {paths[-1]}")
         if early_stops() > stops:  # stopped by a signal: the later points do not start
             break
     return paths

@@ -12,6 +12,7 @@ iterations does not recompile.
 from __future__ import annotations
 
 import json
+import logging
 import pathlib
 from typing import TYPE_CHECKING
 
@@ -27,6 +28,8 @@ from mjxrestore.rl.export import Inference, PolicyParams
 
 if TYPE_CHECKING:
     from mjxrestore.rl.trainer import Trainer, TrainState
+
+log = logging.getLogger(__name__)
 
 
 def base_weights(durations, how: str) -> np.ndarray:
@@ -97,9 +100,9 @@ def reweight(trainer: Trainer, cfg, state: TrainState, clips, iteration: int,
             f.write(json.dumps(row) + "\n")
     if progress:
         top = np.argsort(-weights)[:3]
-        print(f"eval at iteration {iteration}: success {res['success_rate'] * 100:.1f} % of "
-              f"{len(clips)} clips, MPJPE-G {res['mean_mpjpe_g']:.0f} mm; most starts: "
-              + ", ".join(f"{clips[k].name} {weights[k] * 100:.1f} %" for k in top), flush=True)
+        log.info(f"eval at iteration {iteration}: success {res['success_rate'] * 100:.1f} % of "
+                 f"{len(clips)} clips, MPJPE-G {res['mean_mpjpe_g']:.0f} mm; most starts: "
+                 + ", ".join(f"{clips[k].name} {weights[k] * 100:.1f} %" for k in top))
     return with_clip_weights(trainer.env_params, weights)
 
 

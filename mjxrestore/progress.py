@@ -1,0 +1,63 @@
+"""What a user sees while a long job runs: log lines.
+
+Every module logs through its own `logging.getLogger(__name__)`, under the `mjxrestore` logger:
+progress at INFO, problems at WARNING, detail at DEBUG. The library configures no logging: in
+Python the lines show once the application asks for them (`logging.basicConfig(level="INFO")`,
+or a handler on the `mjxrestore` logger); the command line sets them up with `setup_logging`
+(`-q` WARNING, INFO by default, `-v` DEBUG).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Callable
+
+LOGGER = "mjxrestore"
+
+
+class _Plain(logging.Formatter):
+    """The message alone at INFO (progress reads as before), `level: message` otherwise."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return text if record.levelno == logging.INFO else f"{record.levelname.lower()}: {text}"
+
+
+class _Handler(logging.Handler):
+    """Lines on the stderr of the moment (a test's capture too)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+            sys.stderr.flush()
+        except Exception:  # noqa: BLE001 - logging's own policy for a failing handler
+            self.handleError(record)
+
+
+def setup_logging(verbosity: int = 0) -> Callable[[], None]:
+    """The command line's logging: the `mjxrestore` logger at WARNING (`verbosity` < 0, `-q`),
+    INFO (0) or DEBUG (> 0, `-v`), printed to stderr by one handler of its own (a second call
+    replaces it). The lines do not go on to the root logger: a root handler that a dependency
+    installed (absl-py calls `logging.basicConfig` on its first log line, which Orbax writes on
+    import) would print each twice. Scripts (experiments/) call it too.
+
+    Returns a function that puts the logger back as it was (`cli.main` does, for a process that
+    goes on after it: a test, a notebook)."""
+    logger = logging.getLogger(LOGGER)
+    before = logger.level, logger.propagate, list(logger.handlers)
+    for h in [h for h in logger.handlers if isinstance(h, _Handler)]:
+        logger.removeHandler(h)
+    handler = _Handler()
+    handler.setFormatter(_Plain("%(message)s"))
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if verbosity < 0 else
+                    logging.DEBUG if verbosity > 0 else logging.INFO)
+    logger.propagate = False
+
+    def restore() -> None:
+        logger.setLevel(before[0])
+        logger.propagate = before[1]
+        logger.handlers[:] = before[2]
+
+    return restore
