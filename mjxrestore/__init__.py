@@ -12,6 +12,8 @@ The packages behind them: `mjxrestore.adaptation` (PTM), `mjxrestore.correction`
 `mjxrestore.rl`, `mjxrestore.pipeline`.
 """
 
+# progress first: it notes the user's XLA log setting before the modules below import JAX.
+from mjxrestore import progress  # noqa: F401
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.io import detect_format, load_clip
 

@@ -19,7 +19,7 @@ from mjxrestore.compile_cache import ENV_VAR, enable_compilation_cache
 from mjxrestore.motion.io import clip_summary, load_clip
 from mjxrestore.outputs import (CLIP_KINDS, JSON_KINDS, PLOT_KINDS, POLICY_KINDS, VIDEO_KINDS,
                                 OutputError, atomic_write_text, check_file, check_folder)
-from mjxrestore.progress import setup_logging
+from mjxrestore.progress import quiet_xla, setup_logging
 from mjxrestore.stopping import Stopped
 
 # A command imports the modules it runs when it runs (`cmd_*`, the dispatch): what reads or
@@ -549,7 +549,8 @@ def _add_output_args(p, top: bool = False):
                    default=default, help="only warnings, errors and the command's results: no "
                    "progress lines")
     g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
-                   default=default, help="debug lines too")
+                   default=default, help="debug lines too, and XLA's own log (its slow-compile "
+                   "alarms), which is quiet otherwise")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -818,6 +819,7 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     """The command of `args`, under the exit-code contract of `main`."""
+    quiet_xla(show=args.verbosity > 0)
     if args.command in COMPILING_COMMANDS:
         _compile_cache()
     who = f"mjxrestore {args.command}"

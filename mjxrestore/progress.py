@@ -4,12 +4,13 @@ Every module logs through its own `logging.getLogger(__name__)`, under the `mjxr
 progress at INFO, problems at WARNING, detail at DEBUG. The library configures no logging: in
 Python the lines show once the application asks for them (`logging.basicConfig(level="INFO")`,
 or a handler on the `mjxrestore` logger); the command line sets them up with `setup_logging`
-(`-q` WARNING, INFO by default, `-v` DEBUG).
+(`-q` WARNING, INFO by default, `-v` DEBUG) and quiets XLA's C++ log with `quiet_xla`.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from collections.abc import Callable
 
@@ -61,3 +62,26 @@ def setup_logging(verbosity: int = 0) -> Callable[[], None]:
         logger.handlers[:] = before[2]
 
     return restore
+
+
+# Whether the user chose XLA's C++ log level: TF_CPP_MIN_LOG_LEVEL is read when JAX loads, and
+# JAX sets it to 1 when it is unset, so it is looked at here, before JAX loads (`mjxrestore`
+# imports this module first); JAX_LOGGING_LEVEL is JAX's own setting of it.
+_XLA_LEVEL_GIVEN = any(k in os.environ for k in ("TF_CPP_MIN_LOG_LEVEL", "JAX_LOGGING_LEVEL"))
+
+
+def quiet_xla(show: bool = False) -> bool:
+    """Silence XLA's C++ log lines, unless `show` (`-v`) or the user chose their level. A long
+    MJX compile on a CPU makes XLA log "Constant folding an instruction is taking > 1s" and
+    "Very slow compile?" alarms at ERROR, with an HLO dump: nothing for a user to act on.
+
+    TF_CPP_MIN_LOG_LEVEL=3 silences them only when set before JAX loads, which the command line
+    cannot do (`import mjxrestore` imports JAX); JAX's `jax_logging_level` sets the same C++
+    level at any time (CRITICAL: C++ FATAL only; JAX's own Python loggers at CRITICAL too).
+    Returns whether it changed anything."""
+    if show or _XLA_LEVEL_GIVEN:
+        return False
+    import jax  # local: this module is imported before JAX (`_XLA_LEVEL_GIVEN`)
+
+    jax.config.update("jax_logging_level", "CRITICAL")
+    return True

@@ -1,5 +1,5 @@
-"""What a user sees: log lines through `logging` (-q / -v on the command line), and no logging
-set up by importing the library."""
+"""What a user sees: log lines through `logging` (-q / -v on the command line), XLA's C++
+alarms quiet unless asked for, and no logging set up by importing the library."""
 
 import logging
 import os
@@ -110,6 +110,38 @@ def test_importing_the_library_sets_up_no_logging():
     assert r.stdout.split() == ["0", "0", "0", "True"]
 
 
+# A constant that XLA folds at compile time, slowly: the sort of 16,000 values takes the HLO
+# evaluator a few seconds on the 2-core machine (the time grows as n log n), so XLA logs its
+# "Constant folding an instruction is taking > 1s" alarm, at ERROR, from C++.
+_SLOW_FOLD = """
+import numpy as np
+import mjxrestore  # first, as the command line does: before JAX
+import jax, jax.numpy as jnp
+from mjxrestore.progress import quiet_xla
+print(quiet_xla(show={show}))
+c = np.random.default_rng(0).random(16_000).astype(np.float32)
+jax.jit(lambda: jnp.sort(jnp.asarray(c) * 3.0 + 1.0)[::100].sum())().block_until_ready()
+"""
+
+
+def test_xla_alarms_are_quiet_unless_asked_for():
+    loud = _fresh_python(_SLOW_FOLD.format(show=True))  # -v
+    assert loud.returncode == 0, loud.stderr
+    assert loud.stdout.split() == ["False"]
+    if "Constant folding" not in loud.stderr:
+        pytest.skip("this machine folded the constant within XLA's 1 s: no alarm to silence")
+    quiet = _fresh_python(_SLOW_FOLD.format(show=False))  # the command line's default
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout.split() == ["True"] and "slow_operation_alarm" not in quiet.stderr
+
+
+def test_a_chosen_xla_log_level_is_left_alone():
+    code = "import mjxrestore\nfrom mjxrestore.progress import quiet_xla\nprint(quiet_xla())\n"
+    for env in ({"TF_CPP_MIN_LOG_LEVEL": "0"}, {"JAX_LOGGING_LEVEL": "WARNING"}):
+        r = _fresh_python(code, **env)
+        assert r.returncode == 0 and r.stdout.split() == ["False"], (env, r.stderr)
+
+
 def test_readme_names_the_flags():
     text = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert "-q" in text and "-v" in text
+    assert "-q" in text and "-v" in text and "TF_CPP_MIN_LOG_LEVEL" in text
