@@ -547,7 +547,7 @@ def _add_output_args(p, top: bool = False):
     g = p.add_mutually_exclusive_group()
     g.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
                    default=default, help="only warnings, errors and the command's results: no "
-                   "progress lines")
+                   "progress lines or bars")
     g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
                    default=default, help="debug lines too, and XLA's own log (its slow-compile "
                    "alarms), which is quiet otherwise")

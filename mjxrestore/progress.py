@@ -1,10 +1,14 @@
-"""What a user sees while a long job runs: log lines.
+"""What a user sees while a long job runs: log lines and progress bars.
 
 Every module logs through its own `logging.getLogger(__name__)`, under the `mjxrestore` logger:
 progress at INFO, problems at WARNING, detail at DEBUG. The library configures no logging: in
 Python the lines show once the application asks for them (`logging.basicConfig(level="INFO")`,
 or a handler on the `mjxrestore` logger); the command line sets them up with `setup_logging`
 (`-q` WARNING, INFO by default, `-v` DEBUG) and quiets XLA's C++ log with `quiet_xla`.
+
+`bar` wraps the loops one waits on (adaptation iterations, training steps) in a tqdm bar on
+stderr, drawn only where the `mjxrestore` logger shows INFO and stderr is a terminal: a log file
+or a pipe gets the log lines alone.
 """
 
 from __future__ import annotations
@@ -14,7 +18,19 @@ import os
 import sys
 from collections.abc import Callable
 
+from tqdm import tqdm
+
 LOGGER = "mjxrestore"
+
+
+def bar(iterable=None, total: int | None = None, desc: str | None = None,
+        enabled: bool = True, **kwargs) -> tqdm:
+    """A tqdm bar over `iterable` (or updated by hand, `total` steps), on stderr; off when not
+    `enabled` (a caller's `progress=False`), when the `mjxrestore` logger hides INFO (`-q`, or a
+    library use that did not ask for INFO) and when stderr is not a terminal."""
+    show = enabled and logging.getLogger(LOGGER).isEnabledFor(logging.INFO)
+    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, leave=False,
+                dynamic_ncols=True, disable=None if show else True, **kwargs)
 
 
 class _Plain(logging.Formatter):
@@ -26,12 +42,12 @@ class _Plain(logging.Formatter):
 
 
 class _Handler(logging.Handler):
-    """Lines on the stderr of the moment (a test's capture too)."""
+    """Lines on the stderr of the moment (a test's capture too), written through `tqdm.write`
+    so that a bar being drawn stays below them instead of being torn."""
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            sys.stderr.write(self.format(record) + "\n")
-            sys.stderr.flush()
+            tqdm.write(self.format(record), file=sys.stderr)
         except Exception:  # noqa: BLE001 - logging's own policy for a failing handler
             self.handleError(record)
 

@@ -1,6 +1,8 @@
-"""What a user sees: log lines through `logging` (-q / -v on the command line), XLA's C++
-alarms quiet unless asked for, and no logging set up by importing the library."""
+"""What a user sees: log lines through `logging` (-q / -v on the command line), progress bars
+only on a terminal and at INFO, XLA's C++ alarms quiet unless asked for, and no logging set up
+by importing the library."""
 
+import io
 import logging
 import os
 import pathlib
@@ -12,7 +14,7 @@ import pytest
 
 from mjxrestore import pipeline
 from mjxrestore.cli import main
-from mjxrestore.progress import setup_logging
+from mjxrestore.progress import bar, setup_logging
 
 WALK = "deepmimic/humanoid3d_walk.txt"
 
@@ -97,6 +99,37 @@ def test_main_leaves_the_logging_as_it_found_it(motions_dir, capsys):
     assert main(["info", str(motions_dir / "nope.bvh")]) == 2  # an error on the way out too
     capsys.readouterr()
     assert (logger.level, logger.propagate, list(logger.handlers)) == before
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.fixture
+def logger_level():
+    """Set the `mjxrestore` logger's level in a test (`setLevel`: its caches are cleared)."""
+    logger = logging.getLogger("mjxrestore")
+    before = logger.level
+    yield logger.setLevel
+    logger.setLevel(before)
+
+
+def test_bars_only_on_a_terminal_at_info(monkeypatch, logger_level):
+    logger_level(logging.INFO)
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    with bar(total=3) as b:  # a pipe or a log file: no bar
+        assert b.disable
+    monkeypatch.setattr(sys, "stderr", _Terminal())
+    with bar(total=3, desc="adapt") as b:
+        assert not b.disable
+        b.update(3)
+    assert "adapt" in sys.stderr.getvalue()
+    with bar(total=3, enabled=False) as b:  # the caller's progress=False
+        assert b.disable
+    logger_level(logging.WARNING)  # -q
+    with bar(total=3) as b:
+        assert b.disable
 
 
 def test_importing_the_library_sets_up_no_logging():

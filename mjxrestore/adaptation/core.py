@@ -34,6 +34,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.progress import bar
 from mjxrestore.rl.trainer import Trainer, make_mesh
 
 log = logging.getLogger(__name__)
@@ -182,6 +183,10 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
                  f"in {compile_s:.1f} s{'' if start else ' (no pretrained policy: starting fresh)'}"
                  f"{f'; first {warmup} iterations train the critic only' if warmup else ''}")
     clock = Clock(origin=time.perf_counter(), compile_s=compile_s)
+    # The bar counts iterations, or, when clips wait for a slot, the clips done.
+    per_clip = S < num
+    shown = bar(total=num if per_clip else a.max_iters, desc=where,
+                unit=unit if per_clip else "iter", enabled=progress)
 
     def leave(c: int, iterations: int):
         """Slot c's clip leaves: with many clips say which and how it went; `on_result`."""
@@ -189,69 +194,77 @@ def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,
         rec = records[q]
         if progress and num > 1:
             log.info(_left_line(where, rec, iterations, queue.done, num, unit))
+        if per_clip:
+            shown.update(1)
         if on_result is not None:
             on_result(q, rec.result(adapted_header(trainer, cfg, rec.iterations), clock,
                                     until=rec.left))
 
-    # The first clips' evaluation came with the compile.
-    for c in _admit(queue, list(range(S)), m_eval, qpos, states, clock.origin, a.max_iters):
-        leave(c, 0)
-    it = 0
-    # The training step is the plain jitted `programs.train_step`, compiled by its first call (an
-    # ahead-of-time `lower().compile()` of it failed on JAX 0.11.2 with MuJoCo Warp: "Computation
-    # compiled for 1339 inputs but called with 668", its closed-over constants not passed). Its
-    # compile time is the first call's time less a later call's (`Clock.step_compile`). Its
-    # inputs are placed on the device the same way every call (as for the evaluation), so that
-    # the initial states and the step's own outputs hit one compiled program.
-    while True:
-        # Slots whose clip is done take the next clips waiting (which may be done at once).
-        while new := queue.fill(it):
-            stacked = stack_libraries([libs[q] for q in queue.clip])
-            admitted = time.perf_counter()
-            states = programs.admit(states, stacked, new)
-            m_eval, qpos = programs.evaluate(states, stacked)
-            for c in _admit(queue, new, m_eval, qpos, states, admitted, a.max_iters):
-                leave(c, 0)
-        if not queue.active.any():
-            break
-        # Ctrl-C / SIGTERM under the command line (`stopping.StopOnSignal`): stop between
-        # iterations; the clips finished so far went to `on_result` already.
-        stopping.check(f"{where}: stopped at adaptation iteration {it}"
-                       + (f", {queue.done} of {num} {unit} finished" if num > 1 else ""))
-        began = clock.step_began()
-        states, m = programs.step(states, stacked, ~queue.active,
-                                  queue.active & (queue.local(it) < warmup))
-        it += 1
-        local = queue.local(it)  # each slot's own iteration count
-        host_m = to_host(m)  # waits for the step
-        clock.step_ended(began)
-        if it == 1 and progress:
-            log.info(f"{where}: first iteration (compiles the training step) took "
-                     f"{clock.steps[0]:.1f} s")
-        for c in np.flatnonzero(queue.active):
-            queue.record(c).trained(int(local[c]), {k: v[c] for k, v in host_m.items()})
-        if warmup:
-            restart = queue.active & (local == warmup)
-            if restart.any():  # the critic is warm: the policy's training starts with Adam anew
-                states = programs.restart_optimizer(states, restart)
-        # The controllers of the warm-up iterations are unchanged: nothing new to evaluate.
-        due = queue.active & (local > warmup) & ((local % a.eval_every == 0)
-                                                 | (local == a.max_iters))
-        if due.any():
-            m_eval, qpos = programs.evaluate(states, stacked)
-            evs = read_evaluations(m_eval, queue.slot_clips(), local)
-            due = [int(c) for c in np.flatnonzero(due)]
-            improved = [c for c in due
-                        if queue.record(c).evaluated(evs[c], qpos[c], int(local[c]))]
-            for c, params in zip(improved, host_policies(states, improved)):
-                queue.record(c).best_params = params
-            if progress:
-                log.info(_progress_line(it, a.max_iters if S == num else None,
-                                        [evs[c] for c in due], queue.successes(),
-                                        np.asarray(host_m["reward/total"]),
-                                        waiting=len(queue.waiting)))
-        for c in queue.leaving(local, a.max_iters):
-            leave(c, int(local[c]))
+    with shown:  # closed (and cleared) however the loop ends
+        # The first clips' evaluation came with the compile.
+        for c in _admit(queue, list(range(S)), m_eval, qpos, states, clock.origin, a.max_iters):
+            leave(c, 0)
+        it = 0
+        # The training step is the plain jitted `programs.train_step`, compiled by its first call
+        # (an ahead-of-time `lower().compile()` of it failed on JAX 0.11.2 with MuJoCo Warp:
+        # "Computation compiled for 1339 inputs but called with 668", its closed-over constants
+        # not passed). Its compile time is the first call's time less a later call's
+        # (`Clock.step_compile`). Its inputs are placed on the device the same way every call (as
+        # for the evaluation), so that the initial states and the step's own outputs hit one
+        # compiled program.
+        while True:
+            # Slots whose clip is done take the next clips waiting (which may be done at once).
+            while new := queue.fill(it):
+                stacked = stack_libraries([libs[q] for q in queue.clip])
+                admitted = time.perf_counter()
+                states = programs.admit(states, stacked, new)
+                m_eval, qpos = programs.evaluate(states, stacked)
+                for c in _admit(queue, new, m_eval, qpos, states, admitted, a.max_iters):
+                    leave(c, 0)
+            if not queue.active.any():
+                break
+            # Ctrl-C / SIGTERM under the command line (`stopping.StopOnSignal`): stop between
+            # iterations; the clips finished so far went to `on_result` already.
+            stopping.check(f"{where}: stopped at adaptation iteration {it}"
+                           + (f", {queue.done} of {num} {unit} finished" if num > 1 else ""))
+            began = clock.step_began()
+            states, m = programs.step(states, stacked, ~queue.active,
+                                      queue.active & (queue.local(it) < warmup))
+            it += 1
+            local = queue.local(it)  # each slot's own iteration count
+            host_m = to_host(m)  # waits for the step
+            clock.step_ended(began)
+            if not per_clip:
+                shown.update(1)
+            if it == 1 and progress:
+                log.info(f"{where}: first iteration (compiles the training step) took "
+                         f"{clock.steps[0]:.1f} s")
+            for c in np.flatnonzero(queue.active):
+                queue.record(c).trained(int(local[c]), {k: v[c] for k, v in host_m.items()})
+            if warmup:
+                restart = queue.active & (local == warmup)
+                if restart.any():  # the critic is warm: the policy's training starts with Adam anew
+                    states = programs.restart_optimizer(states, restart)
+            # The controllers of the warm-up iterations are unchanged: nothing new to evaluate.
+            due = queue.active & (local > warmup) & ((local % a.eval_every == 0)
+                                                     | (local == a.max_iters))
+            if due.any():
+                m_eval, qpos = programs.evaluate(states, stacked)
+                evs = read_evaluations(m_eval, queue.slot_clips(), local)
+                due = [int(c) for c in np.flatnonzero(due)]
+                improved = [c for c in due
+                            if queue.record(c).evaluated(evs[c], qpos[c], int(local[c]))]
+                for c, params in zip(improved, host_policies(states, improved)):
+                    queue.record(c).best_params = params
+                shown.set_postfix_str(f"{int(queue.successes().sum())}/{num} tracked",
+                                      refresh=False)
+                if progress:
+                    log.info(_progress_line(it, a.max_iters if S == num else None,
+                                            [evs[c] for c in due], queue.successes(),
+                                            np.asarray(host_m["reward/total"]),
+                                            waiting=len(queue.waiting)))
+            for c in queue.leaving(local, a.max_iters):
+                leave(c, int(local[c]))
     until = time.perf_counter()
     return [r.result(adapted_header(trainer, cfg, r.iterations), clock, until) for r in records]
 

@@ -53,6 +53,7 @@ from mjxrestore.motion.library import bucket_length
 from mjxrestore.motion.processing import mirror as mirror_clip
 from mjxrestore.motion.processing import resample
 from mjxrestore.outputs import claim_run_dir
+from mjxrestore.progress import bar
 from mjxrestore.stopping import GracefulStop, note_early_stop
 
 log = logging.getLogger(__name__)
@@ -402,10 +403,13 @@ def train(cfg: InbetweenConfig, clips, rng=None, out_dir: str | None = None,
     history = []
     t0 = time.time()
     budget_s = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
-    with GracefulStop("train-inbetween") as stop:  # Ctrl-C: checkpoint, save, stop
+    with (GracefulStop("train-inbetween") as stop,  # Ctrl-C: checkpoint, save, stop
+          bar(total=cfg.steps, initial=int(state.step), desc="train-inbetween",
+              unit="step") as shown):
         while int(state.step) < cfg.steps:
             state, terms = train_step(cfg, state, data, mean_j, std_j, k_train)
             step = int(state.step)
+            shown.update(1)
             last = time.time() - t0 >= budget_s or stop.requested
             if step % cfg.log_every == 0 or step == cfg.steps or step == 1 or last:
                 host = {k: float(v) for k, v in terms.items()}

@@ -30,6 +30,7 @@ from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip_set import load_training_clips
 from mjxrestore.motion.library import build_library
 from mjxrestore.outputs import atomic_write_text, claim_run_dir
+from mjxrestore.progress import bar
 from mjxrestore.rl import sampling
 from mjxrestore.rl import sweep as SW
 from mjxrestore.rl.checkpoint import Checkpointer
@@ -71,10 +72,9 @@ class _Progress:
         sps = (i - self.last_i) * self.steps_per_iter / max(now - self.last_t, 1e-9)
         eta = (self.total - i) * (now - self.last_t) / max(i - self.last_i, 1)
         self.last_t, self.last_i = now, i
-        bar = "#" * int(20 * i / max(self.total, 1))
         s = functools.partial(_stat, m, spread)
-        log.info(f"[{bar:<20}] {i}/{self.total} | {sps:,.0f} env steps/s | ETA {eta / 60:.1f} "
-                 f"min | reward {s('reward/total', 3)} (task {s('reward/task', 3)}, style "
+        log.info(f"{i}/{self.total} | {sps:,.0f} env steps/s | ETA {eta / 60:.1f} min | "
+                 f"reward {s('reward/total', 3)} (task {s('reward/task', 3)}, style "
                  f"{s('reward/style', 3)}) | episode {s('episode/length', 2)} s | terminated "
                  f"{s('episode/terminated_rate', 2)} | disc acc {s('amp/accuracy', 2)}")
         return sps
@@ -127,22 +127,28 @@ def pretrain(cfg, clips=None, progress: bool = True) -> str:
     with open(run_dir / "metrics.jsonl", "a") as rows:
         state, stop, it = _host_loop(
             compiled, state, start, cfg.train, ckpt,
-            functools.partial(_log_one, rows, writer, show if progress else None), reweight)
+            functools.partial(_log_one, rows, writer, show if progress else None), reweight,
+            progress=progress)
     if writer is not None:
         writer.close()
     _note_stop(stop, it, cfg.train.iterations, run_dir)
     return export_policy(run_dir / "policy.msgpack", trainer, state, cfg)
 
 
-def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log_rows, reweight=None):
+def _host_loop(compiled, state, start: int, tc, ckpt: Checkpointer, log_rows, reweight=None,
+               progress: bool = True):
     """The host loop of every training, one or several in one program: the compiled iteration
-    from `start` + 1 to `tc.iterations`; `log_rows(i, metrics)` every `tc.log_every` iterations,
-    at the last and on a stop; a checkpoint when due and at the end; `reweight(i, state)` (new
-    env params for the compiled iteration) every `tc.reweight_every`. A signal ends it after
-    the iteration under way (`GracefulStop`). Returns (state, stop, last iteration)."""
-    with GracefulStop("pre-training") as stop:
+    from `start` + 1 to `tc.iterations`; `log_rows(i, metrics)` every `tc.log_every`
+    iterations, at the last and on a stop; a checkpoint when due and at the end;
+    `reweight(i, state)` (new env params for the compiled iteration) every
+    `tc.reweight_every`; a bar of the iterations (`progress.bar`). A signal ends it after the
+    iteration under way (`GracefulStop`). Returns (state, stop, last iteration)."""
+    with (GracefulStop("pre-training") as stop,
+          bar(total=tc.iterations, initial=start, desc="pre-training", unit="iter",
+              enabled=progress) as shown):
         for i in range(start + 1, tc.iterations + 1):
             state, metrics = compiled(state)
+            shown.update(1)
             if reweight is not None and tc.reweight_every and i % tc.reweight_every == 0 \
                     and not stop.requested:
                 compiled = compiled.with_env_params(reweight(i, state))
@@ -292,7 +298,7 @@ def pretrain_many(cfgs: Sequence, clips=None, progress: bool = True,
     with contextlib.ExitStack() as stack:
         logs = [stack.enter_context(open(f / "metrics.jsonl", "a")) for f in folders]
         rows = functools.partial(_log_members, logs, writer, show if progress else None, members)
-        states, stop, it = _host_loop(compiled, states, start, tc, ckpt, rows)
+        states, stop, it = _host_loop(compiled, states, start, tc, ckpt, rows, progress=progress)
     if writer is not None:
         writer.close()
     if compiled is not None:
