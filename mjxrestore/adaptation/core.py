@@ -34,6 +34,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.motion.support import grounded
 from mjxrestore.progress import bar
 from mjxrestore.rl.trainer import Trainer, make_mesh
 
@@ -101,6 +102,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     cfg = config or load_config()
     a = cfg.adapt
+    if a.ground:  # before windows: one shift for a whole clip
+        clips = [_grounded(c, where, progress) for c in clips]
     if a.window_s <= 0 or not clips:
         return _adapt_clips(clips, policy, cfg, progress, where, slots, on_result,
                             pad_to=pad_to, min_slots=min_slots)
@@ -139,6 +142,17 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
                          unit="windows", pad_to=pad_to)
     parts.update(enumerate(final))  # the final times
     return [join(i) for i in range(len(clips))]
+
+
+def _grounded(clip, where: str, progress: bool):
+    """`motion.support.grounded` of a clip (anything else is left for validation to refuse)."""
+    if not isinstance(clip, Clip):
+        return clip
+    out = grounded(clip)
+    if progress and out is not clip:
+        log.info(f"{where}: {clip.name} stands up to {100 * out.meta['ground_shift_m']:.1f} cm "
+                 f"below the floor: lifted onto it (adapt.ground)")
+    return out
 
 
 def _adapt_clips(clips: Sequence[Clip], policy, cfg, progress: bool, where: str,

@@ -127,9 +127,9 @@ def np_matrix_to_quat(m):
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
-def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
-    """World joint positions [T, J, 3] (float64), as `kinematics.forward_kinematics`'s first
-    output; the host twin used where a clip is processed once."""
+def np_forward_kinematics(root_pos, local_rot, offsets, parents=S.PARENTS):
+    """World joint positions [T, J, 3] and global rotations [T, J, 4] (float64), as
+    `kinematics.forward_kinematics`; the host twin used where a clip is processed once."""
     root_pos = np.asarray(root_pos, dtype=np.float64)
     local_rot = np.asarray(local_rot, dtype=np.float64)
     offsets = np.asarray(offsets, dtype=np.float64)
@@ -138,7 +138,12 @@ def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
         p = parents[j]
         pos.append(pos[p] + np_quat_rotate(rot[p], np.broadcast_to(offsets[j], pos[p].shape)))
         rot.append(np_quat_mul(rot[p], local_rot[:, j]))
-    return np.stack(pos, axis=-2)
+    return np.stack(pos, axis=-2), np.stack(rot, axis=-2)
+
+
+def np_joint_positions(root_pos, local_rot, offsets, parents=S.PARENTS):
+    """World joint positions [T, J, 3] (float64), `np_forward_kinematics`'s first output."""
+    return np_forward_kinematics(root_pos, local_rot, offsets, parents)[0]
 
 
 # --- resampling ----------------------------------------------------------------------------------
@@ -316,14 +321,15 @@ def lowest_sole_height(joint_pos):
                       xp.min(z[..., toes], axis=-1) - TOE_HALF_HEIGHT)
 
 
-def _shift_world(extras, shift):
-    """Extrinsics after the world moved by `shift` [3] (x' = x + shift): t' = t - R shift."""
+def shift_world(extras, shift):
+    """Extrinsics after the world moved by `shift` [3] (or per frame [T, 3]; x' = x + shift):
+    t' = t - R shift."""
     if "cam_R" not in extras or "cam_t" not in extras:
         return dict(extras)
     cam_R = np.asarray(extras["cam_R"])
     cam_t = np.asarray(extras["cam_t"])
     out = dict(extras)
-    out["cam_t"] = (cam_t - np.einsum("...ij,j->...i", cam_R, shift)).astype(cam_t.dtype)
+    out["cam_t"] = (cam_t - np.einsum("...ij,...j->...i", cam_R, shift)).astype(cam_t.dtype)
     return out
 
 
@@ -350,7 +356,7 @@ def ground_align(clip: Clip, offsets=S.REST_OFFSETS, percentile: float = 2.0) ->
     shift = np.array([0.0, 0.0, -floor])
     root_pos = np.asarray(clip.root_pos, dtype=np.float32) + shift.astype(np.float32)
     meta = {"ground_shift": float(clip.meta.get("ground_shift", 0.0)) - floor}
-    return clip.replace(root_pos=root_pos, extras=_shift_world(clip.extras, shift), meta=meta,
+    return clip.replace(root_pos=root_pos, extras=shift_world(clip.extras, shift), meta=meta,
                         source=str(clip.meta.get("source", clip.name)))
 
 

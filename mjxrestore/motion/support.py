@@ -1,5 +1,6 @@
-"""Spans of a clip that a flat floor cannot carry: the body stays clear of the ground for longer
-than any jump lasts.
+"""Where a clip meets the floor: the spans a flat floor cannot carry (the body stays clear of the
+ground for longer than any jump lasts), and the height at which its body stands (`floor_offset`,
+`grounded`).
 
 The simulation has only the floor plane. A capture of someone on a box, stairs or a climbing
 frame (CMU 01_03 stands on playground equipment about 0.8 m up, twice, for 7 and 5 s) cannot be
@@ -16,8 +17,14 @@ from __future__ import annotations
 import numpy as np
 
 from mjxrestore.humanoid.skeleton import REST_OFFSETS
-from mjxrestore.motion.processing import np_joint_positions
+from mjxrestore.metrics.body import lowest_point_height
+from mjxrestore.motion.processing import np_forward_kinematics, np_joint_positions, shift_world
 
+# A video estimate's depth error puts the whole body a few centimetres into (or above) the floor.
+# The level the body stands at is this quantile of its per-frame lowest point: flights lie above
+# it, single frames of noise below it. Low, because a clean run is in flight for most frames
+# (its 25 % quantile is 37 mm up, its 10 % 23 mm).
+GROUND_QUANTILE = 0.1
 CLEARANCE_M = 0.3      # every joint centre this far above the floor: nothing of the body on it
 MAX_FLIGHT_S = 1.0     # longer clear of the floor than this: carried by something, not a jump
 
@@ -72,3 +79,55 @@ def elevated_notice(clip, spans, who: str) -> str:
             "simulation has only the floor, so the simulated body cannot follow the input's "
             "height there, and where it falls behind by more than the tracking threshold the "
             "restored clip keeps the input's frames")
+
+
+GROUND_WINDOW_S = 1.0  # the level is taken over this long around each frame: twice a long flight
+
+
+def lowest_point_heights(clip) -> np.ndarray:
+    """Per-frame height [T] (m) of the lowest point of the clip's capsule body
+    (`metrics.body.lowest_point_height`, the body the physical metrics measure)."""
+    pos, rot = np_forward_kinematics(np.asarray(clip.root_pos), np.asarray(clip.local_rot),
+                                     REST_OFFSETS)
+    return np.asarray(lowest_point_height(pos.astype(np.float32), rot.astype(np.float32)))
+
+
+def floor_offset(clip, quantile: float = GROUND_QUANTILE,
+                 window_s: float = GROUND_WINDOW_S) -> np.ndarray:
+    """Per-frame height [T] (m) above the floor at which the clip's body stands: the `quantile`
+    of its lowest point over the `window_s` around each frame, then averaged over the same
+    window so that it changes smoothly. Negative: the feet sink into the floor. A video
+    estimate's depth error changes over a clip (the README's degraded walk stands 4.4 cm deep at
+    first, 2 cm later, and its repaired burst 7 cm), so one shift for the whole clip lifts
+    some frames off the floor."""
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"floor_offset: quantile must be in [0, 1], got {quantile!r}")
+    low = lowest_point_heights(clip)
+    T, half = len(low), max(1, int(round(window_s * clip.fps / 2)))
+    level = np.array([np.quantile(low[max(0, t - half):t + half + 1], quantile)
+                      for t in range(T)])
+    return np.array([level[max(0, t - half):t + half + 1].mean() for t in range(T)])
+
+
+def grounded(clip, quantile: float = GROUND_QUANTILE, window_s: float = GROUND_WINDOW_S):
+    """The clip lifted onto the floor where its body stands below it (`floor_offset` < 0): a
+    reference sunk into the floor asks a simulated body for poses the floor does not allow (the
+    README's degraded walk, 2-7 cm deep, was lost after its burst on stiff contacts and tracked
+    from the first iteration when lifted). Frames above the floor are left alone: the floor
+    stops a body going down, not up, and a clean run's low frames are still 23 mm up. The
+    largest lift (m) is `meta['ground_shift_m']`; a camera in the clip's extras moves with it, so
+    the body projects where it did.
+
+    Unlike `processing.ground_align` (at import: one shift up or down putting a clean capture's
+    soles on the floor, for a file whose floor is elsewhere), this only lifts, frame by frame, and
+    measures the whole body (a crawl or a roll lies on the floor with its feet up)."""
+    lift = np.maximum(0.0, -floor_offset(clip, quantile, window_s))
+    if not lift.any():
+        return clip
+    root = np.asarray(clip.root_pos, dtype=np.float32).copy()
+    root[:, 2] += lift.astype(np.float32)
+    meta = dict(clip.meta)
+    meta["ground_shift_m"] = float(lift.max())
+    shift = np.zeros((clip.num_frames, 3))
+    shift[:, 2] = lift
+    return clip.replace(root_pos=root, meta=meta, extras=shift_world(clip.extras, shift))
