@@ -17,6 +17,11 @@ MuJoCo's body positions (should be ~0: the clip is the simulated motion).
 
   JAX_PLATFORMS=cpu python experiments/probe_contacts.py --clips deepmimic/humanoid3d_walk.txt \
       --out experiments/results/probe_contacts_cpu.json
+
+`--degrade PRESET` simulates the degraded clip instead (bench_adapt's seeding and first frames,
+lifted onto the floor as adaptation does) and scores the restored motion against the clean clip's
+kinematic metrics too; `--smooth-frames S` smooths that reference first (`processing.smoothed`, sigma S frames):
+does the reference's jitter, not the physics, make the simulated feet skate?
 """
 
 from __future__ import annotations
@@ -25,6 +30,8 @@ import argparse
 import dataclasses
 import json
 import os
+import tempfile
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -34,11 +41,15 @@ import numpy as np
 from mjxrestore.adaptation.result import restored_clip
 from mjxrestore.adaptation.settings import DEFAULT_POLICY
 from mjxrestore.config import load_config
+from mjxrestore.degrade import degrade, preset
 from mjxrestore.humanoid.mjcf import build_model
 from mjxrestore.humanoid.skeleton import JOINT_NAMES
 from mjxrestore.metrics.physical import clip_physical_metrics
 from mjxrestore.motion.clip_set import SHIPPED_MOTIONS, load_training_clips
+from mjxrestore.motion.io import load_clip
+from mjxrestore.motion.support import grounded
 from mjxrestore.motion.kinematics import forward_kinematics, from_qpos
+from mjxrestore.motion.processing import smoothed
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl.export import load_policy_export, trained_humanoid
@@ -162,6 +173,40 @@ def probe_clip(m, clip, qpos, success: bool, fail: int) -> dict:
     }
 
 
+def degrade_config(preset_name: str, changes: list[str]):
+    """The preset with FIELD=VALUE changes (numbers)."""
+    cfg = preset(preset_name)
+    for c in changes:
+        k, _, v = c.partition("=")
+        if not hasattr(cfg, k) or not v:
+            raise SystemExit(f"--degrade-set {c!r}: expected FIELD=NUMBER, FIELD one of "
+                             f"DegradeConfig's fields")
+        cfg = cfg.replace(**{k: type(getattr(cfg, k))(float(v))})
+    return cfg
+
+
+def degraded_paths(paths, degrade_cfg, seed: int, max_frames: int, smooth_frames: float,
+                   folder: str) -> tuple[list[str], dict]:
+    """Each clip degraded as bench_adapt degrades it (30 fps, on the floor, the first frames,
+    seeded by name), lifted as adaptation lifts it, optionally smoothed, saved under `folder`;
+    with the clean clips' kinematic metrics by name."""
+    out, clean_metrics = [], {}
+    for path in paths:
+        clean = load_clip(path, fps=30.0, ground_align=True)
+        if max_frames and clean.num_frames > max_frames:
+            clean = clean.slice(0, max_frames)
+        rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(clean.name.encode()) & 0x7FFFFFFF)
+        bad, _ = degrade(clean, degrade_cfg, rng)
+        bad = grounded(bad)
+        if smooth_frames > 0:
+            bad = smoothed(bad, smooth_frames / bad.fps)
+        clean_metrics[clean.name] = {k: v for k, v in clip_physical_metrics(clean).items()
+                                     if k in ("gp", "gp_rate", "float", "fs", "fs_contact", "sp")}
+        out.append(bad.replace(meta={**bad.meta, "name": clean.name}).save(
+            os.path.join(folder, clean.name + ".npz")))
+    return out, clean_metrics
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -169,9 +214,24 @@ def main():
     ap.add_argument("--clips", default="deepmimic/humanoid3d_walk.txt",
                     help="comma-separated, relative to the shipped motions folder or paths")
     ap.add_argument("--out", default="")
+    ap.add_argument("--degrade", default="", help="simulate the clips degraded at this preset")
+    ap.add_argument("--seed", type=int, default=0, help="--degrade's seed (bench_adapt's)")
+    ap.add_argument("--max-frames", type=int, default=150, help="--degrade: the first frames")
+    ap.add_argument("--degrade-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="--degrade: change one DegradeConfig field of the preset (repeatable), "
+                         "e.g. skate_speed=0: which flaw makes the feet skate")
+    ap.add_argument("--smooth-frames", type=float, default=0.0,
+                    help="--degrade: Gaussian-smooth the reference over this sigma (frames)")
     ap.add_argument("overrides", nargs="*", help="humanoid.* / env.* overrides")
     args = ap.parse_args()
     paths = [p if os.path.exists(p) else str(SHIPPED_MOTIONS / p) for p in args.clips.split(",")]
+    if args.degrade:
+        degrade_cfg = degrade_config(args.degrade, args.degrade_set)  # fails before compiling
+    tmp = tempfile.TemporaryDirectory()
+    clean_metrics = {}
+    if args.degrade:
+        paths, clean_metrics = degraded_paths(paths, degrade_cfg, args.seed, args.max_frames,
+                                              args.smooth_frames, tmp.name)
     cfg = load_config(overrides=args.overrides)
     # The humanoid the policy was trained on, with the `humanoid.*` overrides on top.
     trained = trained_humanoid(load_policy_export(args.policy).header, cfg.humanoid)
@@ -190,6 +250,8 @@ def main():
     for i, clip in enumerate(clips):
         r = probe_clip(m, clip, all_qpos[: lengths[i], i], bool(res["success"][i] > 0.5),
                        int(res["fail_frame"][i]))
+        if clip.name in clean_metrics:
+            r["metric_clean"] = clean_metrics[clip.name]
         rows.append(r)
         mj, me = r["mujoco"], r["metric_restored"]
         print(f"{r['clip']:<24} success {int(r['success'])} ({r['simulated_frames']}/"
@@ -199,10 +261,15 @@ def main():
               f"metric: GP {me['gp']:.1f} mm ({me['gp_rate'] * 100:.0f}%), FS {me['fs']:.1f} "
               f"mm/frame ({me['fs_contact'] * 100:.0f}%) | input GP "
               f"{r['metric_input']['gp']:.1f} FS {r['metric_input']['fs']:.1f} | FK gap "
-              f"{r['fk_vs_mujoco_body_mm_max']:.2f} mm", flush=True)
+              f"{r['fk_vs_mujoco_body_mm_max']:.2f} mm"
+              + (f" | clean GP {r['metric_clean']['gp']:.1f} FS {r['metric_clean']['fs']:.1f}"
+                 if "metric_clean" in r else ""), flush=True)
     if args.out:
         atomic_write_text(args.out, json.dumps({"policy": args.policy,
                                                 "overrides": args.overrides,
+                                                "degrade": args.degrade,
+                                                "degrade_set": args.degrade_set,
+                                                "smooth_frames": args.smooth_frames,
                                                 "clips": rows}, indent=2))
 
 

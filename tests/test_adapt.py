@@ -573,6 +573,27 @@ def test_zero_iterations_evaluates_the_starting_controller(degraded_walk):
     assert res.clip.meta["tracked_frames"] < degraded_walk.num_frames
 
 
+def test_smooth_s_makes_adaptation_track_the_smoothed_reference(degraded_walk):
+    """adapt.smooth_s: the controller tracks `processing.smoothed` of the clip, so the frames
+    after a failure (the reference's own) are the smoothed ones, and the clip's meta says so."""
+    from mjxrestore.motion.processing import smoothed
+
+    cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=0", "adapt.ground=false",
+                                             "adapt.smooth_s=0.05"])
+    res = adapt(degraded_walk, policy=offset_controller(cfg), config=cfg, progress=False)
+    want = smoothed(degraded_walk, 0.05)
+    t = res.clip.meta["tracked_frames"]
+    assert not res.success and t <= degraded_walk.num_frames - 3
+    np.testing.assert_allclose(np.asarray(res.clip.root_pos)[t:], np.asarray(want.root_pos)[t:],
+                               atol=1e-5)
+    moved = np.abs(np.asarray(want.root_pos) - np.asarray(degraded_walk.root_pos))[t:-1]
+    assert moved.max() > 1e-3  # the smoothing did change those frames
+    assert res.clip.meta["smoothed_sigma_s"] == pytest.approx(0.05)
+    for bad in ("-0.01", "1.5"):
+        with pytest.raises(Exception, match="adapt.smooth_s"):
+            load_config(overrides=[f"adapt.smooth_s={bad}"])
+
+
 def test_critic_warmup_skips_evaluating_the_unchanged_controller(degraded_walk):
     cfg = load_config(overrides=OVERRIDES + ["adapt.max_iters=3", "adapt.eval_every=1",
                                              "adapt.critic_warmup=2"])

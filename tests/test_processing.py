@@ -317,3 +317,52 @@ def test_resample_times_host_and_jax_paths_agree():
     # Jitted with the grid fixed by the host times (the JAX path is traceable).
     jit_rot = jax.jit(lambda r, q: P.resample_times(r, q, src, 30.0)[1])(root, local)
     np.testing.assert_allclose(np.asarray(jit_rot), host_rot, atol=1e-5)
+
+
+def _angle_deg(q1, q2):
+    """Rotation angle between unit quaternions [..., 4], degrees (from the chord, which keeps
+    float32 precision where arccos of the dot product does not)."""
+    q1, q2 = np.asarray(q1, np.float64), np.asarray(q2, np.float64)
+    chord = np.minimum(np.linalg.norm(q1 - q2, axis=-1), np.linalg.norm(q1 + q2, axis=-1))
+    return np.degrees(4.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
+
+
+def test_smoothed_keeps_constant_rate_motion_up_to_its_edges():
+    # Each joint turns at a constant rate about a fixed axis and the root moves on a line: the
+    # point-reflected ends continue both, so smoothing changes nothing, first and last frames too.
+    root, local = _spin(np.arange(31) / 30.0)
+    clip = Clip(30.0, root, local, extras={"cam_K": np.eye(3)})
+    out = P.smoothed(clip, 2.0 / 30.0)
+    np.testing.assert_allclose(out.root_pos, root, atol=1e-5)
+    assert _angle_deg(out.local_rot, local).max() < 1e-3
+    assert out.meta["smoothed_sigma_s"] == pytest.approx(2.0 / 30.0)
+    np.testing.assert_array_equal(out.extras["cam_K"], np.eye(3))
+
+
+def test_smoothed_removes_frame_to_frame_jitter():
+    # White jitter of 3 degrees per axis on a still pose: Gaussian weights of sigma 2 frames
+    # keep sqrt(sum w^2) = (2 sqrt(pi) 2)^(-1/2) = 0.38 of its amplitude.
+    rng = np.random.default_rng(0)
+    T = 300
+    base = np.asarray(R.axis_angle_to_quat(np.tile([[0.3, -0.2, 0.5]], (T, 24, 1))), np.float32)
+    noise = np.asarray(R.axis_angle_to_quat(np.radians(3.0) * rng.standard_normal((T, 24, 3))))
+    jittered = np.asarray(R.quat_mul(base, noise), np.float32)
+    root = np.array([0.0, 0.0, 0.9]) + 0.01 * rng.standard_normal((T, 3))
+    out = P.smoothed(Clip(30.0, root, jittered), 2.0 / 30.0)
+    before, after = _angle_deg(jittered, base), _angle_deg(out.local_rot, base)
+    assert 0.3 < np.sqrt(np.mean(after ** 2)) / np.sqrt(np.mean(before ** 2)) < 0.45
+    err = np.asarray(out.root_pos) - np.array([0.0, 0.0, 0.9])
+    assert 0.3 < np.sqrt(np.mean(err ** 2)) / 0.01 < 0.45
+
+
+def test_smoothed_ignores_quaternion_signs_and_checks_sigma():
+    root, local = _spin(np.arange(20) / 30.0)
+    flipped = local.copy()
+    flipped[::3] *= -1.0  # the same rotations, every third frame written with the other sign
+    a = P.smoothed(Clip(30.0, root, local), 1.5 / 30.0)
+    b = P.smoothed(Clip(30.0, root, flipped), 1.5 / 30.0)
+    assert _angle_deg(a.local_rot, b.local_rot).max() < 1e-3
+    clip = Clip(30.0, root, local)
+    assert P.smoothed(clip, 0.0) is clip
+    with pytest.raises(ValueError, match="seconds >= 0"):
+        P.smoothed(clip, -0.1)

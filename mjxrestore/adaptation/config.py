@@ -54,6 +54,9 @@ class AdaptConfig:
     #   controller trained with; "": its own. configs/cpu.yaml: floor (self-collision, `full`,
     #   makes the CPU's compile and steps 5-9x slower; a controller that learned to keep its
     #   limbs apart still moves without it)
+    smooth_s: float = 0.0  # > 0: smooth the reference over time first (Gaussian sigma, s;
+    #   motion.processing.smoothed): a video estimate's frame-to-frame jitter, tracked, drives
+    #   the planted feet and they slide; 0: track it as given
     ground: bool = True  # lift a clip whose body stands below the floor onto it first
     #   (motion.support.grounded: a video estimate's depth error; the largest lift in
     #   meta['ground_shift_m'])
@@ -84,6 +87,10 @@ class AdaptConfig:
             raise ValueError(f"adapt.window_s must be >= 0 (0: no windows) and "
                              f"adapt.window_overlap_s in [0, window_s), got window_s "
                              f"{self.window_s!r}, window_overlap_s {self.window_overlap_s!r}")
+        if not (isinstance(self.smooth_s, (int, float)) and 0 <= self.smooth_s < 1):
+            raise ValueError(f"adapt.smooth_s must be a number of seconds in [0, 1) (0: no "
+                             f"smoothing; one or two frames, 0.03-0.07 s, at 30 fps), got "
+                             f"{self.smooth_s!r}")
         if self.kl_stop < 0:
             raise ValueError(f"adapt.kl_stop must be >= 0 (0: no trust region), got "
                              f"{self.kl_stop!r}")

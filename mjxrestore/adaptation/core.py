@@ -34,6 +34,7 @@ from mjxrestore.env import imitation as E
 from mjxrestore.metrics.host import to_host
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.library import bucket_length, build_library
+from mjxrestore.motion.processing import smoothed
 from mjxrestore.motion.support import grounded
 from mjxrestore.progress import bar
 from mjxrestore.rl.trainer import Trainer, make_mesh
@@ -102,6 +103,8 @@ def adapt_many(clips: Sequence[Clip], policy=None, config=None, progress: bool =
 
     cfg = config or load_config()
     a = cfg.adapt
+    if a.smooth_s > 0:  # before grounding, which measures the body it will track
+        clips = [smoothed(c, a.smooth_s) if isinstance(c, Clip) else c for c in clips]
     if a.ground:  # before windows: one shift for a whole clip
         clips = [_grounded(c, where, progress) for c in clips]
     if a.window_s <= 0 or not clips:

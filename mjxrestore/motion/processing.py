@@ -1,5 +1,5 @@
 """Clip processing that every importer and the motion library share: resampling to a fixed rate,
-putting the soles on the floor, and left/right mirroring.
+putting the soles on the floor, left/right mirroring, and temporal smoothing.
 
 Camera extras follow the project's convention (also used by the SMPL-family importers): `cam_K [3, 3]`
 intrinsics, and world-to-camera extrinsics `cam_R [T, 3, 3]`, `cam_t [T, 3]` with
@@ -377,6 +377,55 @@ def mirror_offsets(offsets=S.REST_OFFSETS):
     skeleton it equals `offsets`."""
     off = np.asarray(offsets, dtype=np.float64)
     return off[list(S.MIRROR)] @ _MIRROR_WORLD.T
+
+
+# --- smoothing ----------------------------------------------------------------------------------
+
+
+def _gaussian_taps(sigma_frames: float, num_frames: int) -> np.ndarray:
+    """Gaussian weights [2h+1] summing to 1, h = 3 sigma (at most num_frames - 1)."""
+    h = min(int(np.ceil(3.0 * sigma_frames)), num_frames - 1)
+    taps = np.exp(-0.5 * (np.arange(-h, h + 1) / sigma_frames) ** 2)
+    return taps / taps.sum()
+
+
+def _convolved(padded, taps, num_frames: int):
+    """sum_j taps[j] padded[j + t] for t < num_frames: the padded signal [T + 2h, ...] filtered."""
+    return sum(w * padded[j: j + num_frames] for j, w in enumerate(taps))
+
+
+def smoothed(clip: Clip, sigma_s: float) -> Clip:
+    """The clip with its root path and every joint rotation Gaussian-smoothed over time (sigma
+    `sigma_s` seconds; 0: the clip itself). A video estimate jitters from frame to frame; a
+    simulated body tracking that jitter drives its planted feet with it, and they slide.
+
+    The ends are point-reflected (x[-k] = 2 x[0] - x[k]; for rotations q0 q_k^-1 q0), so a
+    straight-line or constant-rate motion is unchanged up to its first and last frames.
+    Rotations are smoothed as quaternions made sign-continuous along time and renormalised: at
+    the few frames of sigma this is for, that chordal mean is the rotational one to well under a
+    degree. A peak is lowered, so keep sigma below the motion's own time scale (at 30 fps, one
+    or two frames)."""
+    if not np.isfinite(sigma_s) or sigma_s < 0:
+        raise ValueError(f"smoothing sigma must be a finite number of seconds >= 0, got {sigma_s!r}")
+    T = clip.num_frames
+    sigma_frames = float(sigma_s) * clip.fps
+    if sigma_frames <= 0 or T < 2:
+        return clip
+    taps = _gaussian_taps(sigma_frames, T)
+    h = len(taps) // 2
+    root = np.asarray(clip.root_pos, np.float64)
+    root = _convolved(np.concatenate([2.0 * root[:1] - root[1: h + 1][::-1], root,
+                                      2.0 * root[-1:] - root[-h - 1: -1][::-1]]), taps, T)
+    q = np.asarray(clip.local_rot, np.float64)
+    flips = np.sum(q[1:] * q[:-1], axis=-1) < 0  # [T-1, J]: a sign change between neighbours
+    parity = np.concatenate([np.zeros_like(flips[:1]), np.cumsum(flips, axis=0) % 2])
+    q = q * np.where(parity, -1.0, 1.0)[..., None]
+    head = np_quat_mul(np_quat_mul(q[:1], np_quat_conj(q[1: h + 1][::-1])), q[:1])
+    tail = np_quat_mul(np_quat_mul(q[-1:], np_quat_conj(q[-h - 1: -1][::-1])), q[-1:])
+    q = np_quat_normalize(_convolved(np.concatenate([head, q, tail]), taps, T))
+    return clip.replace(root_pos=root.astype(np.float32), local_rot=q.astype(np.float32),
+                        meta={"smoothed_sigma_s": float(sigma_s)},
+                        source=str(clip.meta.get("source", clip.name)))
 
 
 def mirror(clip: Clip) -> Clip:
