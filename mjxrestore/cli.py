@@ -117,15 +117,15 @@ def _rig_rows(meta) -> list[tuple[str, str]]:
 
 
 def cmd_rig_map(args) -> int:
-    from mjxrestore.motion import retarget as RT
+    from mjxrestore.motion import rig as RIG
     from mjxrestore.motion.formats.bvh import parse_bvh
 
     bvh = parse_bvh(args.bvh)
-    name, joint_map = RT.get_map(bvh.rig, args.rig_map)
+    name, joint_map = RIG.get_map(bvh.rig, args.rig_map)
     title = "\n".join([f"Joint map of {args.bvh} (map: {name}); edit it and pass it back with "
                        f"--rig-map.", "The rig's joints:"]
                       + textwrap.wrap(", ".join(bvh.rig.names), 96))
-    sys.stdout.write(RT.format_rig_map(joint_map, title))
+    sys.stdout.write(RIG.format_rig_map(joint_map, title))
     return 0
 
 

@@ -11,6 +11,7 @@ import yaml
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import processing as P
 from mjxrestore.motion import retarget as RT
+from mjxrestore.motion import rig as RIG
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.formats.bvh import calibration_frame, load_bvh, parse_bvh, save_bvh
@@ -235,7 +236,7 @@ def test_user_yaml_map_on_a_renamed_rig(cmu_short, tmp_path):
     path.write_text(renamed)
     with pytest.raises(ClipError, match="unknown rig.*bone_Hips, bone_LHipJoint"):
         load_bvh(path)
-    cmu_map = RT.builtin_map("cmu")
+    cmu_map = RIG.builtin_map("cmu")
     yml = tmp_path / "map.yaml"
     yml.write_text(yaml.safe_dump({k: "bone_" + v for k, v in cmu_map.items()}))
     a = load_bvh(cmu_short)
@@ -289,7 +290,7 @@ def test_mixamo_and_lafan_rigs_are_recognised(dm_backflip, tmp_path, rig, prefix
     back the same body (hands aside: those rigs' maps end at the wrist)."""
     path = tmp_path / "smpl.bvh"
     save_bvh(dm_backflip.slice(0, 10), str(path))
-    names = {**RT.builtin_map(rig), **_EXTRA[rig]}
+    names = {**RIG.builtin_map(rig), **_EXTRA[rig]}
     text = path.read_text()
     text = re.sub(r"\b(ROOT|JOINT) (\w+)", lambda m: f"{m[1]} {prefix}{names[m[2]]}", text)
     other = tmp_path / f"{rig}.bvh"

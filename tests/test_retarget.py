@@ -7,6 +7,7 @@ import pytest
 
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import retarget as RT
+from mjxrestore.motion import rig as RIG
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import ClipError
 from mjxrestore.motion.kinematics import forward_kinematics
@@ -38,7 +39,7 @@ C_YUP = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 def rig(offsets=OFFSETS_CM, names=NAMES):
-    return RT.SourceRig(names, PARENTS, offsets, source="test-rig")
+    return RIG.SourceRig(names, PARENTS, offsets, source="test-rig")
 
 
 def identity_motion(T=2, height=95.0):
@@ -54,7 +55,7 @@ def smpl_fk(root, local):
 
 def test_axes_detected_from_rest_pose():
     r = rig()
-    _, m = RT.get_map(r)
+    _, m = RIG.get_map(r)
     np.testing.assert_allclose(RT.source_to_world(r, m), C_YUP, atol=1e-12)
     assert np.allclose(C_YUP, S.SMPL_TO_WORLD)  # the same frame as SMPL's own model frame
     # The rig turned to z up facing -y: then left = +x and forward = left x up = x X z = -y.
@@ -72,7 +73,7 @@ def test_axes_detected_from_rest_pose():
 
 def test_arms_down_rest_gives_arms_down_and_straight_legs():
     r = rig()
-    name, m = RT.get_map(r)
+    name, m = RIG.get_map(r)
     assert name == "lafan"
     root, rot = identity_motion()
     rp, lr, info = RT.retarget(r, root, rot, m)
@@ -104,7 +105,7 @@ def test_arms_down_rest_gives_arms_down_and_straight_legs():
 
 def test_raising_the_arm_sideways_puts_the_wrist_out_to_the_left():
     r = rig()
-    _, m = RT.get_map(r)
+    _, m = RIG.get_map(r)
     root, rot = identity_motion()
     # +90 deg about the rig's forward axis (z) takes its down direction (0, -1, 0) to +x (left).
     rot[:, NAMES.index("LeftArm")] = np.asarray(R.quat_from_axis(2, np.pi / 2))
@@ -126,7 +127,7 @@ def _random_motion(T, rng, scale=1.0):
 def test_units_do_not_matter():
     rng = np.random.default_rng(0)
     root, rot = _random_motion(5, rng)
-    _, m = RT.get_map(rig())
+    _, m = RIG.get_map(rig())
     a = RT.retarget(rig(), root, rot, m)
     b = RT.retarget(rig(OFFSETS_CM / 100.0), root / 100.0, rot, m)  # metres
     c = RT.retarget(rig(OFFSETS_CM * 0.3937), root * 0.3937, rot, m)  # inches
@@ -140,7 +141,7 @@ def test_source_axes_do_not_matter():
     rest frame is world aligned, so all local rotations conjugate by the change of axes M."""
     rng = np.random.default_rng(1)
     root, rot = _random_motion(4, rng)
-    _, m = RT.get_map(rig())
+    _, m = RIG.get_map(rig())
     M = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     qm = np.asarray(R.matrix_to_quat(M))
     rot_b = np.asarray(R.quat_mul(R.quat_mul(qm, rot), R.quat_conj(qm)))
@@ -154,7 +155,7 @@ def test_bone_directions_follow_the_source_under_random_motion():
     rng = np.random.default_rng(2)
     root, rot = _random_motion(6, rng)
     r = rig()
-    _, m = RT.get_map(r)
+    _, m = RIG.get_map(r)
     rp, lr, info = RT.retarget(r, root, rot, m)
     pos_t = smpl_fk(rp, lr)
     pos_s, _ = RT.source_fk(r, root, rot)
@@ -187,7 +188,7 @@ def test_bone_directions_follow_the_source_under_random_motion():
 
 def test_unmapped_joints_follow_their_parent():
     r = rig()
-    _, m = RT.get_map(r)
+    _, m = RIG.get_map(r)
     m = {k: v for k, v in m.items() if k not in ("Spine1", "Spine3", "L_Collar")}
     rng = np.random.default_rng(3)
     root, rot = _random_motion(3, rng)
@@ -199,48 +200,48 @@ def test_unmapped_joints_follow_their_parent():
 def test_map_errors_and_yaml_maps(tmp_path):
     r = rig()
     with pytest.raises(ClipError, match="unknown SMPL joint names \\['L_Toe'\\]"):
-        RT.resolve_map(r, {"L_Toe": "LeftToe", "Pelvis": "Hips"})
+        RIG.resolve_map(r, {"L_Toe": "LeftToe", "Pelvis": "Hips"})
     with pytest.raises(ClipError) as e:
-        RT.resolve_map(r, {**RT.builtin_map("lafan"), "L_Knee": "LeftKnee"})
+        RIG.resolve_map(r, {**RIG.builtin_map("lafan"), "L_Knee": "LeftKnee"})
     assert "L_Knee: LeftKnee" in str(e.value) and "LeftUpLeg" in str(e.value)
     with pytest.raises(ClipError, match="does not map the SMPL joints \\['L_Ankle'"):
-        RT.resolve_map(r, {k: v for k, v in RT.builtin_map("lafan").items()
+        RIG.resolve_map(r, {k: v for k, v in RIG.builtin_map("lafan").items()
                            if k not in ("L_Ankle",)})
     # An unknown rig lists its joints and says how to supply a YAML map.
-    odd = RT.SourceRig(tuple(f"j{k}" for k in range(len(NAMES))), PARENTS, OFFSETS_CM, source="odd")
+    odd = RIG.SourceRig(tuple(f"j{k}" for k in range(len(NAMES))), PARENTS, OFFSETS_CM, source="odd")
     with pytest.raises(ClipError) as e:
-        RT.get_map(odd)
+        RIG.get_map(odd)
     msg = str(e.value)
     assert "unknown rig" in msg and "j0, j1, j2" in msg and "YAML" in msg and "rig_map" in msg
     # The same map as a YAML file makes the odd rig work, and gives the built-in result.
-    lafan = RT.builtin_map("lafan")
+    lafan = RIG.builtin_map("lafan")
     path = tmp_path / "odd.yaml"
     lines = [f"{k}: j{NAMES.index(v)}\n" for k, v in lafan.items()]
     path.write_text("".join(lines) + "L_Hand: null\n")
-    name, m = RT.get_map(odd, str(path))
+    name, m = RIG.get_map(odd, str(path))
     assert name.startswith("file:") and m["Pelvis"] == "j0" and "L_Hand" not in m
     root, rot = identity_motion()
-    a = RT.retarget(r, root, rot, RT.get_map(r)[1])
+    a = RT.retarget(r, root, rot, RIG.get_map(r)[1])
     b = RT.retarget(odd, root, rot, m)
     np.testing.assert_allclose(a[0], b[0], atol=1e-6)
     np.testing.assert_allclose(a[1], b[1], atol=1e-6)
     bad = tmp_path / "bad.yaml"
     bad.write_text("- Hips\n- Spine\n")
     with pytest.raises(ClipError, match="YAML mapping"):
-        RT.get_map(odd, str(bad))
+        RIG.get_map(odd, str(bad))
     with pytest.raises(ClipError, match="no such joint map file"):
-        RT.get_map(odd, str(tmp_path / "missing.yaml"))
+        RIG.get_map(odd, str(tmp_path / "missing.yaml"))
 
 
 def test_namespace_prefixes_are_ignored_when_matching():
     names = tuple("mixamorig:" + n for n in NAMES)
-    name, m = RT.get_map(rig(names=names))
+    name, m = RIG.get_map(rig(names=names))
     assert name == "lafan"
     assert m["Pelvis"] == "mixamorig:Hips" and m["L_Foot"] == "mixamorig:LeftToe"
 
 
 def test_bad_skeletons_are_refused():
     with pytest.raises(ClipError, match="parents before children"):
-        RT.SourceRig(("a", "b"), (-1, 2), np.zeros((2, 3)))
+        RIG.SourceRig(("a", "b"), (-1, 2), np.zeros((2, 3)))
     with pytest.raises(ClipError, match="duplicate joint names"):
-        RT.SourceRig(("a", "a"), (-1, 0), np.zeros((2, 3)))
+        RIG.SourceRig(("a", "a"), (-1, 0), np.zeros((2, 3)))

@@ -140,7 +140,7 @@ def _two_longest(tree: _Tree, chain: list[int]) -> int:
 
 def auto_map(names, parents, offsets, source: str = "<rig>") -> dict[str, str]:
     """{smpl_joint: rig_joint} for a humanoid rig (names, parents, rest offsets as in
-    `retarget.SourceRig`), or a ClipError saying what could not be found."""
+    `rig.SourceRig`), or a ClipError saying what could not be found."""
     tree = _Tree(tuple(names), tuple(parents), offsets, source)
     n = len(tree.names)
     level = [0] * n

@@ -25,6 +25,7 @@ import numpy as np
 from mjxrestore.humanoid import skeleton as S
 from mjxrestore.motion import plausibility
 from mjxrestore.motion import retarget as RT
+from mjxrestore.motion import rig as RIG
 from mjxrestore.motion import rotations as R
 from mjxrestore.motion.clip import Clip, ClipError
 from mjxrestore.motion.processing import np_joint_positions, np_quat_mul
@@ -50,7 +51,7 @@ class BVH:
     motion: [T, C] channel values in file column order.
     """
 
-    rig: RT.SourceRig
+    rig: RIG.SourceRig
     channels: tuple[tuple[str, ...], ...]
     frame_time: float
     motion: np.ndarray
@@ -248,7 +249,7 @@ def parse_bvh(path: str | os.PathLike) -> BVH:
                             f"{len(rows)} motion lines (a truncated or damaged file?)")
         warnings.warn(f"{path}: line {frames_line}: 'Frames: {int(frames)}' but the file has "
                       f"{len(rows)} motion lines; using the {len(rows)} lines", stacklevel=2)
-    rig = RT.SourceRig(tuple(names), tuple(parents), np.array(offsets), source=path)
+    rig = RIG.SourceRig(tuple(names), tuple(parents), np.array(offsets), source=path)
     motion = np.stack(rows) if width else np.zeros((len(rows), 0))
     return BVH(rig, tuple(channels), float(frame_time), motion)
 
@@ -310,7 +311,7 @@ def detect_units(leg: float) -> tuple[str, float]:
     return f"{f:.4g} m", f
 
 
-def _check_bones(rig: RT.SourceRig, joint_map, units: str, f: float, path: str,
+def _check_bones(rig: RIG.SourceRig, joint_map, units: str, f: float, path: str,
                  hint: str) -> None:
     """A person's leg and limb bone lengths in metres (`f` per file unit), or a ClipError
     naming the bone."""
@@ -369,7 +370,7 @@ def load_bvh(path: str | os.PathLike, rig_map=None, fps: float | None = None, up
     """
     path = os.fspath(path)
     bvh = parse_bvh(path)
-    map_name, joint_map = RT.get_map(bvh.rig, rig_map)
+    map_name, joint_map = RIG.get_map(bvh.rig, rig_map)
     rest = bvh.rig.rest_positions()
     leg = RT.leg_length(rest, bvh.rig, joint_map)
     if units == "auto":
@@ -443,7 +444,7 @@ def _plausible_with_up(rig, root_pos, rot, joint_map, local_pos, up, scale, fps,
     return not plausibility.body_problems(pos, grounded=ground)
 
 
-def _torso_length(rig: RT.SourceRig, joint_map) -> float:
+def _torso_length(rig: RIG.SourceRig, joint_map) -> float:
     """Bone lengths along the rig's chain from the pelvis to the head (or highest torso joint)."""
     top = next((joint_map[j] for j in ("Head", "Neck", "Spine3", "Spine2", "Spine1")
                 if j in joint_map), None)

@@ -22,6 +22,7 @@ import numpy as np
 
 from mjxrestore.motion import plausibility
 from mjxrestore.motion import retarget as RT
+from mjxrestore.motion import rig as RIG
 from mjxrestore.motion.clip import Clip, ClipError
 
 # (name, parent, offset from the parent in DeepMimic's frame: x forward, y up, z to the right).
@@ -45,7 +46,7 @@ _JOINTS = (
     ("left_wrist", "left_elbow", (0.0, -0.258947, 0.0)),
 )
 _NAMES = tuple(j[0] for j in _JOINTS)
-RIG = RT.SourceRig(_NAMES, tuple(-1 if p is None else _NAMES.index(p) for _, p, _ in _JOINTS),
+RIG = RIG.SourceRig(_NAMES, tuple(-1 if p is None else _NAMES.index(p) for _, p, _ in _JOINTS),
                    np.array([o for _, _, o in _JOINTS]), source="DeepMimic humanoid3d")
 
 # The frame row, in order: (joint, number of values: 4 = quaternion, 1 = hinge about local z).
