@@ -37,8 +37,9 @@ class CorrectConfig:
     oks_threshold: float = 0.5  # ... or a whole-body OKS below this (after drift alignment)
     mask_tolerance: float = 0.15  # ... or a body part on average this far (m) outside the mask
     mask_threshold: float = 0.0  # ... or a share of body-surface points inside below this (0 = off:
-    #   the paper's criterion; at 0.6 it flags only bursts the OKS signal finds, and more false
-    #   segments, 8 -> 10 %, on the 17 shipped clips; mask_tolerance is the mask criterion)
+    #   the paper's criterion; on the 17 shipped clips 0.6 flags only bursts the OKS signal
+    #   finds, false segments 8 -> 10 %, and 0.75 drops precision to 63 %; mask_tolerance is
+    #   the mask criterion)
     vis_threshold: float = 0.3  # keypoint confidence above which a keypoint counts as visible
     side_invariant: bool = True  # detections with left and right exchanged (a 2D detector's
     #                              confusion) are no mismatch, in detection and in the fit
