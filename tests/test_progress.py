@@ -144,26 +144,31 @@ def test_importing_the_library_sets_up_no_logging():
 
 
 # A constant that XLA folds at compile time, slowly: the sort of 16,000 values takes the HLO
-# evaluator a few seconds on the 2-core machine (the time grows as n log n), so XLA logs its
-# "Constant folding an instruction is taking > 1s" alarm, at ERROR, from C++.
+# evaluator a few seconds on the 2-core machine (the time grows as n log n; 64,000 take 17 s in
+# all), so XLA logs its "Constant folding an instruction is taking > 1s" alarm, at ERROR, from C++.
+# A faster machine gets the larger constant.
 _SLOW_FOLD = """
 import numpy as np
 import mjxrestore  # first, as the command line does: before JAX
 import jax, jax.numpy as jnp
 from mjxrestore.progress import quiet_xla
 print(quiet_xla(show={show}))
-c = np.random.default_rng(0).random(16_000).astype(np.float32)
+c = np.random.default_rng(0).random({n}).astype(np.float32)
 jax.jit(lambda: jnp.sort(jnp.asarray(c) * 3.0 + 1.0)[::100].sum())().block_until_ready()
 """
 
 
 def test_xla_alarms_are_quiet_unless_asked_for():
-    loud = _fresh_python(_SLOW_FOLD.format(show=True))  # -v
-    assert loud.returncode == 0, loud.stderr
-    assert loud.stdout.split() == ["False"]
-    if "Constant folding" not in loud.stderr:
-        pytest.skip("this machine folded the constant within XLA's 1 s: no alarm to silence")
-    quiet = _fresh_python(_SLOW_FOLD.format(show=False))  # the command line's default
+    for n in (16_000, 128_000):  # the first constant this machine folds slowly enough
+        loud = _fresh_python(_SLOW_FOLD.format(show=True, n=n))  # -v
+        assert loud.returncode == 0, loud.stderr
+        assert loud.stdout.split() == ["False"]
+        if "Constant folding" in loud.stderr:
+            break
+    else:
+        raise AssertionError("XLA logged no slow constant-folding alarm even for 128,000 values: "
+                             "the test needs another slow fold to check that it is silenced")
+    quiet = _fresh_python(_SLOW_FOLD.format(show=False, n=n))  # the command line's default
     assert quiet.returncode == 0, quiet.stderr
     assert quiet.stdout.split() == ["True"] and "slow_operation_alarm" not in quiet.stderr
 
