@@ -55,7 +55,6 @@ import pathlib
 import sys
 import time
 import types
-import zlib
 
 import jax
 import jax.numpy as jnp
@@ -65,7 +64,8 @@ from mjxrestore.adaptation import adapt, adapt_many
 from mjxrestore.adaptation.result import restored_clip
 from mjxrestore.adaptation.settings import (DEFAULT_POLICY, adaptation_humanoid,
                                             adaptation_settings, expand_to, validate_clip)
-from mjxrestore.bench.harness import MOTIONS_DIR, VIDEO_KEYS, json_ready, shipped_clips
+from mjxrestore.bench.harness import (MOTIONS_DIR, VIDEO_KEYS, degrade_key, json_ready,
+                                      shipped_clips)
 from mjxrestore.bench.harness import evaluate as score_against_clean
 from mjxrestore.config import load_config, to_dict
 from mjxrestore.degrade import degrade, preset
@@ -330,7 +330,7 @@ def prepare(path: str, fps: float, preset_name: str, seed: int, max_frames: int 
     while name in names:
         name, k = f"{clean.name}-{k}", k + 1
     names.add(name)
-    rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+    rng = degrade_key(seed, name)
     bad, info = degrade(clean, preset(preset_name), rng)
     video = {k: np.asarray(v) for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
     item = {"name": name, "source": path, "clean": clean, "bad": bad, "video": video,

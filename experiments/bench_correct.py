@@ -66,7 +66,6 @@ import pathlib
 import re
 import sys
 import time
-import zlib
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # run from a checkout without installing the package
@@ -87,7 +86,7 @@ from mjxrestore.correction.keypoints2d import FEATURE_DIM  # noqa: E402
 from mjxrestore.correction.masks import view_directions  # noqa: E402
 from mjxrestore.degrade import BURST_KINDS, degrade, preset  # noqa: E402
 from mjxrestore.motion.clip_set import held_out_paths  # noqa: E402
-from mjxrestore.bench.harness import json_ready  # noqa: E402
+from mjxrestore.bench.harness import degrade_key, json_ready  # noqa: E402
 from mjxrestore.metrics import keypoints as KP  # noqa: E402
 from mjxrestore.metrics.body import surface_points  # noqa: E402
 from mjxrestore.metrics.pose import per_frame_error  # noqa: E402
@@ -461,7 +460,7 @@ def run_unit(clean, name, seed, dcfg, ccfg, net, sweep, args, buckets) -> dict:
     T = clean.num_frames
     fit_cfg, ccfg = ccfg, dataclasses.replace(ccfg, fit_keypoints=False,
                                               fit_mask_weight=0.0)  # fits: own rows
-    key = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+    key = degrade_key(seed, name)
     bad, info = degrade(clean, dcfg, key)
     free, _ = degrade(clean, dcfg.replace(burst_rate=0.0), key)  # same streams, no bursts
     info = jax.device_get(info)

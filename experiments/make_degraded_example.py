@@ -18,7 +18,6 @@ import argparse
 import json
 import pathlib
 import sys
-import zlib
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -26,6 +25,7 @@ sys.path.insert(0, str(REPO))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjxrestore.bench.harness import degrade_key  # noqa: E402
 from mjxrestore.degrade import degrade, preset  # noqa: E402
 from mjxrestore.motion.io import load_clip  # noqa: E402
 from mjxrestore.outputs import atomic_savez, atomic_write_text  # noqa: E402
@@ -39,7 +39,7 @@ def make_example(clip_path, out, preset_name: str = "default", seed: int = 3,
     """Degrade the clip and write motion.npz, masks.npz, keypoints.npz and example.json to `out`;
     returns example.json's content (what was done, the flawed frames)."""
     clean = load_clip(clip_path, fps=fps, ground_align=True)
-    key = jax.random.fold_in(jax.random.key(seed), zlib.crc32(clean.name.encode()) & 0x7FFFFFFF)
+    key = degrade_key(seed, clean.name)
     bad, info = degrade(clean, preset(preset_name), key)
     info = jax.device_get(info)
     out = pathlib.Path(out)

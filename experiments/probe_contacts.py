@@ -31,15 +31,14 @@ import dataclasses
 import json
 import os
 import tempfile
-import zlib
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from mjxrestore.adaptation.result import restored_clip
 from mjxrestore.adaptation.settings import DEFAULT_POLICY
+from mjxrestore.bench.harness import degrade_key
 from mjxrestore.config import load_config
 from mjxrestore.degrade import degrade, preset
 from mjxrestore.humanoid.mjcf import build_model
@@ -47,9 +46,9 @@ from mjxrestore.humanoid.skeleton import JOINT_NAMES
 from mjxrestore.metrics.physical import clip_physical_metrics
 from mjxrestore.motion.clip_set import SHIPPED_MOTIONS, load_training_clips
 from mjxrestore.motion.io import load_clip
-from mjxrestore.motion.support import grounded
 from mjxrestore.motion.kinematics import forward_kinematics, from_qpos
 from mjxrestore.motion.processing import smoothed
+from mjxrestore.motion.support import grounded
 from mjxrestore.outputs import atomic_write_text
 from mjxrestore.rl import evaluate as EV
 from mjxrestore.rl.export import load_policy_export, trained_humanoid
@@ -195,7 +194,7 @@ def degraded_paths(paths, degrade_cfg, seed: int, max_frames: int, smooth_frames
         clean = load_clip(path, fps=30.0, ground_align=True)
         if max_frames and clean.num_frames > max_frames:
             clean = clean.slice(0, max_frames)
-        rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(clean.name.encode()) & 0x7FFFFFFF)
+        rng = degrade_key(seed, clean.name)
         bad, _ = degrade(clean, degrade_cfg, rng)
         bad = grounded(bad)
         if smooth_frames > 0:

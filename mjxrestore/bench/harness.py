@@ -48,6 +48,12 @@ VIDEO_KEYS = ("masks", "keypoints", "cam_K", "cam_R", "cam_t")  # what a stage m
 CLEAN_ROW, INPUT_ROW = "clean", "input"
 
 
+def degrade_key(seed: int, name: str):
+    """The degradation key of a clip: fold_in(key(seed), crc32(name)), so a clip's noise does not
+    depend on which other clips run, and every benchmark degrades a clip alike."""
+    return jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+
+
 def shipped_clips() -> list[str]:
     """Paths of every motion file shipped in mjxrestore/data/motions (DeepMimic and CMU)."""
     out = []
@@ -225,7 +231,7 @@ def run_benchmark(clips: Sequence[str] | None = None, degrade: str = "default",
             while name in names:
                 name, k = f"{clean.name}-{k}", k + 1
             names.add(name)
-            rng = jax.random.fold_in(jax.random.key(seed), zlib.crc32(name.encode()) & 0x7FFFFFFF)
+            rng = degrade_key(seed, name)
             bad, info = degrade_clip(clean, cfg, rng)
             video = {k: np.asarray(v)
                      for k, v in jax.device_get({k: info[k] for k in VIDEO_KEYS}).items()}
