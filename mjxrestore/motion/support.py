@@ -103,10 +103,30 @@ def floor_offset(clip, quantile: float = GROUND_QUANTILE,
     if not 0.0 <= quantile <= 1.0:
         raise ValueError(f"floor_offset: quantile must be in [0, 1], got {quantile!r}")
     low = lowest_point_heights(clip)
-    T, half = len(low), max(1, int(round(window_s * clip.fps / 2)))
-    level = np.array([np.quantile(low[max(0, t - half):t + half + 1], quantile)
-                      for t in range(T)])
-    return np.array([level[max(0, t - half):t + half + 1].mean() for t in range(T)])
+    half = max(1, int(round(window_s * clip.fps / 2)))
+    return _window_mean(_window_quantile(low, half, quantile), half)
+
+
+def _window_quantile(x: np.ndarray, half: int, q: float) -> np.ndarray:
+    """The q-quantile of x over [t - half, t + half] for each t, the window cut at the ends:
+    vectorised over the full windows (a long batch of clips runs this per clip), the few cut
+    ones at the ends one by one."""
+    T = len(x)
+    out = np.empty(T)
+    if T > 2 * half:
+        out[half:T - half] = np.quantile(
+            np.lib.stride_tricks.sliding_window_view(x, 2 * half + 1), q, axis=-1)
+    for t in [*range(min(half, T)), *range(max(half, T - half), T)]:
+        out[t] = np.quantile(x[max(0, t - half):t + half + 1], q)
+    return out
+
+
+def _window_mean(x: np.ndarray, half: int) -> np.ndarray:
+    """The mean of x over [t - half, t + half] for each t, the window cut at the ends."""
+    c = np.concatenate([[0.0], np.cumsum(x, dtype=np.float64)])
+    t = np.arange(len(x))
+    lo, hi = np.maximum(0, t - half), np.minimum(len(x), t + half + 1)
+    return (c[hi] - c[lo]) / (hi - lo)
 
 
 def grounded(clip, quantile: float = GROUND_QUANTILE, window_s: float = GROUND_WINDOW_S):
